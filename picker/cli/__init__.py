@@ -1,8 +1,8 @@
 """The ``picker`` command. Thin: parse arguments, call library functions, print results.
 
-Each command group lives in its own module here and exposes ``register(commands, bench)``,
-adding its subcommands to the top-level ``commands`` subparsers and its benchmarks to
-``bench``. Library errors (:class:`picker.errors.PickerError`) become one-line messages and
+Each module listed in ``GROUPS`` exposes ``register(commands, bench)`` and adds its
+subcommands with ``group(commands, "sim", help)`` (the ``picker sim ...`` subparsers, made once
+and shared by every module that adds to that group) and its benchmarks to ``bench``. Library errors (:class:`picker.errors.PickerError`) become one-line messages and
 exit code 2; nothing else is caught, so real bugs still show their traceback.
 """
 
@@ -17,6 +17,23 @@ from picker.errors import PickerError
 
 #: Command-group modules under picker.cli, in --help order.
 GROUPS: tuple[str, ...] = ("sim",)
+
+
+_GROUP_HELP = {
+    "sim": "the simulated world: render frames, run the emulated servo bus",
+    "hw": "tools for the real arm: scan the bus, status, jog, torque",
+    "calibrate": "camera intrinsics, hand-eye and joint zero offsets",
+    "servo": "visual servoing: free-flying camera simulator, alignment, teaching s*",
+}
+
+
+def group(commands: argparse._SubParsersAction, name: str) -> argparse._SubParsersAction:
+    """The subparsers of ``picker NAME ...``, created on first use and shared afterwards."""
+    cache = commands.__dict__.setdefault("_picker_groups", {})
+    if name not in cache:
+        p = commands.add_parser(name, help=_GROUP_HELP.get(name, name))
+        cache[name] = p.add_subparsers(dest=f"{name}_command", metavar="COMMAND", required=True)
+    return cache[name]
 
 
 def build_parser() -> argparse.ArgumentParser:
