@@ -61,6 +61,7 @@ KNOWN_MODELS: dict[str, ServoModel] = {
         ServoModel("MX-28", 29, (1.0,), 4096),
         ServoModel("MX-28(2.0)", 30, (2.0,), 4096),
         ServoModel("XM430-W350", 1020, (2.0,), 4096),
+        ServoModel("XM430-W210", 1030, (2.0,), 4096),
     )
 }
 
