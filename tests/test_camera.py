@@ -463,3 +463,13 @@ def test_sim_camera_file_holds_seed_003_table_3() -> None:
     np.testing.assert_array_equal(cam.K, SIM_K)
     np.testing.assert_array_equal(cam.dist, SIM_DIST)
     assert cam.size == (640, 480)
+
+
+def test_docstring_examples_hold() -> None:
+    import doctest
+
+    import picker.camera
+
+    result = doctest.testmod(picker.camera, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 3
+    assert result.failed == 0
