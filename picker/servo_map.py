@@ -88,10 +88,14 @@ class JointServo:
         return KNOWN_MODELS[self.model].resolution
 
     def ticks_to_rad(self, ticks: float) -> float:
-        return self.direction * (float(ticks) - self.zero_offset_ticks) * 2 * math.pi / self.resolution
+        return (
+            self.direction * (float(ticks) - self.zero_offset_ticks) * 2 * math.pi / self.resolution
+        )
 
     def rad_to_ticks(self, q: float) -> int:
-        return int(round(self.zero_offset_ticks + self.direction * q * self.resolution / (2 * math.pi)))
+        return int(
+            round(self.zero_offset_ticks + self.direction * q * self.resolution / (2 * math.pi))
+        )
 
 
 @dataclass(frozen=True)
@@ -180,14 +184,18 @@ def _parse_servo(t: dict, path: Path, where: str, gripper: bool) -> JointServo:
         raise ConfigError(path, f"baud {baud} not one of {_BAUDS}", key=f"{where}.baud")
     direction = _get(t, "direction", int, path, where)
     if direction not in (1, -1):
-        raise ConfigError(path, f"direction must be 1 or -1, got {direction}", key=f"{where}.direction")
+        raise ConfigError(
+            path, f"direction must be 1 or -1, got {direction}", key=f"{where}.direction"
+        )
     res = KNOWN_MODELS[model].resolution
     zero = _get(t, "zero_offset_ticks", int, path, where)
     if not 0 <= zero < res:
         raise ConfigError(path, f"{zero} outside 0..{res - 1}", key=f"{where}.zero_offset_ticks")
     lim = _get(t, "limits_rad", list, path, where)
     if len(lim) != 2 or not all(isinstance(v, int | float) for v in lim) or not lim[0] < lim[1]:
-        raise ConfigError(path, f"expected [min, max] with min < max, got {lim!r}", key=f"{where}.limits_rad")
+        raise ConfigError(
+            path, f"expected [min, max] with min < max, got {lim!r}", key=f"{where}.limits_rad"
+        )
     kw = dict(
         name=name,
         id=sid,

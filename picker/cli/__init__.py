@@ -2,8 +2,8 @@
 
 Each module listed in ``GROUPS`` exposes ``register(commands, bench)`` and adds its
 subcommands with ``group(commands, "sim", help)`` (the ``picker sim ...`` subparsers, made once
-and shared by every module that adds to that group) and its benchmarks to ``bench``. Library errors (:class:`picker.errors.PickerError`) become one-line messages and
-exit code 2; nothing else is caught, so real bugs still show their traceback.
+and shared by every module that adds to that group) and its benchmarks to ``bench``. Library errors (:class:`picker.errors.PickerError`)
+become one-line messages and exit code 2; nothing else is caught, so real bugs still show their traceback.
 """
 
 from __future__ import annotations

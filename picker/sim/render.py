@@ -1,0 +1,343 @@
+"""The simulated camera's renderer: the table seen through the *distorted* camera model.
+
+How it works, and why:
+
+1. Everything is drawn first into an *ideal* pinhole image (same focal length, no
+   distortion, a canvas with a margin so that it covers every ray the real lens sees).
+   In a pinhole image straight 3D edges stay straight, so each face is an exact polygon
+   (drawn anti-aliased with sub-pixel vertices) or an exact homography of its texture.
+2. The ideal image is resampled into the 640x480 sensor image through a remap table built
+   once from ``CameraModel.normalize``: each sensor pixel looks up the undistorted ray it
+   sees. This is the OpenCV distortion model applied exactly, per pixel.
+3. Lighting (gain, colour cast, linear gradient), defocus blur and sensor noise last.
+
+Occlusion is the painter's algorithm over blocks sorted far to near; the blocks never
+interpenetrate (placement keeps them apart), so this is exact for this world.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from picker.camera import CameraModel
+from picker.geometry import inv_T, transform_points
+from picker.sim.scene import LightingSpec, sample_uniform
+from picker.sim.textures import TOP_TEXTURE_PX, block_top, table_texture
+from picker.sim.world import Block, World
+
+_SHIFT = 4  # fixed-point bits for polygon vertices: 1/16 px
+_NEAR = 0.01  # m; faces with a vertex nearer than this are not drawn
+_BACKGROUND = (55.0, 52.0, 50.0)  # floor beyond the table, BGR
+_TABLE_PX_PER_M = 1500.0
+_LIGHT_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])  # towards the lamp
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """One frame's lighting and sensor effects."""
+
+    gain_bgr: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    gradient: float = 0.0  # relative brightness change from image centre to edge
+    gradient_angle: float = 0.0  # rad, direction of increasing brightness in the image
+    noise_sigma: float = 0.0  # grey levels
+    blur_sigma: float = 0.0  # px
+    seed: int = 0  # for the sensor noise
+
+    @staticmethod
+    def sample(spec: LightingSpec, rng: np.random.Generator) -> Lighting:
+        k = sample_uniform(rng, spec.intensity)
+        gains = k * (1.0 + spec.color_jitter * rng.uniform(-1, 1, 3))
+        return Lighting(
+            gain_bgr=tuple(float(g) for g in gains),
+            gradient=sample_uniform(rng, spec.gradient),
+            gradient_angle=float(rng.uniform(0, 2 * math.pi)),
+            noise_sigma=sample_uniform(rng, spec.noise_sigma),
+            blur_sigma=sample_uniform(rng, spec.blur_sigma),
+            seed=int(rng.integers(1 << 31)),
+        )
+
+
+@dataclass
+class BlockTruth:
+    """Ground truth of one block in one frame.
+
+    Attributes:
+        fiducials_px: 4 x 2 projected fiducial centres (distorted pixels), in the order of
+            ``Block.fiducials_block``.
+        fiducials_visible: (4,) bool: in the image and not hidden by a nearer block.
+        box_px: (x0, y0, x1, y1) of the block's visible outline clipped to the image, or None
+            when the block is not in view.
+    """
+
+    id: int
+    label: str
+    T_world_block: np.ndarray
+    T_camera_block: np.ndarray
+    fiducials_px: np.ndarray
+    fiducials_visible: np.ndarray
+    box_px: tuple[float, float, float, float] | None
+    held: bool
+
+
+@dataclass
+class FrameTruth:
+    T_world_camera: np.ndarray
+    blocks: list[BlockTruth] = field(default_factory=list)
+
+    def in_view(self) -> list[BlockTruth]:
+        return [b for b in self.blocks if b.box_px is not None]
+
+
+def _rays(camera: CameraModel, uv_px: np.ndarray) -> np.ndarray:
+    """Normalized rays seen by sensor pixels (N x 2).
+
+    Strong radial distortion (the sim camera's k2 = -1.21) folds back before the image
+    corners: no ray maps there and ``normalize`` gives nan. A real lens still images those
+    pixels, so continue the radial mapping past the fold proportionally; the model's own
+    ``project`` reports such points as out of the image, so ground truth never uses them.
+    """
+    xy = camera.normalize(uv_px)
+    bad = ~np.isfinite(xy).all(axis=1)
+    if bad.any():
+        k1, k2, _, _, k3 = camera.dist
+        r_f = camera.fold_radius
+        s = r_f * r_f
+        r_dmax = r_f * (1 + k1 * s + k2 * s * s + k3 * s**3)
+        yd = (uv_px[bad, 1] - camera.cy) / camera.fy
+        xd = (uv_px[bad, 0] - camera.cx - camera.skew * yd) / camera.fx
+        xy[bad] = np.column_stack([xd, yd]) * (r_f / r_dmax)
+    return xy
+
+
+class Renderer:
+    """Renders a :class:`World` from a camera pose through a distorted camera model.
+
+    Example:
+        >>> r = Renderer(sim_camera())
+        >>> image, truth = r.render(world, T_world_camera, Lighting())
+    """
+
+    def __init__(self, camera: CameraModel) -> None:
+        self.camera = camera
+        w, h = camera.width, camera.height
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        xy = _rays(camera, np.column_stack([u.ravel(), v.ravel()]))
+        ideal = xy * [camera.fx, camera.fy] + [camera.cx, camera.cy]
+        ideal[:, 0] += camera.skew * xy[:, 1]
+        lo = np.floor(ideal.min(axis=0)) - 4
+        hi = np.ceil(ideal.max(axis=0)) + 4
+        self.offset = -lo  # ideal-canvas pixel = ideal pixel + offset
+        self.canvas_size = (int(hi[0] - lo[0]) + 1, int(hi[1] - lo[1]) + 1)  # (w, h)
+        self.K_ideal = camera.K.copy()
+        self.K_ideal[0, 2] += self.offset[0]
+        self.K_ideal[1, 2] += self.offset[1]
+        mx = (ideal[:, 0] + self.offset[0]).reshape(h, w).astype(np.float32)
+        my = (ideal[:, 1] + self.offset[1]).reshape(h, w).astype(np.float32)
+        self._map1, self._map2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+        gu = (u - w / 2) / (w / 2)
+        gv = (v - h / 2) / (h / 2)
+        self._grid = (gu.astype(np.float32), gv.astype(np.float32))
+        self._table_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._canvas = np.empty((self.canvas_size[1], self.canvas_size[0], 3), np.uint8)
+
+    # -- geometry -----------------------------------------------------------------------
+
+    def _ideal_px(self, P_c: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N x 3) to ideal-canvas pixels (N x 2)."""
+        p = P_c @ self.K_ideal.T
+        return p[:, :2] / p[:, 2:3]
+
+    def _fixed(self, px: np.ndarray) -> np.ndarray:
+        return np.round(px * (1 << _SHIFT)).astype(np.int32)
+
+    # -- drawing ------------------------------------------------------------------------
+
+    def _table(self, world: World) -> tuple[np.ndarray, np.ndarray]:
+        key = id(world.scene)
+        if key not in self._table_cache:
+            s = world.scene
+            tex = table_texture(s.table_size, s.table_color, s.bins, _TABLE_PX_PER_M, seed=0)
+            k = 1.0 / _TABLE_PX_PER_M
+            # texel (col, row, 1) -> world (x, y, 1); texel centres at integers
+            A = np.array(
+                [
+                    [0.0, -k, s.table_size[0] / 2 - 0.5 * k],
+                    [-k, 0.0, s.table_size[1] / 2 - 0.5 * k],
+                    [0.0, 0.0, 1.0],
+                ]
+            )
+            self._table_cache[key] = (tex, A)
+        return self._table_cache[key]
+
+    def _draw_table(self, canvas: np.ndarray, world: World, T_camera_world: np.ndarray) -> None:
+        tex, A = self._table(world)
+        # plane z = 0: (x, y, 1) -> camera point = [r1 r2 t] (x, y, 1)
+        M = T_camera_world[:3, [0, 1, 3]]
+        H = self.K_ideal @ M @ A
+        cv2.warpPerspective(
+            tex,
+            H,
+            self.canvas_size,
+            dst=canvas,
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=_BACKGROUND,
+        )
+
+    def _draw_block(self, canvas: np.ndarray, block: Block, T_camera_block: np.ndarray) -> None:
+        corners_c = transform_points(T_camera_block, block.corners_block())
+        if np.any(corners_c[:, 2] < _NEAR):
+            return
+        px = self._ideal_px(corners_c)
+        cam_b = inv_T(T_camera_block)[:3, 3]  # camera centre in the block frame
+        wood_bgr = np.array([120.0, 170.0, 205.0])
+        h = block.side / 2
+        R_wb = block.T_world_block[:3, :3]
+        # side faces: (outward normal in block frame, corner indices top0 top1 bottom1 bottom0)
+        faces = (
+            ((1, 0), (0, 3, 7, 4)),
+            ((0, 1), (1, 0, 4, 5)),
+            ((-1, 0), (2, 1, 5, 6)),
+            ((0, -1), (3, 2, 6, 7)),
+        )
+        for (nx, ny), idx in faces:
+            n_b = np.array([nx, ny, 0.0])
+            face_center = np.array([nx * h, ny * h, -h])
+            if n_b @ (cam_b - face_center) <= 0:
+                continue  # facing away
+            shade = 0.45 + 0.4 * max(0.0, float((R_wb @ n_b) @ _LIGHT_DIR))
+            color = tuple(float(c) for c in wood_bgr * shade)
+            cv2.fillPoly(canvas, [self._fixed(px[list(idx)])], color, cv2.LINE_AA, _SHIFT)
+        if cam_b[2] <= 0:
+            return  # camera below the top face: the top is not visible
+        top = px[:4]
+        top_shade = 0.55 + 0.45 * float((R_wb @ [0, 0, 1.0]) @ _LIGHT_DIR)
+        color = tuple(float(c) for c in wood_bgr * top_shade)
+        cv2.fillPoly(canvas, [self._fixed(top)], color, cv2.LINE_AA, _SHIFT)
+        self._warp_top(canvas, block, top, top_shade)
+        squares = transform_points(T_camera_block, block.fiducial_squares_block().reshape(-1, 3))
+        fpx = self._ideal_px(squares).reshape(4, 4, 2)
+        red = tuple(float(c) for c in np.array(block.fiducial_color_bgr) * (0.6 + 0.4 * top_shade))
+        cv2.fillPoly(canvas, [self._fixed(q) for q in fpx], red, cv2.LINE_AA, _SHIFT)
+
+    def _warp_top(self, canvas: np.ndarray, block: Block, top_px: np.ndarray, shade: float) -> None:
+        glyph_fraction = 1.0 - 2.0 * (block.fiducial_inset + block.fiducial_side) / block.side + 0.2
+        tex = block_top(block.label, block.texture_seed, block.paint_bgr, min(glyph_fraction, 0.8))
+        n = TOP_TEXTURE_PX - 1
+        # Texel-centre corners matching corners_block()[:4] = (+x,+y) (-x,+y) (-x,-y) (+x,-y):
+        # texel columns run along the block's -y, rows along -x (seen from above, x up).
+        src = np.float32([[0, 0], [0, n], [n, n], [n, 0]])
+        x0, y0 = np.floor(top_px.min(axis=0)).astype(int)
+        x1, y1 = np.ceil(top_px.max(axis=0)).astype(int) + 1
+        cw, ch = self.canvas_size
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cw), min(y1, ch)
+        if x1 <= x0 or y1 <= y0:
+            return
+        # Shrink the face by a quarter pixel so the hard-edged warp stays inside the
+        # anti-aliased polygon drawn beneath it.
+        c = top_px.mean(axis=0)
+        dst = c + (top_px - c) * (1 - 0.5 / max(np.ptp(top_px, axis=0).max(), 1.0))
+        H = cv2.getPerspectiveTransform(src, np.float32(dst - [x0, y0]))
+        roi = canvas[y0:y1, x0:x1]
+        shaded = cv2.convertScaleAbs(tex, alpha=shade)
+        cv2.warpPerspective(
+            shaded,
+            H,
+            (x1 - x0, y1 - y0),
+            dst=roi,
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_TRANSPARENT,
+        )
+
+    # -- public -------------------------------------------------------------------------
+
+    def render_ideal(self, world: World, T_world_camera: np.ndarray) -> np.ndarray:
+        """The undistorted, noise-free canvas (for inspection and tests)."""
+        T_camera_world = inv_T(T_world_camera)
+        canvas = self._canvas
+        self._draw_table(canvas, world, T_camera_world)
+        order = sorted(
+            world.blocks,
+            key=lambda b: (
+                -float(np.linalg.norm(transform_points(T_camera_world, b.T_world_block[:3, 3])[0]))
+            ),
+        )
+        for b in order:
+            self._draw_block(canvas, b, T_camera_world @ b.T_world_block)
+        return canvas
+
+    def render(
+        self, world: World, T_world_camera: np.ndarray, lighting: Lighting | None = None
+    ) -> tuple[np.ndarray, FrameTruth]:
+        """Render one BGR uint8 frame (H x W x 3) and its ground truth."""
+        lighting = lighting or Lighting()
+        canvas = self.render_ideal(world, T_world_camera)
+        img = cv2.remap(canvas, self._map1, self._map2, cv2.INTER_LINEAR)
+        img = self._apply_lighting(img, lighting)
+        return img, self.truth(world, T_world_camera)
+
+    def _apply_lighting(self, img: np.ndarray, L: Lighting) -> np.ndarray:
+        f = img.astype(np.float32)
+        if L.blur_sigma > 0.05:
+            f = cv2.GaussianBlur(f, (0, 0), L.blur_sigma)
+        gu, gv = self._grid
+        g = 1.0 + L.gradient * (math.cos(L.gradient_angle) * gu + math.sin(L.gradient_angle) * gv)
+        f *= g[..., None]
+        f *= np.asarray(L.gain_bgr, np.float32)
+        if L.noise_sigma > 0:
+            cv2.setRNGSeed(L.seed)
+            noise = np.empty_like(f)
+            cv2.randn(noise, 0.0, L.noise_sigma)
+            f += noise
+        return cv2.convertScaleAbs(np.maximum(f, 0.0))
+
+    def truth(self, world: World, T_world_camera: np.ndarray) -> FrameTruth:
+        """Ground truth of every block for a camera pose (projected through distortion)."""
+        cam = self.camera
+        T_camera_world = inv_T(T_world_camera)
+        out = FrameTruth(T_world_camera=np.asarray(T_world_camera, float).copy())
+        hulls: list[tuple[float, np.ndarray]] = []
+        records = []
+        for b in world.blocks:
+            T_cb = T_camera_world @ b.T_world_block
+            corners_c = transform_points(T_cb, b.corners_block())
+            fid_c = transform_points(T_cb, b.fiducials_block)
+            fid_px = cam.project(fid_c)
+            box = None
+            if np.all(corners_c[:, 2] > _NEAR):
+                cpx = cam.project(corners_c)
+                hull = cv2.convexHull(cpx.astype(np.float32))
+                hulls.append((float(np.linalg.norm(T_cb[:3, 3])), hull))
+                x0, y0 = np.clip(cpx.min(axis=0), 0, [cam.width - 1, cam.height - 1])
+                x1, y1 = np.clip(cpx.max(axis=0), 0, [cam.width - 1, cam.height - 1])
+                if x1 - x0 >= 2 and y1 - y0 >= 2 and np.isfinite(cpx).all():
+                    box = (float(x0), float(y0), float(x1), float(y1))
+            records.append((b, T_cb, fid_px, fid_c, box))
+        for b, T_cb, fid_px, fid_c, box in records:
+            vis = cam.in_image(fid_px) & (fid_c[:, 2] > _NEAR)
+            if (inv_T(T_cb)[:3, 3][2]) <= 0:
+                vis[:] = False  # seen from below the top face
+            d = float(np.linalg.norm(T_cb[:3, 3]))
+            for i in np.flatnonzero(vis):
+                pt = (float(fid_px[i, 0]), float(fid_px[i, 1]))
+                for dist, hull in hulls:
+                    if dist < d - 1e-9 and cv2.pointPolygonTest(hull, pt, False) >= 0:
+                        vis[i] = False
+                        break
+            out.blocks.append(
+                BlockTruth(
+                    id=b.id,
+                    label=b.label,
+                    T_world_block=b.T_world_block.copy(),
+                    T_camera_block=T_cb,
+                    fiducials_px=fid_px,
+                    fiducials_visible=vis,
+                    box_px=box,
+                    held=b.held,
+                )
+            )
+        return out

@@ -1,0 +1,144 @@
+"""The simulated table: blocks with glyphs and corner fiducials, and bins, in the world frame.
+
+World frame: the table top is z = 0, the arm base at the origin, x forward, y left.
+A block's frame sits at the centre of its top face, z up, x and y along its edges; its
+four fiducials are at (+-c, +-c, 0) with c = side/2 - inset - fiducial_side/2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from picker.errors import PickerError
+from picker.geometry import make_T, rot_z
+from picker.sim.scene import BinSpec, Scene
+
+#: Corner order of ``Block.fiducials_block``: the block's (+x,+y), (-x,+y), (-x,-y), (+x,-y).
+_CORNERS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+
+
+@dataclass
+class Block:
+    """One wooden cube. ``T_world_block`` is the pose of its top-face centre."""
+
+    id: int
+    label: str
+    side: float
+    fiducial_side: float
+    fiducial_inset: float
+    T_world_block: np.ndarray
+    paint_bgr: tuple[int, int, int]
+    texture_seed: int
+    fiducial_color_bgr: tuple[int, int, int] = (25, 20, 200)
+    held: bool = False
+    in_bin: str | None = None
+
+    @property
+    def fiducial_offset(self) -> float:
+        return self.side / 2 - self.fiducial_inset - self.fiducial_side / 2
+
+    @property
+    def fiducials_block(self) -> np.ndarray:
+        """Fiducial centres in the block frame, 4 x 3."""
+        c = self.fiducial_offset
+        return np.column_stack([_CORNERS * c, np.zeros(4)])
+
+    def fiducial_squares_block(self) -> np.ndarray:
+        """Each fiducial's four corners in the block frame, 4 x 4 x 3 (fiducial, corner, xyz)."""
+        h = self.fiducial_side / 2
+        sq = np.column_stack([_CORNERS * h, np.zeros(4)])
+        return self.fiducials_block[:, None, :] + sq[None, :, :]
+
+    def corners_block(self) -> np.ndarray:
+        """The cube's 8 corners in the block frame: top face (z = 0) then bottom, 8 x 3."""
+        h = self.side / 2
+        top = np.column_stack([_CORNERS * h, np.zeros(4)])
+        bottom = top - [0.0, 0.0, self.side]
+        return np.vstack([top, bottom])
+
+    @property
+    def yaw(self) -> float:
+        R = self.T_world_block[:3, :3]
+        return math.atan2(R[1, 0], R[0, 0])
+
+
+@dataclass
+class World:
+    scene: Scene
+    blocks: list[Block]
+    bins: tuple[BinSpec, ...]
+    T_world_base: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def block(self, block_id: int) -> Block:
+        for b in self.blocks:
+            if b.id == block_id:
+                return b
+        raise KeyError(f"no block with id {block_id}")
+
+    def bin_at(self, xy: np.ndarray) -> BinSpec | None:
+        """The bin whose footprint contains the world point (x, y), if any."""
+        for b in self.bins:
+            if (
+                abs(xy[0] - b.center[0]) <= b.size[0] / 2
+                and abs(xy[1] - b.center[1]) <= b.size[1] / 2
+            ):
+                return b
+        return None
+
+
+class PlacementError(PickerError):
+    """The scene's region cannot hold that many blocks with the required gap."""
+
+
+_PAINTS = ((40, 40, 40), (120, 60, 20), (30, 90, 30), (110, 40, 90), (20, 60, 130))
+
+
+def block_pose(x: float, y: float, yaw: float, side: float) -> np.ndarray:
+    """``T_world_block`` of a cube resting on the table (top face at z = side)."""
+    return make_T(rot_z(yaw), [x, y, side])
+
+
+def make_world(scene: Scene, seed: int, *, max_tries: int = 2000) -> World:
+    """Draw a world from a scene: block count, classes, non-overlapping poses, paints.
+
+    Placement is rejection sampling on the circumscribed circles, so blocks never touch
+    whatever their yaw. Deterministic for a given seed.
+    """
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(scene.block_count[0], scene.block_count[1] + 1))
+    r = scene.block_side * math.sqrt(2) / 2
+    placed: list[tuple[float, float]] = []
+    tries = 0
+    while len(placed) < n:
+        tries += 1
+        if tries > max_tries:
+            raise PlacementError(
+                f"{scene.path}: could not place {n} blocks of {scene.block_side} m with gap "
+                f"{scene.min_gap} m in x {scene.region_x}, y {scene.region_y}"
+            )
+        x, y = rng.uniform(*scene.region_x), rng.uniform(*scene.region_y)
+        if all(math.hypot(x - px, y - py) >= 2 * r + scene.min_gap for px, py in placed):
+            placed.append((x, y))
+    blocks = []
+    # Cycle through the classes before repeating, so small worlds still show variety.
+    labels = list(rng.permutation(scene.classes))
+    for i, (x, y) in enumerate(placed):
+        label = labels[i % len(labels)]
+        yaw = math.atan2(y, x) + math.radians(rng.uniform(*scene.yaw_deg))
+        blocks.append(
+            Block(
+                id=i,
+                label=str(label),
+                side=scene.block_side,
+                fiducial_side=scene.fiducial_side,
+                fiducial_inset=scene.fiducial_inset,
+                T_world_block=block_pose(x, y, yaw, scene.block_side),
+                paint_bgr=_PAINTS[int(rng.integers(len(_PAINTS)))],
+                texture_seed=int(rng.integers(1 << 31)),
+                fiducial_color_bgr=scene.fiducial_color,
+            )
+        )
+    return World(scene=scene, blocks=blocks, bins=scene.bins)
