@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 
 class WallClock:
@@ -17,10 +18,19 @@ class WallClock:
 
 
 class SimClock:
-    """Deterministic simulated time: ``sleep`` advances it instantly."""
+    """Deterministic simulated time: ``sleep`` advances it instantly.
+
+    Simulated devices register with :meth:`subscribe` so that the world they move (a held
+    block, the arm's pose) is up to date whenever time has passed.
+    """
 
     def __init__(self, t0: float = 0.0) -> None:
         self._t = float(t0)
+        self._subscribers: list[Callable[[], None]] = []
+
+    def subscribe(self, advance: Callable[[], None]) -> None:
+        """Call ``advance()`` after every step of time."""
+        self._subscribers.append(advance)
 
     def now(self) -> float:
         return self._t
@@ -29,3 +39,5 @@ class SimClock:
         if dt < 0:
             raise ValueError(f"cannot sleep a negative time ({dt} s)")
         self._t += float(dt)
+        for advance in self._subscribers:
+            advance()

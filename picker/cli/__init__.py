@@ -1,9 +1,10 @@
 """The ``picker`` command. Thin: parse arguments, call library functions, print results.
 
-Each module listed in ``GROUPS`` exposes ``register(commands, bench)`` and adds its
-subcommands with ``group(commands, "sim", help)`` (the ``picker sim ...`` subparsers, made once
-and shared by every module that adds to that group) and its benchmarks to ``bench``. Library errors (:class:`picker.errors.PickerError`)
-become one-line messages and exit code 2; nothing else is caught, so real bugs still show their traceback.
+Each module listed in ``GROUPS`` exposes ``register(commands, bench)``. It adds its
+subcommands with ``group(commands, "sim")`` (the ``picker sim ...`` subparsers, made once and
+shared by every module that adds to that group) and its benchmarks to ``bench``. Library
+errors (:class:`picker.errors.PickerError`) become one-line messages and exit code 2;
+nothing else is caught, so real bugs still show their traceback.
 """
 
 from __future__ import annotations

@@ -111,17 +111,21 @@ def make_world(scene: Scene, seed: int, *, max_tries: int = 2000) -> World:
     n = int(rng.integers(scene.block_count[0], scene.block_count[1] + 1))
     r = scene.block_side * math.sqrt(2) / 2
     placed: list[tuple[float, float]] = []
-    tries = 0
-    while len(placed) < n:
-        tries += 1
-        if tries > max_tries:
-            raise PlacementError(
-                f"{scene.path}: could not place {n} blocks of {scene.block_side} m with gap "
-                f"{scene.min_gap} m in x {scene.region_x}, y {scene.region_y}"
-            )
-        x, y = rng.uniform(*scene.region_x), rng.uniform(*scene.region_y)
-        if all(math.hypot(x - px, y - py) >= 2 * r + scene.min_gap for px, py in placed):
-            placed.append((x, y))
+    for _attempt in range(max_tries // 100):
+        placed = []
+        for _ in range(100 * n):
+            x, y = rng.uniform(*scene.region_x), rng.uniform(*scene.region_y)
+            if all(math.hypot(x - px, y - py) >= 2 * r + scene.min_gap for px, py in placed):
+                placed.append((x, y))
+                if len(placed) == n:
+                    break
+        if len(placed) == n:
+            break
+    else:
+        raise PlacementError(
+            f"{scene.path}: could not place {n} blocks of {scene.block_side} m with gap "
+            f"{scene.min_gap} m in x {scene.region_x}, y {scene.region_y}"
+        )
     blocks = []
     # Cycle through the classes before repeating, so small worlds still show variety.
     labels = list(rng.permutation(scene.classes))

@@ -1,0 +1,279 @@
+"""The simulated arm: position-controlled servos on a deterministic clock, and grasping.
+
+Each joint behaves like a Dynamixel in position mode: a reference moves towards the goal
+under the joint's velocity and acceleration limits (a trapezoidal profile), the shaft
+follows the reference with a first-order lag, and the encoder reports it quantised to the
+servo's ticks. Time advances only through the clock (``SimClock.sleep``); the arm
+integrates lazily up to ``clock.now()`` in fixed substeps, so runs are reproducible.
+
+Grasping is kinematic: when the gripper closes on a block that sits between the fingers
+(position and yaw within tolerance) the block attaches to the tool frame; when the gripper
+opens it drops to the table where it is, and into the bin under it if there is one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from picker.errors import PickerError
+from picker.geometry import inv_T, make_T, rot_z, transform_points
+from picker.interfaces import ArmStatus, Clock, ServoStatus
+from picker.kinematics import ArmModel
+from picker.servo_map import ServoMap
+from picker.sim.world import Block, World
+
+
+@dataclass(frozen=True)
+class GraspTolerance:
+    """How well a block must sit between the fingers for the grasp to hold."""
+
+    lateral: float = 0.008  # m, block centre off the tool axis
+    depth: tuple[float, float] = (-0.035, 0.004)  # m, block centre along the approach axis
+    yaw_deg: float = 20.0  # block edges vs the finger faces, modulo 90 deg
+    tilt_deg: float = 20.0  # approach axis vs straight down
+
+
+class ArmDisabledError(PickerError):
+    """A motion command reached the arm while its torque is off."""
+
+
+class SimArm:
+    """Simulated arm implementing :class:`picker.interfaces.Arm`.
+
+    Args:
+        servo_map: the arm's servo map (limits, velocity/acceleration limits, resolution).
+        model: kinematic model of the same arm (for the tool pose while grasping).
+        clock: the simulation clock that drives the motion.
+        world: the blocks that can be grasped; None for an arm alone.
+        q0: initial joint angles [rad] (default all zero, clamped to the limits).
+        tau: first-order lag of each shaft [s].
+    """
+
+    SUBSTEP = 0.001  # s
+
+    def __init__(
+        self,
+        servo_map: ServoMap,
+        model: ArmModel,
+        clock: Clock,
+        world: World | None = None,
+        q0: np.ndarray | None = None,
+        tau: float = 0.02,
+        grasp: GraspTolerance | None = None,
+    ) -> None:
+        if tuple(model.joint_names) != servo_map.joint_names:
+            raise PickerError(
+                f"{servo_map.path}: joints {servo_map.joint_names} differ from the URDF's "
+                f"{model.joint_names}"
+            )
+        self.servo_map = servo_map
+        self.model = model
+        self.clock = clock
+        self.world = world
+        self.tau = tau
+        self.grasp = grasp or GraspTolerance()
+        self.joint_names = servo_map.joint_names
+        self._lo, self._hi = servo_map.lower, servo_map.upper
+        self._vmax = np.array([j.max_velocity for j in servo_map.joints])
+        self._amax = np.array([j.max_acceleration for j in servo_map.joints])
+        q = np.zeros(len(self.joint_names)) if q0 is None else np.asarray(q0, dtype=float)
+        q = np.clip(q, self._lo, self._hi)
+        self._q = q.copy()  # shaft angle
+        self._ref = q.copy()  # profile reference
+        self._ref_v = np.zeros_like(q)
+        self._goal = q.copy()
+        g = servo_map.gripper
+        self._opening = g.max_opening
+        self._opening_goal = g.max_opening
+        span_rad = abs(g.open_ticks - g.closed_ticks) * 2 * math.pi / g.resolution
+        self._opening_speed = g.max_velocity * g.max_opening / span_rad
+        self._held: Block | None = None
+        self._T_tool_block = np.eye(4)
+        self._t = clock.now()
+        self._enabled = False
+        if hasattr(clock, "subscribe"):
+            clock.subscribe(self._advance)
+
+    # -- Arm protocol ---------------------------------------------------------------------
+
+    def read_positions(self) -> np.ndarray:
+        """Encoder readings [rad], quantised to the servos' ticks."""
+        self._advance()
+        return np.array(
+            [
+                j.ticks_to_rad(j.rad_to_ticks(q))
+                for j, q in zip(self.servo_map.joints, self._q, strict=True)
+            ]
+        )
+
+    def command_positions(self, q: np.ndarray) -> None:
+        """Set new goal angles [rad]; each is clamped to its joint's limits."""
+        q = np.asarray(q, dtype=float).reshape(-1)
+        if q.shape != self._goal.shape:
+            raise ValueError(
+                f"expected {len(self.joint_names)} joint angles {self.joint_names}, got {q.shape}"
+            )
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"non-finite joint command {q}")
+        self._advance()
+        if not self._enabled:
+            raise ArmDisabledError("arm torque is off: call enable() before commanding positions")
+        self._goal = np.clip(q, self._lo, self._hi)
+
+    def set_gripper(self, opening: float) -> None:
+        """Set the gripper's goal opening between the fingers [m] (clamped to its range)."""
+        self._advance()
+        if not self._enabled:
+            raise ArmDisabledError("arm torque is off: call enable() before moving the gripper")
+        self._opening_goal = float(np.clip(opening, 0.0, self.servo_map.gripper.max_opening))
+
+    def status(self) -> ArmStatus:
+        q = self.read_positions()
+        servos = [
+            ServoStatus(servo_id=j.id, name=j.name, position=float(p), temperature_c=35.0, load=0.0)
+            for j, p in zip(self.servo_map.joints, q, strict=True)
+        ]
+        g = self.servo_map.gripper
+        servos.append(
+            ServoStatus(
+                servo_id=g.id, name=g.name, position=self._opening, temperature_c=35.0, load=0.0
+            )
+        )
+        return ArmStatus(servos=servos, torque_enabled=self._enabled)
+
+    def enable(self) -> None:
+        self._advance()
+        # Like the real driver's safe start: hold where the shaft is, never jump.
+        self._goal = self._q.copy()
+        self._ref = self._q.copy()
+        self._ref_v[:] = 0.0
+        self._opening_goal = self._opening
+        self._enabled = True
+
+    def disable(self) -> None:
+        self._advance()
+        self._enabled = False
+
+    def close(self) -> None:
+        self.disable()
+
+    # -- simulation -------------------------------------------------------------------------
+
+    @property
+    def q_true(self) -> np.ndarray:
+        """Shaft angles without encoder quantisation (what the renderer uses)."""
+        self._advance()
+        return self._q.copy()
+
+    @property
+    def opening(self) -> float:
+        self._advance()
+        return self._opening
+
+    @property
+    def held_block(self) -> Block | None:
+        self._advance()
+        return self._held
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self._goal.copy()
+
+    def T_world_frame(self, frame: str) -> np.ndarray:
+        base = self.world.T_world_base if self.world is not None else np.eye(4)
+        return base @ self.model.fk(self.q_true, frame)
+
+    def set_state(self, q: np.ndarray) -> None:
+        """Teleport the arm (for setting up a trial), at rest, goal = q."""
+        self._advance()
+        q = np.clip(np.asarray(q, dtype=float), self._lo, self._hi)
+        self._q, self._ref, self._goal = q.copy(), q.copy(), q.copy()
+        self._ref_v[:] = 0.0
+
+    def _advance(self) -> None:
+        t = self.clock.now()
+        n = int(math.floor((t - self._t) / self.SUBSTEP + 1e-9))
+        if n <= 0:
+            return
+        for _ in range(n):
+            self._step(self.SUBSTEP)
+        self._t += n * self.SUBSTEP
+
+    def _step(self, dt: float) -> None:
+        if self._enabled:
+            e = self._goal - self._ref
+            # Fastest approach that can still stop at the goal: v = sqrt(2 a |e|), capped.
+            v_des = np.sign(e) * np.minimum(self._vmax, np.sqrt(2 * self._amax * np.abs(e)))
+            dv = np.clip(v_des - self._ref_v, -self._amax * dt, self._amax * dt)
+            self._ref_v += dv
+            step = self._ref_v * dt
+            overshoot = np.abs(step) >= np.abs(e)
+            self._ref = np.where(overshoot, self._goal, self._ref + step)
+            self._ref_v = np.where(overshoot, 0.0, self._ref_v)
+            self._q += (self._ref - self._q) * (dt / (self.tau + dt))
+            self._step_gripper(dt)
+        if self._held is not None:
+            self._held.T_world_block = self.T_world_tool_fast() @ self._T_tool_block
+
+    def T_world_tool_fast(self) -> np.ndarray:
+        base = self.world.T_world_base if self.world is not None else np.eye(4)
+        return base @ self.model.fk(self._q, "tool")
+
+    def _step_gripper(self, dt: float) -> None:
+        g = self.servo_map.gripper
+        d = self._opening_goal - self._opening
+        o = self._opening + float(np.clip(d, -self._opening_speed * dt, self._opening_speed * dt))
+        if self._held is None and d < 0 and self.world is not None:
+            block = self._block_between_fingers()
+            if block is not None and o <= block.side:
+                o = block.side  # the fingers stop on the block's faces
+                self._attach(block)
+        elif self._held is not None:
+            if self._opening_goal > self._held.side + 0.002:
+                if o > self._held.side + 0.001:
+                    self._release()
+            else:
+                o = max(o, self._held.side)
+        self._opening = float(np.clip(o, 0.0, g.max_opening))
+
+    def _block_between_fingers(self) -> Block | None:
+        assert self.world is not None
+        T_world_tool = self.T_world_tool_fast()
+        tilt = math.degrees(math.acos(np.clip(-T_world_tool[2, 2], -1, 1)))
+        if tilt > self.grasp.tilt_deg:
+            return None
+        T_tool_world = inv_T(T_world_tool)
+        for b in self.world.blocks:
+            if b.in_bin is not None or b.held:
+                continue
+            centre_w = transform_points(b.T_world_block, [[0.0, 0.0, -b.side / 2]])
+            c = transform_points(T_tool_world, centre_w)[0]
+            if math.hypot(c[0], c[1]) > self.grasp.lateral:
+                continue
+            if not self.grasp.depth[0] <= c[2] <= self.grasp.depth[1]:
+                continue
+            # finger faces are normal to tool x; block edges along its own x/y
+            R_tool_block = T_tool_world[:3, :3] @ b.T_world_block[:3, :3]
+            yaw = math.degrees(math.atan2(R_tool_block[1, 0], R_tool_block[0, 0]))
+            off = abs((yaw + 45.0) % 90.0 - 45.0)
+            if off <= self.grasp.yaw_deg:
+                return b
+        return None
+
+    def _attach(self, block: Block) -> None:
+        self._held = block
+        block.held = True
+        self._T_tool_block = inv_T(self.T_world_tool_fast()) @ block.T_world_block
+
+    def _release(self) -> None:
+        b = self._held
+        assert b is not None and self.world is not None
+        x, y = b.T_world_block[0, 3], b.T_world_block[1, 3]
+        b.T_world_block = make_T(rot_z(b.yaw), [x, y, b.side])
+        b.held = False
+        bin_ = self.world.bin_at(np.array([x, y]))
+        b.in_bin = bin_.name if bin_ is not None else None
+        self._held = None

@@ -1,0 +1,67 @@
+"""The simulated camera: renders what the wrist camera of the simulated arm sees."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from picker.camera import CameraModel
+from picker.interfaces import Clock, Frame
+from picker.sim.render import FrameTruth, Lighting, Renderer
+from picker.sim.world import World
+
+
+class SimCamera:
+    """Implements :class:`picker.interfaces.Camera` on the renderer.
+
+    Args:
+        model: the camera's true intrinsics and distortion (what the renderer uses; a
+            controller may be given a perturbed copy).
+        world: what is on the table.
+        pose: returns ``T_world_camera`` now (e.g. ``lambda: arm.T_world_frame("camera")``).
+        clock: stamps the frames.
+        seed: lighting and noise are drawn per frame from this seed.
+        randomize_lighting: draw lighting per frame from the scene's ranges; else fixed
+            neutral lighting with the scene's mean noise.
+    """
+
+    def __init__(
+        self,
+        model: CameraModel,
+        world: World,
+        pose: Callable[[], np.ndarray],
+        clock: Clock,
+        seed: int = 0,
+        randomize_lighting: bool = True,
+    ) -> None:
+        self.model = model
+        self.world = world
+        self._pose = pose
+        self._clock = clock
+        self._rng = np.random.default_rng(seed)
+        self._renderer = Renderer(model)
+        self._randomize = randomize_lighting
+        self._index = 0
+        self._fixed = Lighting.sample(world.scene.lighting, np.random.default_rng(seed))
+        self.last_truth: FrameTruth | None = None
+
+    def read(self) -> Frame:
+        frame, _ = self.read_with_truth()
+        return frame
+
+    def read_with_truth(self) -> tuple[Frame, FrameTruth]:
+        """A frame and its ground truth (block poses, fiducial pixels, boxes, labels)."""
+        lighting = (
+            Lighting.sample(self.world.scene.lighting, self._rng)
+            if self._randomize
+            else self._fixed
+        )
+        image, truth = self._renderer.render(self.world, self._pose(), lighting)
+        frame = Frame(image=image, t=self._clock.now(), index=self._index)
+        self._index += 1
+        self.last_truth = truth
+        return frame, truth
+
+    def close(self) -> None:
+        pass
