@@ -1,0 +1,94 @@
+"""Serial ports for the Dynamixel bus: open one through the SDK, or say which ones exist.
+
+A missing port is the most common first error on a real rig (wrong ``/dev/ttyUSB*``, adapter
+unplugged, emulator not started), so the error lists what is there instead of a bare errno.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+from pathlib import Path
+
+import serial
+from dynamixel_sdk import PortHandler
+from serial.tools import list_ports
+
+from picker.errors import PickerError
+
+#: The SDK's own USB latency allowance (``dynamixel_sdk.port_handler.LATENCY_TIMER``), in ms.
+SDK_LATENCY_MS = 16.0
+
+
+class PortNotFoundError(PickerError):
+    """The serial port does not exist; the message lists the ones that do."""
+
+    def __init__(self, port: str, available: list[str]) -> None:
+        self.port = port
+        self.available = available
+        listing = ", ".join(available) if available else "none found"
+        super().__init__(f"serial port {port!r} does not exist; serial ports here: {listing}")
+
+
+class PortOpenError(PickerError):
+    """The serial port exists but could not be opened (permissions, busy, bad baud)."""
+
+
+def list_serial_ports() -> list[str]:
+    """Serial devices that exist now: USB adapters, on-board UARTs and pseudo-terminals.
+
+    ``serial.tools.list_ports`` finds hardware ports; pseudo-terminals (``/dev/pts/N``, what
+    ``picker sim servo-bus`` opens) and symlinks to them are added because list_ports skips
+    them, and on a hardware-in-the-loop rig they are exactly what the user is looking for.
+    """
+    found = [p.device for p in list_ports.comports()]
+    for pattern in ("/dev/ttyUSB*", "/dev/ttyACM*", "/dev/serial/by-id/*"):
+        found += glob.glob(pattern)
+    found += sorted((p for p in glob.glob("/dev/pts/[0-9]*")), key=lambda p: int(Path(p).name))
+    seen: set[str] = set()
+    unique = []
+    for p in found:
+        if p not in seen:
+            seen.add(p)
+            unique.append(p)
+    return unique
+
+
+class LatencyPortHandler(PortHandler):
+    """The SDK's PortHandler with the USB latency allowance as a setting.
+
+    The SDK waits ``tx_time * bytes + 2 * LATENCY_TIMER + 2`` ms for a status packet, with
+    ``LATENCY_TIMER = 16`` ms fixed for FTDI adapters at their default latency. A
+    pseudo-terminal or an adapter set to 1 ms latency needs far less, and every dropped
+    packet costs one full timeout, so the allowance is configurable here.
+    """
+
+    def __init__(self, port_name: str, latency_ms: float = SDK_LATENCY_MS) -> None:
+        super().__init__(port_name)
+        self.latency_ms = float(latency_ms)
+
+    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 (SDK name)
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * packet_length + self.latency_ms * 2.0 + 2.0
+
+
+def open_port(name: str, baud: int, *, latency_ms: float = SDK_LATENCY_MS) -> LatencyPortHandler:
+    """Open ``name`` at ``baud`` through the SDK's PortHandler (pyserial underneath).
+
+    Raises:
+        PortNotFoundError: the device does not exist (lists the ones that do).
+        PortOpenError: it exists but cannot be opened, or the baud rate is not supported.
+    """
+    if not os.path.exists(name):
+        raise PortNotFoundError(name, list_serial_ports())
+    port = LatencyPortHandler(name, latency_ms)
+    try:
+        ok = port.setBaudRate(baud)  # opens the port at this baud
+    except serial.SerialException as e:
+        if not os.path.exists(name):
+            raise PortNotFoundError(name, list_serial_ports()) from None
+        hint = " (is your user in the 'dialout' group?)" if "ermission" in str(e) else ""
+        raise PortOpenError(f"cannot open serial port {name!r}: {e}{hint}") from None
+    if not ok:
+        raise PortOpenError(f"serial port {name!r}: baud rate {baud} not supported by the SDK")
+    return port

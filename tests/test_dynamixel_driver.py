@@ -1,0 +1,381 @@
+"""The Dynamixel driver against the emulated bus, over a real pseudo-terminal.
+
+Everything here goes through the official SDK and pyserial to ``picker.sim.servo_bus``
+answering on a pty, so the bytes on the line are the ones the real arm would see. Assertions
+check the emulated servos' registers as well as what the driver reports, so a driver that
+merely agrees with itself cannot pass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from picker.errors import ConfigError
+from picker.hardware.dynamixel import (
+    DynamixelArm,
+    DynamixelBus,
+    ServoAlarm,
+    ServoBusError,
+    ServoSetupError,
+)
+from picker.hardware.ports import PortNotFoundError
+from picker.paths import data_path
+from picker.servo_map import load_servo_map
+from picker.sim.servo_bus import EmulatedServo, ServoBusEmulator
+
+ARM4 = load_servo_map(data_path("hardware", "arm4.toml"))  # MX-28, Protocol 1.0
+ARM5 = load_servo_map(data_path("hardware", "arm5.toml"))  # MX-28(2.0), Protocol 2.0
+MAPS = pytest.mark.parametrize("servo_map", [ARM4, ARM5], ids=["arm4-P1", "arm5-P2"])
+
+TIMEOUT_TEXT = "[TxRxResult] There is no status packet!"
+CORRUPT_TEXT = "[TxRxResult] Incorrect status packet!"
+TICK = 2 * math.pi / 4096
+
+
+def ticks(emu: ServoBusEmulator, name: str = "present_position") -> dict[int, int]:
+    return {sid: s.read(name) for sid, s in emu.servos.items()}
+
+
+def q_target(servo_map, values=(0.3, -0.25, 0.4, 0.15, 0.5)) -> np.ndarray:
+    return np.array(values[: len(servo_map.joints)])
+
+
+# -- safe start -------------------------------------------------------------------------------
+
+
+@MAPS
+def test_enable_does_not_move_the_arm(servo_map) -> None:
+    """Goal = present before torque on: a stale goal in the servo must not make it jump."""
+    start = {s.id: 1500 + 150 * s.id for s in servo_map.servos}
+    with ServoBusEmulator(servo_map, initial_ticks=start) as emu:
+        for s in emu.servos.values():
+            s.write("goal_position", 3000)  # what a naive torque-on would run to
+        with DynamixelArm(servo_map, port=emu.port) as arm:
+            assert not arm.torque_enabled
+            arm.enable()
+            assert all(s.read("torque_enable") == 1 for s in emu.servos.values())
+            assert ticks(emu, "goal_position") == start
+            # Let the servos run for a while: nothing may move.
+            for _ in range(20):
+                arm.read_positions()
+                arm.clock.sleep(0.01)
+            assert ticks(emu) == start
+            expected = [j.ticks_to_rad(start[j.id]) for j in servo_map.joints]
+            np.testing.assert_allclose(arm.read_positions(), expected, atol=1e-12)
+            # A first command equal to where the arm is keeps it there.
+            arm.command_positions(np.array(expected))
+            assert ticks(emu, "goal_position") == start
+
+
+@MAPS
+def test_enable_sets_return_delay_and_velocity_limit(servo_map) -> None:
+    with ServoBusEmulator(servo_map) as emu:
+        assert all(s.read("return_delay_time") == 250 for s in emu.servos.values())
+        with DynamixelArm(servo_map, port=emu.port) as arm:
+            arm.enable()
+        for s in servo_map.servos:
+            e = emu.servos[s.id]
+            assert e.read("return_delay_time") == 0
+            reg = "profile_velocity" if e.table.has("profile_velocity") else "moving_speed"
+            rpm_per_unit = 0.229 if reg == "profile_velocity" else 0.114
+            want = s.max_velocity * 60 / (2 * math.pi) / rpm_per_unit
+            assert e.read(reg) == round(want)
+
+
+def test_missing_and_wrong_servos_are_listed_before_anything_moves() -> None:
+    servos = [EmulatedServo(s.id, s.model) for s in ARM5.servos]
+    servos[1] = EmulatedServo(2, "XM430-W350")  # model number 1020, the map says 30
+    with ServoBusEmulator(servos) as emu:
+        emu.servos[4].silent = True
+        emu.servos[6].silent = True
+        arm = DynamixelArm(ARM5, port=emu.port)
+        with pytest.raises(ServoSetupError) as ei:
+            arm.open()
+        e = ei.value
+        assert set(e.missing) == {4, 6}
+        assert e.wrong_model == {2: (1020, 30)}
+        msg = str(e)
+        assert "4 (wrist_pitch)" in msg and "6 (gripper)" in msg
+        assert "2 (shoulder) is model number 1020, expected 30" in msg
+        assert not arm.bus.is_open
+        assert all(s.read("torque_enable") == 0 for s in emu.servos.values())
+
+
+def test_missing_port_lists_the_ports_that_exist() -> None:
+    with ServoBusEmulator(ARM4) as emu:
+        arm = DynamixelArm(ARM4, port="/dev/ttyUSB-picker-missing")
+        with pytest.raises(PortNotFoundError) as ei:
+            arm.open()
+        assert "/dev/ttyUSB-picker-missing" in str(ei.value)
+        assert emu.port in ei.value.available
+        assert emu.port in str(ei.value)
+
+
+def test_mixed_protocols_are_rejected() -> None:
+    p2_gripper = replace(ARM4.gripper, model="MX-28(2.0)", protocol=2.0)
+    mixed = replace(ARM4, gripper=p2_gripper)
+    with pytest.raises(ConfigError, match="one protocol"):
+        DynamixelArm(mixed)
+
+
+# -- moving -----------------------------------------------------------------------------------
+
+
+@MAPS
+def test_moves_to_commanded_angles(servo_map) -> None:
+    q = q_target(servo_map)
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        arm.enable()
+        reached = arm.move_to(q, tol=0.005, timeout=5.0)
+        np.testing.assert_allclose(reached, q, atol=0.005)
+        np.testing.assert_allclose(arm.read_positions(), q, atol=0.005)
+        # Independently of the driver's conversion: the servos' own ticks, with the servo
+        # map's direction (shoulder is -1) and zero offset.
+        present = ticks(emu)
+        for j, qj in zip(servo_map.joints, q, strict=True):
+            expected = j.zero_offset_ticks + j.direction * qj / TICK
+            assert abs(present[j.id] - expected) <= 0.005 / TICK + 1, j.name
+        assert arm.stats.failures == 0
+
+
+@MAPS
+def test_gripper_goes_with_the_sync_write(servo_map) -> None:
+    g = servo_map.gripper
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        arm.enable()
+        arm.set_gripper(g.max_opening)
+        assert emu.servos[g.id].read("goal_position") == g.open_ticks
+        arm.command_positions(arm.commanded)  # a joint cycle keeps the gripper's goal
+        assert emu.servos[g.id].read("goal_position") == g.open_ticks
+        arm.set_gripper(0.0)
+        assert emu.servos[g.id].read("goal_position") == g.closed_ticks
+
+
+@MAPS
+def test_commands_are_clamped_to_the_limits(servo_map) -> None:
+    far = np.array([10.0, -10.0, 10.0, -10.0, 10.0][: len(servo_map.joints)])
+    limit = np.where(far > 0, servo_map.upper, servo_map.lower)
+    limit_ticks = {j.id: j.rad_to_ticks(v) for j, v in zip(servo_map.joints, limit, strict=True)}
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        arm.enable()
+        lo_t = {j.id: min(j.rad_to_ticks(v) for v in j.limits_rad) for j in servo_map.joints}
+        hi_t = {j.id: max(j.rad_to_ticks(v) for v in j.limits_rad) for j in servo_map.joints}
+        t0 = arm.clock.now()
+        while arm.clock.now() - t0 < 3.0:
+            arm.command_positions(far)
+            goals = ticks(emu, "goal_position")
+            assert all(lo_t[i] <= goals[i] <= hi_t[i] for i in lo_t), goals
+            if np.allclose(arm.positions, limit, atol=0.005):
+                break
+            arm.clock.sleep(0.01)
+        np.testing.assert_allclose(arm.positions, limit, atol=0.005)
+        assert {i: ticks(emu, "goal_position")[i] for i in limit_ticks} == limit_ticks
+
+
+def test_one_command_never_jumps() -> None:
+    """A far command moves the goal by at most max_velocity * max_step_dt."""
+    with ServoBusEmulator(ARM4) as emu, DynamixelArm(ARM4, port=emu.port) as arm:
+        arm.enable()
+        before = ticks(emu, "goal_position")
+        arm.clock.sleep(0.5)  # a pause in the control loop licenses no bigger step
+        arm.command_positions(np.array([2.0, 1.5, 2.0, 1.5]))
+        after = ticks(emu, "goal_position")
+        for j in ARM4.joints:
+            step = abs(after[j.id] - before[j.id]) * TICK
+            assert 0 < step <= j.max_velocity * arm.max_step_dt + TICK, j.name
+
+
+# -- status, alarms, stop ---------------------------------------------------------------------
+
+
+@MAPS
+def test_status_reports_temperature_load_and_errors(servo_map) -> None:
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        arm.enable()
+        emu.servos[1].write("present_temperature", 57)
+        emu.servos[1]._temp = 57.0  # keep the thermal model from pulling it back at once
+        emu.servos[2].external_load = 0.25
+        arm.clock.sleep(0.03)
+        st = arm.status()
+        by_id = {s.servo_id: s for s in st.servos}
+        assert st.torque_enabled and not st.faulted
+        assert [s.servo_id for s in st.servos] == [s.id for s in servo_map.servos]
+        assert by_id[1].temperature_c == pytest.approx(57, abs=1)
+        # Shoulder has direction -1: load is reported in the joint's sense.
+        assert by_id[2].load == pytest.approx(-0.25, abs=0.01)
+        assert all(s.errors == () for s in st.servos)
+
+
+@MAPS
+def test_overload_alarm_stops_the_arm(servo_map) -> None:
+    q = q_target(servo_map)
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        arm.enable()
+        arm.move_to(q * 0.2, tol=0.01)
+        emu.servos[3].inject_alarm("overload")
+        with pytest.raises(ServoAlarm) as ei:
+            for _ in range(50):
+                arm.command_positions(q)
+        assert ei.value.alarms == {3: ("overload",)}
+        assert "servo 3 (elbow): overload" in str(ei.value)
+        # on_stop = "hold": every servo's goal is where it stood, nothing keeps moving.
+        held = ticks(emu, "goal_position")
+        arm.clock.sleep(0.05)
+        assert ticks(emu) == held
+        assert emu.servos[3].read("torque_enable") == 0  # the servo's own shutdown
+        assert all(
+            emu.servos[s.id].read("torque_enable") == 1 for s in servo_map.servos if s.id != 3
+        )
+        # The arm stays stopped: commands are refused, status still reports the alarm.
+        with pytest.raises(ServoAlarm):
+            arm.command_positions(q)
+        assert ticks(emu, "goal_position") == held
+        st = arm.status()
+        assert st.faulted and "overload" in st.servos[2].errors
+        with pytest.raises(ServoAlarm):
+            arm.enable()  # still alarmed: no torque
+
+
+def test_alarm_with_on_stop_disable_drops_torque() -> None:
+    servo_map = replace(ARM5, on_stop="disable")
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        arm.enable()
+        emu.servos[5].inject_alarm("electrical_shock")
+        with pytest.raises(ServoAlarm, match=r"servo 5 \(wrist_roll\): electrical_shock"):
+            arm.command_positions(arm.commanded)
+        assert all(s.read("torque_enable") == 0 for s in emu.servos.values())
+
+
+@pytest.mark.parametrize("on_stop", ["hold", "disable"])
+def test_ctrl_c_stops_as_the_servo_map_says(on_stop: str) -> None:
+    servo_map = replace(ARM4, on_stop=on_stop)
+    with ServoBusEmulator(servo_map) as emu:
+        with pytest.raises(KeyboardInterrupt), DynamixelArm(servo_map, port=emu.port) as arm:
+            arm.enable()
+            for _ in range(15):  # moving when the interrupt comes
+                arm.command_positions(q_target(servo_map))
+            raise KeyboardInterrupt
+        torque = {s.read("torque_enable") for s in emu.servos.values()}
+        if on_stop == "hold":
+            assert torque == {1}
+            # Held where it was: goal = present, so it stops rather than finishing the move.
+            goal, present = ticks(emu, "goal_position"), ticks(emu)
+            assert all(abs(goal[i] - present[i]) <= 1 for i in goal)
+            arm.clock.sleep(0.05)
+            assert ticks(emu) == present
+        else:
+            assert torque == {0}
+
+
+def test_read_only_session_changes_nothing() -> None:
+    """A session that never enabled (``hw status``) leaves torque and goals alone on close."""
+    servo_map = replace(ARM4, on_stop="disable")
+    with ServoBusEmulator(servo_map) as emu:
+        with DynamixelArm(servo_map, port=emu.port) as arm:
+            arm.enable()
+            arm.detach()
+        goals = ticks(emu, "goal_position")
+        with DynamixelArm(servo_map, port=emu.port) as viewer:
+            assert viewer.torque_enabled
+            viewer.status()
+        assert all(s.read("torque_enable") == 1 for s in emu.servos.values())
+        assert ticks(emu, "goal_position") == goals
+
+
+# -- faults on the line -----------------------------------------------------------------------
+
+
+@MAPS
+def test_silent_servo_is_reported_by_id(servo_map) -> None:
+    with (
+        ServoBusEmulator(servo_map) as emu,
+        DynamixelArm(servo_map, port=emu.port, retries=2) as arm,
+    ):
+        arm.enable()
+        arm.command_positions(arm.commanded)
+        emu.servos[4].silent = True
+        with pytest.raises(ServoBusError) as ei:
+            arm.command_positions(arm.commanded)
+        e = ei.value
+        assert e.servo_ids == (4,)
+        assert e.instruction == ("BULK_READ" if servo_map is ARM4 else "SYNC_READ")
+        assert e.result == TIMEOUT_TEXT
+        assert e.retries == 2
+        assert str(e).startswith("servo 4 (wrist_pitch): ")
+        assert "after 2 retries" in str(e)
+        # 3 tries of the cycle's read; the stop (hold) then tried the silent servo again.
+        assert arm.stats.timeouts >= 3 and arm.stats.failures >= 1
+        # A bus fault stops the arm too, and it stays stopped until enabled again.
+        assert arm.faulted is e
+        with pytest.raises(ServoBusError):
+            arm.command_positions(arm.commanded)
+        emu.servos[4].silent = False
+        arm.enable()
+        arm.command_positions(arm.commanded)
+        assert arm.faulted is None
+
+
+@MAPS
+def test_recovers_from_dropped_and_corrupt_packets(servo_map) -> None:
+    q = q_target(servo_map)
+    with (
+        ServoBusEmulator(servo_map, drop=0.03, corrupt=0.03, seed=7) as emu,
+        DynamixelArm(servo_map, port=emu.port, retries=3) as arm,
+    ):
+        arm.enable()
+        reached = arm.move_to(q, tol=0.005, timeout=20.0)
+        for _ in range(60):
+            arm.command_positions(q)
+        np.testing.assert_allclose(reached, q, atol=0.005)
+        s = arm.stats
+        injected = emu.stats["dropped"] + emu.stats["corrupted"]
+        assert emu.stats["dropped"] > 0 and emu.stats["corrupted"] > 0
+        assert s.failures == 0
+        assert s.timeouts > 0 and s.corrupt > 0
+        # Every detected fault was retried once; faults in packets the driver had already
+        # discarded (after an earlier failure in the same group read) go unseen.
+        assert s.retries == s.timeouts + s.corrupt + s.lost_writes
+        assert 0.8 * injected <= s.timeouts + s.corrupt <= injected
+
+
+def test_bus_error_names_servo_instruction_result_and_retries() -> None:
+    with ServoBusEmulator(ARM4, corrupt=1.0, seed=3) as emu:
+        bus = DynamixelBus(emu.port, 1_000_000, 1.0, retries=2, names={2: "shoulder"})
+        bus.open()
+        try:
+            reg = emu.servos[2].table["present_temperature"]
+            with pytest.raises(ServoBusError) as ei:
+                bus.read(2, reg)
+        finally:
+            bus.close()
+    e = ei.value
+    assert e.servo_ids == (2,) and e.retries == 2
+    assert e.instruction == "READ present_temperature"
+    assert e.result in (CORRUPT_TEXT, TIMEOUT_TEXT)  # a flipped header bit reads as silence
+    assert (
+        str(e) == f"servo 2 (shoulder): READ present_temperature failed after 2 retries: {e.result}"
+    )
+    assert bus.stats.corrupt + bus.stats.timeouts == 3
+    assert bus.stats.retries == 2 and bus.stats.failures == 1
+
+
+def test_rejected_write_is_not_retried() -> None:
+    """A servo refusing an instruction is a bug or a bad value, not line noise."""
+    with ServoBusEmulator(ARM5) as emu:
+        bus = DynamixelBus(emu.port, 1_000_000, 2.0, retries=3)
+        bus.open()
+        try:
+            table = emu.servos[1].table
+            bus.write(1, table["torque_enable"], 1)
+            with pytest.raises(ServoBusError) as ei:  # EEPROM is locked while torque is on
+                bus.write(1, table["return_delay_time"], 0)
+        finally:
+            bus.close()
+    assert ei.value.retries == 0
+    assert ei.value.instruction == "WRITE return_delay_time=0"
+    assert "Writing or Reading is not available" in ei.value.result
+    assert bus.stats.rejected == 1 and bus.stats.retries == 0
