@@ -359,6 +359,7 @@ class EmulatedServo:
                 self.memory[torque_addr] = 0  # cannot re-enable while the alarm holds
             if was_on and self.memory[torque_addr] == 0:
                 self._vel = 0.0
+        self._publish()  # the moving flag etc. follow at once, not at the next motion step
 
     def register_write(self, addr: int, data: bytes) -> None:
         """REG_WRITE: keep the write until ACTION."""
