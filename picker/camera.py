@@ -191,7 +191,10 @@ class CameraModel:
         """
         k1, k2, _, _, k3 = self.dist
         # d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)] = 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3, s = r^2
-        coeffs = np.trim_zeros(np.array([7 * k3, 5 * k2, 3 * k1, 1.0]), "f")
+        coeffs = np.array([7 * k3, 5 * k2, 3 * k1, 1.0])
+        # Negligible terms (denormals) would send np.roots to inf; they fold nothing anyway.
+        coeffs[np.abs(coeffs) < 1e-12] = 0.0
+        coeffs = np.trim_zeros(coeffs, "f")
         roots = np.roots(coeffs) if coeffs.size > 1 else np.array([])
         s = [r.real for r in roots if abs(r.imag) <= 1e-12 * max(1.0, abs(r)) and r.real > 0]
         return math.sqrt(min(s)) if s else math.inf

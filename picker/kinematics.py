@@ -103,6 +103,11 @@ class ArmModel:
         pin.framesForwardKinematics(self.model, self.data, self._check_q(q))
         return {f: self.data.oMf[i].homogeneous.copy() for f, i in zip(frames, ids, strict=True)}
 
+    def joint_poses(self, q: ArrayLike) -> dict[str, F64]:
+        """Pose ``T_base_joint`` (4x4) of every joint frame, for drawing the arm."""
+        pin.forwardKinematics(self.model, self.data, self._check_q(q))
+        return {n: self.data.oMi[i].homogeneous.copy() for i, n in enumerate(self.model.names) if i > 0}
+
     def jacobian(self, q: ArrayLike, frame: str, reference: str = "local") -> F64:
         """Frame Jacobian (6 x nq) mapping q_dot to the frame's twist (v, w).
 

@@ -205,8 +205,11 @@ class SimArm:
     def _step(self, dt: float) -> None:
         if self._enabled:
             e = self._goal - self._ref
-            # Fastest approach that can still stop at the goal: v = sqrt(2 a |e|), capped.
-            v_des = np.sign(e) * np.minimum(self._vmax, np.sqrt(2 * self._amax * np.abs(e)))
+            # Fastest speed that can still stop at the goal decelerating at a, in discrete
+            # time (the continuous sqrt(2 a |e|) arrives too fast and stops with a jolt).
+            a_dt = self._amax * dt
+            v_stop = 0.5 * (np.sqrt(a_dt * a_dt + 8 * self._amax * np.abs(e)) - a_dt)
+            v_des = np.sign(e) * np.minimum(self._vmax, v_stop)
             dv = np.clip(v_des - self._ref_v, -self._amax * dt, self._amax * dt)
             self._ref_v += dv
             step = self._ref_v * dt

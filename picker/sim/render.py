@@ -92,6 +92,33 @@ class FrameTruth:
         return [b for b in self.blocks if b.box_px is not None]
 
 
+_SUPERSAMPLE = 8
+_NOISE_MARGIN = 64
+
+
+def _fill_exact(canvas: np.ndarray, poly_px: np.ndarray, color_bgr: np.ndarray) -> None:
+    """Blend a polygon into the canvas by its exact area coverage of each pixel.
+
+    OpenCV's anti-aliased ``fillPoly`` shifts edges by up to a few tenths of a pixel, which
+    would bias the fiducials' centroids; so the fiducials are rasterised 8x finer in a small
+    patch and box-filtered down (pixel i covers [i - 0.5, i + 0.5]).
+    """
+    h_c, w_c = canvas.shape[:2]
+    x0, y0 = np.floor(poly_px.min(axis=0)).astype(int) - 1
+    x1, y1 = np.ceil(poly_px.max(axis=0)).astype(int) + 2
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w_c), min(y1, h_c)
+    if x1 <= x0 or y1 <= y0:
+        return
+    ss = _SUPERSAMPLE
+    mask = np.zeros(((y1 - y0) * ss, (x1 - x0) * ss), np.uint8)
+    local = (poly_px - [x0, y0] + 0.5) * ss - 0.5
+    cv2.fillPoly(mask, [np.round(local * (1 << _SHIFT)).astype(np.int32)], 255, cv2.LINE_8, _SHIFT)
+    alpha = cv2.resize(mask, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA).astype(np.float32)
+    alpha = (alpha / 255.0)[..., None]
+    roi = canvas[y0:y1, x0:x1]
+    roi[:] = (roi * (1.0 - alpha) + color_bgr * alpha + 0.5).astype(np.uint8)
+
+
 def _rays(camera: CameraModel, uv_px: np.ndarray) -> np.ndarray:
     """Normalized rays seen by sensor pixels (N x 2).
 
@@ -141,6 +168,8 @@ class Renderer:
         gu = (u - w / 2) / (w / 2)
         gv = (v - h / 2) / (h / 2)
         self._grid = (gu.astype(np.float32), gv.astype(np.float32))
+        self._ones = np.ones((h, w), np.float32)
+        self._noise_bank: np.ndarray | None = None
         self._table_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._canvas = np.empty((self.canvas_size[1], self.canvas_size[0], 3), np.uint8)
 
@@ -221,8 +250,9 @@ class Renderer:
         self._warp_top(canvas, block, top, top_shade)
         squares = transform_points(T_camera_block, block.fiducial_squares_block().reshape(-1, 3))
         fpx = self._ideal_px(squares).reshape(4, 4, 2)
-        red = tuple(float(c) for c in np.array(block.fiducial_color_bgr) * (0.6 + 0.4 * top_shade))
-        cv2.fillPoly(canvas, [self._fixed(q) for q in fpx], red, cv2.LINE_AA, _SHIFT)
+        red = np.array(block.fiducial_color_bgr, np.float32) * (0.6 + 0.4 * top_shade)
+        for quad in fpx:
+            _fill_exact(canvas, quad, red)
 
     def _warp_top(self, canvas: np.ndarray, block: Block, top_px: np.ndarray, shade: float) -> None:
         glyph_fraction = 1.0 - 2.0 * (block.fiducial_inset + block.fiducial_side) / block.side + 0.2
@@ -281,19 +311,33 @@ class Renderer:
         return img, self.truth(world, T_world_camera)
 
     def _apply_lighting(self, img: np.ndarray, L: Lighting) -> np.ndarray:
-        f = img.astype(np.float32)
         if L.blur_sigma > 0.05:
-            f = cv2.GaussianBlur(f, (0, 0), L.blur_sigma)
+            img = cv2.GaussianBlur(img, (0, 0), L.blur_sigma)
         gu, gv = self._grid
-        g = 1.0 + L.gradient * (math.cos(L.gradient_angle) * gu + math.sin(L.gradient_angle) * gv)
-        f *= g[..., None]
-        f *= np.asarray(L.gain_bgr, np.float32)
+        c, s = L.gradient * math.cos(L.gradient_angle), L.gradient * math.sin(L.gradient_angle)
+        g = cv2.scaleAdd(gu, c, cv2.scaleAdd(gv, s, self._ones))
+        gain = cv2.merge([g * np.float32(k) for k in L.gain_bgr])
+        f = cv2.multiply(img, gain, dtype=cv2.CV_32F)
         if L.noise_sigma > 0:
-            cv2.setRNGSeed(L.seed)
-            noise = np.empty_like(f)
-            cv2.randn(noise, 0.0, L.noise_sigma)
-            f += noise
-        return cv2.convertScaleAbs(np.maximum(f, 0.0))
+            f = cv2.scaleAdd(self._noise_window(L.seed), float(L.noise_sigma), f)
+        return cv2.convertScaleAbs(cv2.max(f, 0.0))
+
+    def _noise_window(self, seed: int) -> np.ndarray:
+        """Unit Gaussian sensor noise, H x W x 3.
+
+        Drawing 0.9 M normals per frame costs more than the rest of the frame, so noise is
+        cut from a bank drawn once (three fields, each with a margin) at a random offset;
+        over 10^4 distinct windows keep consecutive frames' noise unrelated in practice.
+        """
+        if self._noise_bank is None:
+            rng = np.random.default_rng(12345)
+            h, w = self.camera.height, self.camera.width
+            m = _NOISE_MARGIN
+            self._noise_bank = rng.standard_normal((3, h + m, w + m, 3), dtype=np.float32)
+        rng = np.random.default_rng(seed)
+        k = int(rng.integers(3))
+        dy, dx = (int(v) for v in rng.integers(_NOISE_MARGIN, size=2))
+        return self._noise_bank[k, dy : dy + self.camera.height, dx : dx + self.camera.width]
 
     def truth(self, world: World, T_world_camera: np.ndarray) -> FrameTruth:
         """Ground truth of every block for a camera pose (projected through distortion)."""

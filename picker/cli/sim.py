@@ -1,0 +1,157 @@
+"""``picker sim render`` and ``picker bench render``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import cv2
+
+from picker.cli import group
+from picker.errors import PickerError
+from picker.paths import data_path
+
+
+def _positive_int(s: str) -> int:
+    v = int(s)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s}")
+    return v
+
+
+def add_rerun_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rerun", action="store_true", help="spawn the rerun viewer and log to it")
+    p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the rerun log to a file")
+
+
+def open_rerun(args: argparse.Namespace, app: str):
+    if not (args.rerun or args.rerun_save):
+        return None
+    from picker.viz import RerunLog
+
+    return RerunLog(app, spawn=args.rerun, save=args.rerun_save)
+
+
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    sim = group(commands, "sim")
+    p = sim.add_parser(
+        "render",
+        help="render the wrist camera's view of a simulated table",
+        description=(
+            "Draw a world from a scene file and a seed, put the simulated arm in its survey "
+            "pose and render what the wrist camera sees (640x480, through the distorted sim "
+            "camera model, with randomised lighting and sensor noise)."
+        ),
+    )
+    p.add_argument(
+        "--scene",
+        default=str(data_path("sim", "default.toml")),
+        help="scene file (default: %(default)s)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="draws the blocks and the lighting (default: %(default)s)",
+    )
+    p.add_argument("--arm", help="arm description in hardware/ (default: the scene's)")
+    p.add_argument("--out", default="frame.png", help="PNG to write (default: %(default)s)")
+    p.add_argument(
+        "--overlay",
+        action="store_true",
+        help="draw the ground truth: boxes, labels, fiducial centres",
+    )
+    p.add_argument("--truth", metavar="FILE.json", help="also write the ground truth as JSON")
+    add_rerun_args(p)
+    p.set_defaults(func=cmd_render)
+
+    b = bench.add_parser(
+        "render",
+        help="time to render one frame (JSON: render_ms_median, render_ms_p95)",
+        description="Render frames from jittered survey poses and print timing statistics as JSON.",
+    )
+    b.add_argument(
+        "--frames", type=_positive_int, default=200, help="frames to time (default: %(default)s)"
+    )
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--scene", default=None, help="scene file (default: sim/default.toml)")
+    b.set_defaults(func=cmd_bench_render)
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from picker.sim.rig import make_rig
+    from picker.viz import draw_truth
+
+    scene = Path(args.scene)
+    rig = make_rig(scene, args.seed, arm=args.arm)
+    frame, truth = rig.camera.read_with_truth()
+    image = draw_truth(frame.image, truth) if args.overlay else frame.image
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise PickerError(f"--out {out}: expected a .png file name")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ok, buf = cv2.imencode(".png", image)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, out)
+    if args.truth:
+        from picker.fileio import atomic_write_text
+
+        atomic_write_text(args.truth, json.dumps(truth_json(truth), indent=1))
+    rec = open_rerun(args, "picker-sim-render")
+    if rec is not None:
+        log_rig(rec, rig, frame.image, truth)
+        rec.close()
+    in_view = truth.in_view()
+    size = f"{image.shape[1]}x{image.shape[0]}"
+    print(f"wrote {out} ({size}): {len(in_view)} of {len(rig.world.blocks)} blocks in view")
+    for b in in_view:
+        vis = int(b.fiducials_visible.sum())
+        box = tuple(round(v, 1) for v in b.box_px)
+        print(f"  block {b.id} {b.label:7s} box {box}  fiducials visible {vis}/4")
+    return 0
+
+
+def truth_json(truth) -> dict:
+    return {
+        "T_world_camera": truth.T_world_camera.round(6).tolist(),
+        "blocks": [
+            {
+                "id": b.id,
+                "label": b.label,
+                "held": b.held,
+                "T_world_block": b.T_world_block.round(6).tolist(),
+                "box_px": None if b.box_px is None else [round(v, 3) for v in b.box_px],
+                "fiducials_px": [
+                    [round(float(u), 4), round(float(v), 4)] for u, v in b.fiducials_px
+                ],
+                "fiducials_visible": [bool(v) for v in b.fiducials_visible],
+            }
+            for b in truth.blocks
+        ],
+    }
+
+
+def log_rig(rec, rig, image, truth) -> None:
+    """Log the arm's frames, the blocks and the camera image to rerun."""
+    rec.set_time(rig.clock.now())
+    q = rig.arm.q_true
+    for name, T in rig.model.joint_poses(q).items():
+        rec.log_pose(f"world/arm/{name}", rig.world.T_world_base @ T)
+    rec.log_pose("world/arm/tool", rig.arm.T_world_frame("tool"))
+    rec.log_blocks(truth, rig.scene.block_side)
+    rec.log_camera(
+        truth.T_world_camera,
+        rig.camera.model.K,
+        (rig.camera.model.width, rig.camera.model.height),
+        image,
+    )
+
+
+def cmd_bench_render(args: argparse.Namespace) -> int:
+    from picker.sim.bench import bench_render
+
+    print(json.dumps(bench_render(args.frames, args.seed, args.scene)))
+    return 0

@@ -1,0 +1,42 @@
+"""``picker bench render``: how long the renderer takes per frame."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from picker.sim.render import Lighting
+from picker.sim.rig import make_rig
+
+
+def bench_render(
+    frames: int = 200, seed: int = 0, scene: str | None = None, warmup: int = 5
+) -> dict:
+    """Render ``frames`` frames from jittered survey poses; median and p95 wall time per frame.
+
+    The jitter (a few cm, a few degrees) keeps the block layout on screen changing, and the
+    lighting (noise, blur, gradient) is drawn per frame as in normal use.
+    """
+    rig = make_rig(scene, seed)
+    rng = np.random.default_rng(seed)
+    renderer = rig.camera._renderer
+    q0 = rig.q_survey
+    times = []
+    for i in range(frames + warmup):
+        q = q0 + rng.normal(0.0, 0.05, q0.shape)
+        T = rig.world.T_world_base @ rig.model.fk(rig.model.clamp(q), "camera")
+        lighting = Lighting.sample(rig.scene.lighting, rng)
+        t0 = time.perf_counter()
+        renderer.render(rig.world, T, lighting)
+        dt = time.perf_counter() - t0
+        if i >= warmup:
+            times.append(dt)
+    ms = np.array(times) * 1e3
+    return {
+        "frames": frames,
+        "image_size": [rig.camera.model.width, rig.camera.model.height],
+        "blocks": len(rig.world.blocks),
+        "render_ms_median": round(float(np.median(ms)), 3),
+        "render_ms_p95": round(float(np.percentile(ms, 95)), 3),
+    }

@@ -1,0 +1,129 @@
+"""Visualisation: ground-truth overlays on images, and rerun logging of the rig in 3D."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from picker.errors import PickerError
+from picker.sim.render import FrameTruth
+
+_LABEL_BGR = {
+    "cat": (200, 120, 30),
+    "fish": (40, 160, 40),
+    "bird": (30, 170, 230),
+    "turtle": (160, 60, 160),
+}
+
+
+def draw_truth(image: np.ndarray, truth: FrameTruth) -> np.ndarray:
+    """A copy of the image with each block's box, label and fiducial centres drawn on."""
+    out = image.copy()
+    for b in truth.in_view():
+        color = _LABEL_BGR.get(b.label, (255, 255, 255))
+        x0, y0, x1, y1 = (int(round(v)) for v in b.box_px)
+        cv2.rectangle(out, (x0, y0), (x1, y1), color, 1, cv2.LINE_AA)
+        cv2.putText(
+            out,
+            f"{b.id}:{b.label}",
+            (x0, max(y0 - 4, 10)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            color,
+            1,
+            cv2.LINE_AA,
+        )
+        for k, ((u, v), vis) in enumerate(zip(b.fiducials_px, b.fiducials_visible, strict=True)):
+            if not vis:
+                continue
+            p = (int(round(u * 16)), int(round(v * 16)))
+            cv2.drawMarker(out, (p[0] >> 4, p[1] >> 4), (255, 255, 0), cv2.MARKER_CROSS, 7, 1)
+            cv2.putText(
+                out, str(k), (int(u) + 3, int(v) - 3), cv2.FONT_HERSHEY_PLAIN, 0.7, (255, 255, 0), 1
+            )
+    return out
+
+
+class RerunLog:
+    """A rerun recording: ``spawn`` opens the viewer, ``save`` writes an .rrd file.
+
+    Entity layout: ``world/arm/<frame>`` transforms, ``world/blocks`` boxes,
+    ``world/camera`` pinhole with its ``image``.
+    """
+
+    def __init__(
+        self, app: str = "picker", *, spawn: bool = False, save: str | Path | None = None
+    ) -> None:
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rr.RecordingStream(app)
+        if save is not None:
+            self.path = Path(save)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(self.path))
+        if spawn:
+            try:
+                self.rec.spawn()
+            except Exception as e:  # the viewer binary may be missing on a headless machine
+                raise PickerError(
+                    f"cannot spawn the rerun viewer ({e}); use --rerun-save FILE.rrd"
+                ) from None
+
+    def set_time(self, t: float, step: int | None = None) -> None:
+        self.rec.set_time("sim_time", duration=t)
+        if step is not None:
+            self.rec.set_time("step", sequence=step)
+
+    def log_pose(self, path: str, T: np.ndarray) -> None:
+        self.rec.log(path, self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+
+    def log_camera(
+        self,
+        T_world_camera: np.ndarray,
+        K: np.ndarray,
+        size: tuple[int, int],
+        image_bgr: np.ndarray | None,
+    ) -> None:
+        rr = self.rr
+        self.log_pose("world/camera", T_world_camera)
+        self.rec.log(
+            "world/camera",
+            rr.Pinhole(
+                image_from_camera=K, resolution=list(size), camera_xyz=rr.ViewCoordinates.RDF
+            ),
+        )
+        if image_bgr is not None:
+            self.rec.log("world/camera/image", rr.Image(image_bgr[..., ::-1]))
+
+    def log_blocks(self, truth: FrameTruth, side: float) -> None:
+        rr = self.rr
+        from scipy.spatial.transform import Rotation
+
+        centers, quats, labels = [], [], []
+        for b in truth.blocks:
+            T = b.T_world_block
+            centers.append(T[:3, :3] @ [0, 0, -side / 2] + T[:3, 3])
+            quats.append(Rotation.from_matrix(T[:3, :3]).as_quat())  # x y z w, as rerun wants
+            labels.append(f"{b.id}:{b.label}")
+        self.rec.log(
+            "world/blocks",
+            rr.Boxes3D(
+                half_sizes=[[side / 2] * 3] * len(centers),
+                centers=centers,
+                quaternions=quats,
+                labels=labels,
+            ),
+        )
+
+    def log_image_points(self, path: str, points_px: np.ndarray, color=(255, 255, 0)) -> None:
+        self.rec.log(path, self.rr.Points2D(points_px, colors=[color], radii=2.0))
+
+    def log_scalar(self, path: str, value: float) -> None:
+        self.rec.log(path, self.rr.Scalars(value))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
