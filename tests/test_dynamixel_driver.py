@@ -253,20 +253,25 @@ def test_alarm_with_on_stop_disable_drops_torque() -> None:
 @pytest.mark.parametrize("on_stop", ["hold", "disable"])
 def test_ctrl_c_stops_as_the_servo_map_says(on_stop: str) -> None:
     servo_map = replace(ARM4, on_stop=on_stop)
+    q = q_target(servo_map)
     with ServoBusEmulator(servo_map) as emu:
         with pytest.raises(KeyboardInterrupt), DynamixelArm(servo_map, port=emu.port) as arm:
             arm.enable()
             for _ in range(15):  # moving when the interrupt comes
-                arm.command_positions(q_target(servo_map))
+                arm.command_positions(q)
             raise KeyboardInterrupt
         torque = {s.read("torque_enable") for s in emu.servos.values()}
         if on_stop == "hold":
             assert torque == {1}
-            # Held where it was: goal = present, so it stops rather than finishing the move.
+            # Held where it was (goal = present as read at the stop; the servos may settle a
+            # few ticks back onto it), so it stops rather than finishing the move.
+            arm.clock.sleep(0.05)
             goal, present = ticks(emu, "goal_position"), ticks(emu)
-            assert all(abs(goal[i] - present[i]) <= 1 for i in goal)
+            assert goal == present
             arm.clock.sleep(0.05)
             assert ticks(emu) == present
+            target = {j.id: j.rad_to_ticks(v) for j, v in zip(servo_map.joints, q, strict=False)}
+            assert all(abs(present[i] - target[i]) > 20 for i in target), "move was not cut short"
         else:
             assert torque == {0}
 

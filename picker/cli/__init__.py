@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from picker.errors import PickerError
 
 #: Command-group modules under picker.cli, in --help order.
-GROUPS: tuple[str, ...] = ("sim",)
+GROUPS: tuple[str, ...] = ("sim", "servo_bus", "hw", "calibrate")
 
 
 _GROUP_HELP = {

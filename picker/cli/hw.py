@@ -1,0 +1,226 @@
+"""``picker hw ...``: tools for the real arm (scan, status, jog, torque) and ``bench bus``.
+
+Thin: parse, call :mod:`picker.hardware`, print. Every tool that touches the arm goes through
+:class:`picker.hardware.dynamixel.DynamixelArm`, so it gets the same safe start, checks and
+stop behaviour as the application.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+from picker.cli import group
+from picker.clock import WallClock
+from picker.errors import PickerError
+from picker.hardware.ports import SDK_LATENCY_MS
+from picker.interfaces import ArmStatus
+from picker.paths import data_path, resolve
+from picker.servo_map import load_servo_map
+
+
+def add_arm_args(p: argparse.ArgumentParser) -> None:
+    """``--servo-map``, ``--port``, ``--latency-ms``, ``--retries``: shared by the arm tools."""
+    p.add_argument(
+        "--servo-map",
+        default=str(data_path("hardware", "arm4.toml")),
+        help="servo map TOML (default: hardware/arm4.toml)",
+    )
+    p.add_argument("--port", help="serial device (default: the servo map's [arm] port)")
+    p.add_argument(
+        "--latency-ms",
+        type=float,
+        default=SDK_LATENCY_MS,
+        help=f"USB latency allowance in status timeouts (default {SDK_LATENCY_MS:g}, the SDK's)",
+    )
+    p.add_argument("--retries", type=int, default=3, help="per transaction (default 3)")
+
+
+def open_arm(args: argparse.Namespace):
+    """A :class:`DynamixelArm` for the parsed ``add_arm_args`` options, opened (pinged)."""
+    from picker.hardware.dynamixel import DynamixelArm
+
+    servo_map = load_servo_map(resolve(args.servo_map, "hardware"))
+    arm = DynamixelArm(servo_map, port=args.port, retries=args.retries, latency_ms=args.latency_ms)
+    return arm.open()
+
+
+def _parse_ids(text: str) -> list[int]:
+    ids: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        try:
+            a, b = int(lo), int(hi or lo)
+        except ValueError:
+            raise PickerError(f"--ids: expected e.g. '1-6' or '1,3,5', got {text!r}") from None
+        if not 0 <= a <= b <= 252:
+            raise PickerError(f"--ids: IDs must be within 0..252, got {part!r}")
+        ids.extend(range(a, b + 1))
+    return ids
+
+
+def cmd_scan(args: argparse.Namespace) -> int:
+    from picker.hardware.dynamixel import scan_bus
+
+    found = scan_bus(
+        args.port,
+        bauds=args.baud,
+        protocols=args.protocol,
+        ids=_parse_ids(args.ids),
+        latency_ms=args.latency_ms,
+    )
+    if args.json:
+        print(json.dumps([f.__dict__ for f in found]))
+        return 0
+    if not found:
+        print(f"no servos answered on {args.port} (bauds {args.baud}, protocols {args.protocol})")
+        return 1
+    print(f"{'baud':>8} {'proto':>5} {'id':>3} {'model#':>6}  model")
+    for f in found:
+        print(
+            f"{f.baud:>8} {f.protocol:>5.1f} {f.servo_id:>3} {f.model_number:>6}  "
+            f"{f.model or '(unknown)'}"
+        )
+    return 0
+
+
+def format_status(status: ArmStatus) -> str:
+    """A table of one :class:`ArmStatus`: one row per servo."""
+    lines = [
+        f"torque {'on' if status.torque_enabled else 'off'}",
+        f"{'id':>3} {'servo':<12} {'deg':>8} {'rad':>7} {'temp C':>6} {'load %':>7}  errors",
+    ]
+    for s in status.servos:
+        lines.append(
+            f"{s.servo_id:>3} {s.name:<12} {math.degrees(s.position):>8.2f} {s.position:>7.3f} "
+            f"{s.temperature_c:>6.0f} {100 * s.load:>7.1f}  {', '.join(s.errors) or '-'}"
+        )
+    return "\n".join(lines)
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    clock = WallClock()
+    with open_arm(args) as arm:
+        if args.once:
+            print(format_status(arm.status()))
+            return 0
+        while True:  # Ctrl-C ends it (the CLI turns KeyboardInterrupt into exit 130)
+            text = format_status(arm.status())
+            # Home the cursor and clear, so the table stays in place.
+            sys.stdout.write("\x1b[H\x1b[2J" + text + "\n(Ctrl-C to stop)\n")
+            sys.stdout.flush()
+            clock.sleep(args.period)
+
+
+def cmd_jog(args: argparse.Namespace) -> int:
+    with open_arm(args) as arm:
+        if args.joint not in arm.joint_names:
+            raise PickerError(f"no joint {args.joint!r}; joints: {', '.join(arm.joint_names)}")
+        i = arm.joint_names.index(args.joint)
+        arm.enable()
+        start = arm.read_positions()
+        target = start.copy()
+        target[i] = math.radians(args.deg) + (0.0 if args.absolute else start[i])
+        lo, hi = arm.servo_map.lower[i], arm.servo_map.upper[i]
+        if not lo <= target[i] <= hi:
+            print(
+                f"{args.joint}: {math.degrees(target[i]):.2f} deg is outside the limits "
+                f"[{math.degrees(lo):.2f}, {math.degrees(hi):.2f}] deg; clamped",
+                file=sys.stderr,
+            )
+        end = arm.move_to(target, tol=math.radians(args.tol_deg), timeout=args.timeout)
+        print(
+            f"{args.joint}: {math.degrees(start[i]):.2f} -> {math.degrees(end[i]):.2f} deg "
+            f"(target {math.degrees(float(np.clip(target[i], lo, hi))):.2f})"
+        )
+        # Leaving the with-block stops as the servo map's on_stop says (hold or disable).
+    return 0
+
+
+def cmd_torque(args: argparse.Namespace) -> int:
+    arm = open_arm(args)
+    try:
+        if args.state == "on":
+            arm.enable()  # safe start: goal = present before torque on
+            arm.detach()  # leave it holding, whatever on_stop says
+            print("torque on (holding the present position)")
+        else:
+            arm.disable()
+            print("torque off")
+    finally:
+        arm.close()
+    return 0
+
+
+def cmd_bench_bus(args: argparse.Namespace) -> int:
+    from picker.hardware.bench import run_bus_bench
+
+    report = run_bus_bench(
+        resolve(args.servo_map, "hardware"),
+        cycles=args.cycles,
+        drop=args.drop,
+        corrupt=args.corrupt,
+        seed=args.seed,
+        retries=args.retries,
+        latency_ms=args.latency_ms,
+    )
+    print(json.dumps(report))
+    return 0
+
+
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    hw = group(commands, "hw")
+
+    p = hw.add_parser("scan", help="ping every ID: which servos answer, with model numbers")
+    p.add_argument("--port", required=True, help="serial device")
+    p.add_argument("--baud", type=int, nargs="+", default=[1_000_000], help="default 1000000")
+    p.add_argument(
+        "--protocol",
+        type=float,
+        nargs="+",
+        default=[1.0, 2.0],
+        choices=[1.0, 2.0],
+        help="default both",
+    )
+    p.add_argument("--ids", default="0-252", help="IDs to ping, e.g. '1-6' (default 0-252)")
+    p.add_argument("--latency-ms", type=float, default=SDK_LATENCY_MS)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_scan)
+
+    p = hw.add_parser("status", help="live table of positions, temperatures, loads, errors")
+    add_arm_args(p)
+    p.add_argument("--once", action="store_true", help="print one table and exit")
+    p.add_argument("--period", type=float, default=0.2, help="seconds between updates")
+    p.set_defaults(func=cmd_status)
+
+    p = hw.add_parser("jog", help="move one joint by (or to) an angle, then stop as on_stop says")
+    add_arm_args(p)
+    p.add_argument("--joint", required=True, help="joint name, as in the servo map")
+    p.add_argument("--deg", type=float, required=True, help="degrees to move by")
+    p.add_argument("--absolute", action="store_true", help="--deg is the target, not a step")
+    p.add_argument("--tol-deg", type=float, default=1.0, help="arrival tolerance (default 1)")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds (default 10)")
+    p.set_defaults(func=cmd_jog)
+
+    p = hw.add_parser("torque", help="torque on (safe start, holds) or off (limp)")
+    add_arm_args(p)
+    p.add_argument("state", choices=["on", "off"])
+    p.set_defaults(func=cmd_torque)
+
+    p = bench.add_parser(
+        "bus", help="control cycles between the driver and the emulated bus (JSON)"
+    )
+    p.add_argument("--cycles", type=int, default=1000)
+    p.add_argument("--drop", type=float, default=0.0, help="packet drop rate (emulator)")
+    p.add_argument("--corrupt", type=float, default=0.0, help="packet corrupt rate (emulator)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--servo-map", default=str(data_path("hardware", "arm4.toml")), help="default arm4.toml"
+    )
+    p.add_argument("--retries", type=int, default=3)
+    p.add_argument("--latency-ms", type=float, default=SDK_LATENCY_MS)
+    p.set_defaults(func=cmd_bench_bus)
