@@ -189,6 +189,11 @@ class EmulatedServo:
     # ----------------------------------------------------------------- alarms
 
     @property
+    def alarm_names(self) -> tuple[str, ...]:
+        """The alarms this servo's protocol can report."""
+        return _P1_CONDITIONS if self.protocol < 2 else tuple(_P2_ALARMS)
+
+    @property
     def alarms(self) -> frozenset[str]:
         """Active alarm names (P1 conditions / P2 hardware errors)."""
         return frozenset(self._alarms)
@@ -204,12 +209,10 @@ class EmulatedServo:
             name: ``"overload"``, ``"overheating"``, ``"input_voltage"``, plus
                 ``"angle_limit"`` (P1) or ``"encoder"``, ``"electrical_shock"`` (P2).
         """
-        bits = _P1_ALARMS if self.protocol < 2 else _P2_ALARMS
-        allowed = _P1_CONDITIONS if self.protocol < 2 else tuple(bits)
-        if name not in allowed:
+        if name not in self.alarm_names:
             raise ValueError(
                 f"servo {self.id} ({self.model}): no alarm {name!r} on protocol "
-                f"{self.protocol}; known: {', '.join(allowed)}"
+                f"{self.protocol}; known: {', '.join(self.alarm_names)}"
             )
         with self.lock:
             self._alarms.add(name)
@@ -488,7 +491,8 @@ class ServoBusEmulator:
         stats: counters: ``packets_in`` (valid packets parsed), ``answered``, ``dropped``,
             ``corrupted``, ``bad_checksum``, ``garbage_bytes``, ``ignored`` (valid but for
             no servo here, or for a silent one), ``errors`` (status packets with an error
-            set), ``tx_overflow`` (status bytes the reader never took).
+            set), ``tx_overflow`` (status bytes the reader never took), ``internal_errors``
+            (exceptions the serving thread survived: emulator bugs, see ``last_error``).
         on_step: called with ``{id: present position ticks}`` after every motion step, so
             the simulated arm can follow the emulated joints.
     """
@@ -557,9 +561,12 @@ class ServoBusEmulator:
                 "ignored",
                 "errors",
                 "tx_overflow",
+                "internal_errors",
             ),
             0,
         )
+        #: The last exception the serving thread survived (a bug; counted in stats too).
+        self.last_error: BaseException | None = None
         self._parser = pk.PacketParser(self.protocol)
         self._alarm_schedule: list[tuple[float, int, str]] = []
         self._link = Path(link) if link is not None else None
@@ -584,6 +591,12 @@ class ServoBusEmulator:
         on the emulator's clock."""
         if servo_id not in self.servos:
             raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
+        names = self.servos[servo_id].alarm_names
+        if name not in names:
+            raise ServoBusEmulatorError(
+                f"servo {servo_id}: no alarm {name!r} on protocol {self.protocol}; "
+                f"known: {', '.join(names)}"
+            )
         with self.lock:
             self._alarm_schedule.append((self.clock.now() + after_s, servo_id, name))
 
@@ -818,6 +831,15 @@ class ServoBusEmulator:
         self.stop()
 
     def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._serve()
+            except Exception as e:  # keep serving: a stalled bus hangs the driver under test
+                self.stats["internal_errors"] += 1
+                self.last_error = e
+                self._parser = pk.PacketParser(self.protocol)
+
+    def _serve(self) -> None:
         last_rx = time.monotonic()
         last_step = self.clock.now()
         while not self._stop.is_set():
@@ -836,19 +858,24 @@ class ServoBusEmulator:
                     replies = self.process(data)
             elif self._parser.pending and time.monotonic() - last_rx > PACKET_IDLE_S:
                 replies = self._handle_all(self._parser.expire())
+            wait = 0.1
             for delay, raw in replies:
+                if self._stop.is_set():
+                    break
                 if delay > 0:
                     time.sleep(delay)
-                self._send(raw)
+                # Once the reader has stalled, drop the rest of this batch at once.
+                if not self._send(raw, wait):
+                    wait = 0.0
             now = self.clock.now()
             if now - last_step >= STEP_PERIOD_S or now < last_step:
                 self.step(max(now - last_step, 0.0))
                 last_step = now
 
-    def _send(self, raw: bytes) -> None:
-        """Write a status packet; give up (and count it) if nobody reads for 100 ms."""
+    def _send(self, raw: bytes, wait: float) -> bool:
+        """Write a status packet; give up (and count it) if nobody reads for ``wait`` s."""
         view = memoryview(raw)
-        deadline = time.monotonic() + 0.1
+        deadline = time.monotonic() + wait
         while view:
             try:
                 n = os.write(self._master, view)
@@ -857,11 +884,12 @@ class ServoBusEmulator:
                 left = deadline - time.monotonic()
                 if left <= 0 or not select.select([], [self._master], [], left)[1]:
                     self.stats["tx_overflow"] += len(view)
-                    return
+                    return False
             except OSError:
                 self.stats["tx_overflow"] += len(view)
-                return
+                return False
         self.stats["answered"] += 1
+        return True
 
 
 #: One status packet to send: (return delay [s], ID, error byte, data).
