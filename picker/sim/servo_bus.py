@@ -26,6 +26,10 @@ Where the e-Manual leaves behaviour open, the emulator's choices are:
   present position as the goal first sees the joint jump, as on the real arm.
 - After a shutdown alarm, Torque Enable writes are ignored until REBOOT (P2) or until the
   alarm clears (P1); the status packets carry the alarm meanwhile.
+- A WRITE is answered under the state it leaves: the write that sets Status Return Level to
+  0 or 1 gets no status, and one that changes the ID answers from the new ID.
+- Indirect addresses, wheel / velocity / multi-turn operating modes, profile acceleration
+  and the Lock register are not modelled (the goal is followed at constant speed).
 """
 
 from __future__ import annotations
