@@ -1,6 +1,7 @@
 """The ``picker`` command. Thin: parse arguments, call library functions, print results.
 
-Each module listed in ``GROUPS`` exposes ``register(commands, bench)``. It adds its
+Every module in this package that defines ``register(commands, bench)`` is a command
+group, found by discovery (so a module only counts once it exists). It adds its
 subcommands with ``group(commands, "sim")`` (the ``picker sim ...`` subparsers, made once and
 shared by every module that adds to that group) and its benchmarks to ``bench``. Library
 errors (:class:`picker.errors.PickerError`) become one-line messages and exit code 2;
@@ -11,12 +12,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import pkgutil
 import sys
 from collections.abc import Sequence
 
 from picker.errors import PickerError
 
-#: Command-group modules under picker.cli, in --help order.
+#: Preferred --help order of the command-group modules; others follow alphabetically.
 GROUPS: tuple[str, ...] = ("sim", "servo_bus", "hw", "calibrate")
 
 
@@ -37,6 +39,11 @@ def group(commands: argparse._SubParsersAction, name: str) -> argparse._SubParse
     return cache[name]
 
 
+def _group_modules() -> list[str]:
+    found = {m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_")}
+    return [n for n in GROUPS if n in found] + sorted(found - set(GROUPS))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="picker",
@@ -50,8 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
         "bench", help="benchmarks that print JSON (speed and accuracy targets)"
     )
     bench = bench_parser.add_subparsers(dest="bench", metavar="BENCH", required=True)
-    for name in GROUPS:
-        importlib.import_module(f"picker.cli.{name}").register(commands, bench)
+    for name in _group_modules():
+        module = importlib.import_module(f"picker.cli.{name}")
+        if hasattr(module, "register"):
+            module.register(commands, bench)
     return parser
 
 
