@@ -72,7 +72,8 @@ def test_enable_does_not_move_the_arm(servo_map) -> None:
 
 
 @MAPS
-def test_enable_sets_return_delay_and_velocity_limit(servo_map) -> None:
+def test_enable_sets_return_delay_and_motion_profile(servo_map) -> None:
+    """Velocity and acceleration limits in the servos' own units, from the control tables."""
     with ServoBusEmulator(servo_map) as emu:
         assert all(s.read("return_delay_time") == 250 for s in emu.servos.values())
         with DynamixelArm(servo_map, port=emu.port) as arm:
@@ -80,10 +81,15 @@ def test_enable_sets_return_delay_and_velocity_limit(servo_map) -> None:
         for s in servo_map.servos:
             e = emu.servos[s.id]
             assert e.read("return_delay_time") == 0
-            reg = "profile_velocity" if e.table.has("profile_velocity") else "moving_speed"
-            rpm_per_unit = 0.229 if reg == "profile_velocity" else 0.114
-            want = s.max_velocity * 60 / (2 * math.pi) / rpm_per_unit
-            assert e.read(reg) == round(want)
+            if servo_map is ARM5:  # 0.229 rpm and 214.577 rev/min^2 per count
+                v, a = e.read("profile_velocity"), e.read("profile_acceleration")
+                assert v == round(s.max_velocity * 60 / (2 * math.pi) / 0.229)
+                assert a == round(s.max_acceleration * 3600 / (2 * math.pi) / 214.577)
+            else:  # 0.114 rpm and 8.583 deg/s^2 per count
+                v, a = e.read("moving_speed"), e.read("goal_acceleration")
+                assert v == round(s.max_velocity * 60 / (2 * math.pi) / 0.114)
+                assert a == round(math.degrees(s.max_acceleration) / 8.583)
+            assert v > 0 and a > 0  # 0 would mean "as fast as possible"
 
 
 def test_missing_and_wrong_servos_are_listed_before_anything_moves() -> None:
@@ -176,17 +182,45 @@ def test_commands_are_clamped_to_the_limits(servo_map) -> None:
         assert {i: ticks(emu, "goal_position")[i] for i in limit_ticks} == limit_ticks
 
 
-def test_one_command_never_jumps() -> None:
-    """A far command moves the goal by at most max_velocity * max_step_dt."""
-    with ServoBusEmulator(ARM4) as emu, DynamixelArm(ARM4, port=emu.port) as arm:
+@MAPS
+def test_one_far_command_is_run_at_the_velocity_limit(servo_map) -> None:
+    """No jump: a far goal goes out at once and the servos' own profile caps the speed."""
+    target = q_target(servo_map, (1.5, -1.2, 1.5, 1.2, 1.5))
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        arm.enable()
+        start_t = arm.clock.now()
+        arm.command_positions(target)
+        goal = ticks(emu, "goal_position")
+        assert all(
+            goal[j.id] == j.rad_to_ticks(q) for j, q in zip(servo_map.joints, target, strict=True)
+        )
+        arm.clock.sleep(0.2)
+        q = arm.read_positions()
+        elapsed = arm.clock.now() - start_t
+        vmax = np.array([j.max_velocity for j in servo_map.joints])
+        assert np.all(np.abs(q) > 0.2 * vmax * 0.2), "it moved"
+        assert np.all(np.abs(q) <= vmax * elapsed + 2 * TICK), "no faster than max_velocity"
+        # One command is enough to get there, as with the simulated arm.
+        t0 = arm.clock.now()
+        while np.any(np.abs(arm.read_positions() - target) > 0.005):
+            assert arm.clock.now() - t0 < 3.0
+            arm.clock.sleep(0.02)
+
+
+def test_host_side_step_limit() -> None:
+    """With max_step_dt set, one command moves the goal by at most max_velocity * max_step_dt."""
+    with (
+        ServoBusEmulator(ARM4) as emu,
+        DynamixelArm(ARM4, port=emu.port, max_step_dt=0.05) as arm,
+    ):
         arm.enable()
         before = ticks(emu, "goal_position")
-        arm.clock.sleep(0.5)  # a pause in the control loop licenses no bigger step
+        arm.clock.sleep(0.3)  # a pause in the control loop licenses no bigger step
         arm.command_positions(np.array([2.0, 1.5, 2.0, 1.5]))
         after = ticks(emu, "goal_position")
         for j in ARM4.joints:
             step = abs(after[j.id] - before[j.id]) * TICK
-            assert 0 < step <= j.max_velocity * arm.max_step_dt + TICK, j.name
+            assert 0 < step <= j.max_velocity * 0.05 + TICK, j.name
 
 
 # -- status, alarms, stop ---------------------------------------------------------------------
@@ -253,11 +287,11 @@ def test_alarm_with_on_stop_disable_drops_torque() -> None:
 @pytest.mark.parametrize("on_stop", ["hold", "disable"])
 def test_ctrl_c_stops_as_the_servo_map_says(on_stop: str) -> None:
     servo_map = replace(ARM4, on_stop=on_stop)
-    q = q_target(servo_map)
+    q = np.array([1.5, -1.5, 1.5, 1.5])  # 0.6 s away or more at max_velocity
     with ServoBusEmulator(servo_map) as emu:
         with pytest.raises(KeyboardInterrupt), DynamixelArm(servo_map, port=emu.port) as arm:
             arm.enable()
-            for _ in range(15):  # moving when the interrupt comes
+            for _ in range(5):  # moving when the interrupt comes
                 arm.command_positions(q)
             raise KeyboardInterrupt
         torque = {s.read("torque_enable") for s in emu.servos.values()}
@@ -271,7 +305,7 @@ def test_ctrl_c_stops_as_the_servo_map_says(on_stop: str) -> None:
             arm.clock.sleep(0.05)
             assert ticks(emu) == present
             target = {j.id: j.rad_to_ticks(v) for j, v in zip(servo_map.joints, q, strict=False)}
-            assert all(abs(present[i] - target[i]) > 20 for i in target), "move was not cut short"
+            assert all(abs(present[i] - target[i]) > 200 for i in target), "move was not cut short"
         else:
             assert torque == {0}
 

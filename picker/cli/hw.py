@@ -95,21 +95,27 @@ def format_status(status: ArmStatus) -> str:
         f"{'id':>3} {'servo':<12} {'deg':>8} {'rad':>7} {'temp C':>6} {'load %':>7}  errors",
     ]
     for s in status.servos:
+        pos = s.position + 0.0  # no "-0.00" for reversed joints at zero
         lines.append(
-            f"{s.servo_id:>3} {s.name:<12} {math.degrees(s.position):>8.2f} {s.position:>7.3f} "
+            f"{s.servo_id:>3} {s.name:<12} {math.degrees(pos):>8.2f} {pos:>7.3f} "
             f"{s.temperature_c:>6.0f} {100 * s.load:>7.1f}  {', '.join(s.errors) or '-'}"
         )
     return "\n".join(lines)
 
 
 def cmd_status(args: argparse.Namespace) -> int:
+    from picker.hardware.dynamixel import ServoBusError
+
     clock = WallClock()
     with open_arm(args) as arm:
         if args.once:
             print(format_status(arm.status()))
             return 0
         while True:  # Ctrl-C ends it (the CLI turns KeyboardInterrupt into exit 130)
-            text = format_status(arm.status())
+            try:
+                text = format_status(arm.status())
+            except ServoBusError as e:  # a servo unplugged: say so and keep watching
+                text = f"bus error: {e}"
             # Home the cursor and clear, so the table stays in place.
             sys.stdout.write("\x1b[H\x1b[2J" + text + "\n(Ctrl-C to stop)\n")
             sys.stdout.flush()

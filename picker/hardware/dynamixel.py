@@ -27,11 +27,16 @@ Lost broadcast writes: a Sync Write has no status packet, so a dropped or corrup
 invisible on the wire. The read-back span includes ``goal_position``; when a servo's goal
 differs from the one just sent the write is counted as lost and sent again.
 
-Never jumping: every command is first limited to a step of ``max_velocity * dt`` from the
-previous command (``dt`` the clock time since then, capped at ``max_step_dt`` so a pause in
-the control loop does not license a big step), then clamped to the joint limits. At enable
-the servos' own velocity limit (profile velocity, or moving speed on Protocol 1.0) is set from
-the same ``max_velocity``, so even the first goal is approached at that speed.
+Never jumping: at enable, before torque, each servo's own motion profile is set from the
+servo map: velocity limit (``profile_velocity``; ``moving_speed`` on Protocol 1.0) from the
+joint's ``max_velocity`` and acceleration (``profile_acceleration``; ``goal_acceleration``)
+from its ``max_acceleration``, the registers found in the model's control table. Any goal is
+then approached at most that fast, in firmware, even if the host stalls or dies mid-move; and
+one ``command_positions(q)`` moves the arm all the way to ``q``, as the simulated arm's does,
+so the task code behaves the same on both. Every command is clamped to the joint limits. A
+host-side step limit is available as well (``max_step_dt``: each command at most
+``max_velocity * min(dt, max_step_dt)`` from the previous one, ``dt`` the clock time since
+it); with it the caller must command every cycle to get anywhere, so it is off by default.
 """
 
 from __future__ import annotations
@@ -80,8 +85,17 @@ ALARMS = frozenset(
 #: Communication results worth sending the instruction again for.
 _RETRYABLE = frozenset({COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_TX_FAIL, COMM_PORT_BUSY})
 
-#: Registers that limit a servo's own speed towards its goal, in order of preference.
+#: Registers that shape a servo's own motion towards its goal, in order of preference.
 _VELOCITY_LIMIT_REGISTERS = ("profile_velocity", "moving_speed")
+_ACCELERATION_LIMIT_REGISTERS = ("profile_acceleration", "goal_acceleration")
+
+#: SI value of one unit named in the control tables' ``unit`` strings.
+_UNITS_SI = {
+    "rpm": 2 * math.pi / 60.0,  # rad/s
+    "rev/min^2": 2 * math.pi / 3600.0,  # rad/s^2
+    "deg/s^2": math.pi / 180.0,  # rad/s^2
+    "%": 0.01,  # fraction
+}
 
 #: Registers read back every cycle (those a model has; hardware_error_status is P2 only).
 _READBACK_REGISTERS = (
@@ -586,12 +600,19 @@ def scan_bus(
     return found
 
 
-def _unit_scale(reg: Register, unit: str) -> float:
-    """The number in a register's unit string, e.g. 0.229 from ``"0.229 rpm"``."""
-    m = re.match(r"\s*([0-9.]+)\s*" + re.escape(unit), reg.unit or "")
-    if not m:
-        raise ValueError(f"register {reg.name} has unit {reg.unit!r}, expected '<x> {unit}'")
-    return float(m.group(1))
+def _unit_si(reg: Register) -> float:
+    """SI value of one count of a register, from its unit string (``"0.229 rpm"``).
+
+    Raises:
+        ValueError: the table gives no unit, or one not in :data:`_UNITS_SI`.
+    """
+    m = re.match(r"\s*([0-9.]+)\s*([^,\s]+)", reg.unit or "")
+    if not m or m.group(2) not in _UNITS_SI:
+        raise ValueError(
+            f"register {reg.name}: unit {reg.unit!r} is not '<x> <unit>' with a unit in "
+            f"{sorted(_UNITS_SI)}"
+        )
+    return float(m.group(1)) * _UNITS_SI[m.group(2)]
 
 
 def _load_fraction(reg: Register, raw: int) -> float:
@@ -600,7 +621,7 @@ def _load_fraction(reg: Register, raw: int) -> float:
     Protocol 2.0 tables mark the register signed (two's complement); Protocol 1.0's is
     sign-magnitude, magnitude in bits 0..9 and bit 10 set for clockwise.
     """
-    scale = _unit_scale(reg, "%") / 100.0
+    scale = _unit_si(reg)
     if reg.signed:
         return raw * scale
     magnitude = raw & 0x3FF
@@ -657,12 +678,13 @@ class DynamixelArm:
         retries: per transaction (timeouts, corrupt packets, lost broadcast writes).
         latency_ms: USB latency allowance in status timeouts (SDK default 16 ms; a
             pseudo-terminal or an adapter at 1 ms latency can use less).
-        clock: for the step limit (wall clock on hardware).
+        clock: time base (wall clock on hardware).
         return_delay_zero: set each servo's return delay time to 0 at open (the factory
             500 us per status packet dominates a cycle). EEPROM: skipped while torque is on.
-        limit_velocity: at enable, set each servo's profile velocity (moving speed on
-            Protocol 1.0) from the joint's ``max_velocity``.
-        max_step_dt: cap on the ``dt`` in the per-command step limit ``max_velocity * dt``.
+        limit_velocity: at enable, set each servo's velocity and acceleration profile from
+            the joint's ``max_velocity`` and ``max_acceleration`` (see the module docstring).
+        max_step_dt: host-side step limit, off when None: each command at most
+            ``max_velocity * min(dt, max_step_dt)`` from the previous one.
     """
 
     def __init__(
@@ -675,14 +697,14 @@ class DynamixelArm:
         clock: Clock | None = None,
         return_delay_zero: bool = True,
         limit_velocity: bool = True,
-        max_step_dt: float = 0.1,
+        max_step_dt: float | None = None,
     ) -> None:
         self.servo_map = servo_map
         self.joint_names = servo_map.joint_names
         self.clock: Clock = clock or WallClock()
         self.return_delay_zero = return_delay_zero
         self.limit_velocity = limit_velocity
-        self.max_step_dt = float(max_step_dt)
+        self.max_step_dt = None if max_step_dt is None else float(max_step_dt)
         #: Things the safe start chose not to do, for the user to read (e.g. EEPROM locked).
         self.notes: list[str] = []
 
@@ -850,7 +872,7 @@ class DynamixelArm:
                     self._names,
                 )
         if self.limit_velocity:
-            self._write_velocity_limits()
+            self._write_motion_profile()
         for sid, s in self._servos.items():
             self.bus.write(sid, s.table["torque_enable"], 1)
         self._torque = True
@@ -861,17 +883,20 @@ class DynamixelArm:
         self._t_cmd = self.clock.now()
         self._last = check
 
-    def _write_velocity_limits(self) -> None:
+    def _write_motion_profile(self) -> None:
+        """Each servo's velocity and acceleration limits from the servo map (SI -> counts)."""
         for sid, s in self._servos.items():
-            name = next((n for n in _VELOCITY_LIMIT_REGISTERS if s.table.has(n)), None)
-            if name is None:
-                self.notes.append(f"servo {_who(sid, self._names)}: no velocity-limit register")
-                continue
-            reg = s.table[name]
-            rpm_per_unit = _unit_scale(reg, "rpm")
-            units = s.cfg.max_velocity * 60.0 / (2 * math.pi) / rpm_per_unit
-            # At least 1: 0 means "no limit" for both registers.
-            self.bus.write(sid, reg, max(1, int(round(units))))
+            for names, value in (
+                (_VELOCITY_LIMIT_REGISTERS, s.cfg.max_velocity),
+                (_ACCELERATION_LIMIT_REGISTERS, s.cfg.max_acceleration),
+            ):
+                name = next((n for n in names if s.table.has(n)), None)
+                if name is None:
+                    self.notes.append(f"servo {_who(sid, self._names)}: none of {names}")
+                    continue
+                reg = s.table[name]
+                # At least 1 count: 0 means "no limit" in all of these registers.
+                self.bus.write(sid, reg, max(1, int(round(value / _unit_si(reg)))))
 
     def disable(self) -> None:
         """Torque off on every servo (the arm goes limp)."""
@@ -1022,7 +1047,8 @@ class DynamixelArm:
         return goals
 
     def limit_command(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The command actually sent for ``q``: step-limited from the last one, then clamped.
+        """The command actually sent for ``q``: clamped to the limits (and step-limited from
+        the last one when ``max_step_dt`` is set).
 
         Returns:
             joint angles [rad], shape (n_joints,).
@@ -1032,15 +1058,19 @@ class DynamixelArm:
             raise ValueError(f"expected {self._q_cmd.size} joint angles, got shape {q.shape}")
         if not np.all(np.isfinite(q)):
             raise ValueError(f"joint command is not finite: {q}")
-        dt = min(max(self.clock.now() - self._t_cmd, 0.0), self.max_step_dt)
-        step = self._vmax * dt
-        q = np.clip(q, self._q_cmd - step, self._q_cmd + step)
+        if self.max_step_dt is not None:
+            dt = min(max(self.clock.now() - self._t_cmd, 0.0), self.max_step_dt)
+            step = self._vmax * dt
+            q = np.clip(q, self._q_cmd - step, self._q_cmd + step)
         return np.clip(q, self._lower, self._upper)
 
     def command_positions(self, q: NDArray[np.float64]) -> None:
-        """One control cycle: send joint goals ``q`` [rad] (limited and clamped), read back.
+        """One control cycle: send joint goals ``q`` [rad] (clamped to the limits), read back.
 
-        All goals, the gripper's included, go out in one Sync Write.
+        All goals, the gripper's included, go out in one Sync Write. The servos run to the
+        goal at the servo map's velocity and acceleration (their own profile, set at
+        enable), so one call moves the arm all the way; calling every cycle with the next
+        set-point is the normal use.
 
         Raises:
             ServoAlarm: a servo raised an alarm (the arm was stopped).
