@@ -444,7 +444,8 @@ class DynamixelBus:
         port = self._port()
         group = GroupSyncWrite(port, self.ph, reg.addr, reg.size)
         for sid, v in values.items():
-            group.addParam(sid, list(reg.encode(v)))
+            if not group.addParam(sid, list(reg.encode(v))):
+                raise ValueError(f"SYNC_WRITE {reg.name}: SDK refused servo {sid}'s data")
         attempt = 0
         while True:
             self.stats.transactions += 1
@@ -514,12 +515,14 @@ class DynamixelBus:
             start, length = next(iter(sub.values()))
             sync = GroupSyncRead(port, self.ph, start, length)
             for sid in ids:
-                sync.addParam(sid)
+                if not sync.addParam(sid):
+                    raise ValueError(f"SYNC_READ: SDK refused servo {sid} (listed twice?)")
             result = sync.txPacket()
         else:
             bulk = GroupBulkRead(port, self.ph)
             for sid, (start, length) in sub.items():
-                bulk.addParam(sid, start, length)
+                if not bulk.addParam(sid, start, length):
+                    raise ValueError(f"BULK_READ: SDK refused servo {sid} (listed twice?)")
             bulk.makeParam()
             if self.protocol < 2:
                 # GroupBulkRead.txPacket passes P2's extra fast_option to P1's bulkReadTx.
