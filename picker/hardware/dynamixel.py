@@ -1100,6 +1100,7 @@ class DynamixelArm:
         Raises:
             ServoAlarm: a servo reports an alarm (the arm is stopped) and none was known.
         """
+        self.open()
         rb = self._read_back(raise_alarms=self._fault is None)
         return np.array([j.ticks_to_rad(rb.ticks[j.id]) for j in self._joints])
 
@@ -1124,6 +1125,7 @@ class DynamixelArm:
 
         A servo alarm stops the arm (as ``on_stop`` says) but is reported, not raised.
         """
+        self.open()
         rb = self._read_back(raise_alarms=False)
         return self._status_from(rb)
 
