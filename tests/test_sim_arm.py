@@ -47,9 +47,17 @@ class TestMotion:
 
     def test_first_order_lag(self) -> None:
         a, clock, _, _ = make()
-        a.command_positions([0.01, 0, 0, 0])
+        tick = 2 * math.pi / 4096
+        a.command_positions([7 * tick, 0, 0, 0])
         clock.sleep(0.3)
-        assert a.q_true[0] == pytest.approx(0.01, abs=1e-5)
+        assert a.q_true[0] == pytest.approx(7 * tick, abs=1e-6)
+
+    def test_goals_go_to_the_tick_grid(self) -> None:
+        a, clock, _, _ = make()
+        tick = 2 * math.pi / 4096
+        a.command_positions([10.4 * tick, 0, 0, 0])
+        clock.sleep(0.5)
+        assert a.q_true[0] == pytest.approx(10 * tick, abs=1e-6)  # as a servo given ticks
 
     def test_positions_quantised_to_ticks(self) -> None:
         a, clock, sm, _ = make()

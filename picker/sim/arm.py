@@ -43,6 +43,9 @@ class ArmDisabledError(PickerError):
 class SimArm:
     """Simulated arm implementing :class:`picker.interfaces.Arm`.
 
+    Goals and readings are both on the servos' tick grid (4096 per turn for the MX-28),
+    as on the real bus.
+
     Args:
         servo_map: the arm's servo map (limits, velocity/acceleration limits, resolution).
         model: kinematic model of the same arm (for the tool pose while grasping).
@@ -102,12 +105,11 @@ class SimArm:
     def read_positions(self) -> np.ndarray:
         """Encoder readings [rad], quantised to the servos' ticks."""
         self._advance()
-        return np.array(
-            [
-                j.ticks_to_rad(j.rad_to_ticks(q))
-                for j, q in zip(self.servo_map.joints, self._q, strict=True)
-            ]
-        )
+        return self._quantise(self._q)
+
+    def _quantise(self, q: np.ndarray) -> np.ndarray:
+        joints = self.servo_map.joints
+        return np.array([j.ticks_to_rad(j.rad_to_ticks(v)) for j, v in zip(joints, q, strict=True)])
 
     def command_positions(self, q: np.ndarray) -> None:
         """Set new goal angles [rad]; each is clamped to its joint's limits."""
