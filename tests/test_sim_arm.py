@@ -73,8 +73,8 @@ class TestMotion:
         a.command_positions([10.0, -10.0, 0.0, 0.0])
         clock.sleep(5.0)
         q = a.q_true
-        assert q[0] == pytest.approx(sm.joints[0].limits_rad[1], abs=1e-4)
-        assert q[1] == pytest.approx(sm.joints[1].limits_rad[0], abs=1e-4)
+        assert sm.joints[0].limits_rad[1] - 2e-3 < q[0] <= sm.joints[0].limits_rad[1]
+        assert sm.joints[1].limits_rad[0] <= q[1] < sm.joints[1].limits_rad[0] + 2e-3
 
     def test_disabled_arm_refuses_and_holds(self) -> None:
         a, clock, _, _ = make()

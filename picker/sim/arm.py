@@ -123,7 +123,12 @@ class SimArm:
         self._advance()
         if not self._enabled:
             raise ArmDisabledError("arm torque is off: call enable() before commanding positions")
-        self._goal = np.clip(q, self._lo, self._hi)
+        # A Dynamixel takes integer goal ticks: the shaft can only be sent to the tick grid.
+        goal = self._quantise(np.clip(q, self._lo, self._hi))
+        # Rounding to a tick may cross a limit; the tick just inside it is used instead.
+        tick = np.array([2 * math.pi / j.resolution for j in self.servo_map.joints])
+        goal = np.where(goal > self._hi, goal - tick, goal)
+        self._goal = np.where(goal < self._lo, goal + tick, goal)
 
     def set_gripper(self, opening: float) -> None:
         """Set the gripper's goal opening between the fingers [m] (clamped to its range)."""
