@@ -14,26 +14,15 @@ opens it drops to the table where it is, and into the bin under it if there is o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from picker.errors import PickerError
-from picker.geometry import inv_T, make_T, rot_z, transform_points
 from picker.interfaces import ArmStatus, Clock, ServoStatus
 from picker.kinematics import ArmModel
 from picker.servo_map import ServoMap
+from picker.sim.grasp import Grasp, GraspTolerance
 from picker.sim.world import Block, World
-
-
-@dataclass(frozen=True)
-class GraspTolerance:
-    """How well a block must sit between the fingers for the grasp to hold."""
-
-    lateral: float = 0.008  # m, block centre off the tool axis
-    depth: tuple[float, float] = (-0.035, 0.004)  # m, block centre along the approach axis
-    yaw_deg: float = 20.0  # block edges vs the finger faces, modulo 90 deg
-    tilt_deg: float = 20.0  # approach axis vs straight down
 
 
 class ArmDisabledError(PickerError):
@@ -77,7 +66,6 @@ class SimArm:
         self.clock = clock
         self.world = world
         self.tau = tau
-        self.grasp = grasp or GraspTolerance()
         self.joint_names = servo_map.joint_names
         self._lo, self._hi = servo_map.lower, servo_map.upper
         self._vmax = np.array([j.max_velocity for j in servo_map.joints])
@@ -93,8 +81,7 @@ class SimArm:
         self._opening_goal = g.max_opening
         span_rad = abs(g.open_ticks - g.closed_ticks) * 2 * math.pi / g.resolution
         self._opening_speed = g.max_velocity * g.max_opening / span_rad
-        self._held: Block | None = None
-        self._T_tool_block = np.eye(4)
+        self._grasp = Grasp(world, grasp) if world is not None else None
         self._t = clock.now()
         self._enabled = False
         if hasattr(clock, "subscribe"):
@@ -183,7 +170,7 @@ class SimArm:
     @property
     def held_block(self) -> Block | None:
         self._advance()
-        return self._held
+        return self._grasp.held if self._grasp is not None else None
 
     @property
     def goal(self) -> np.ndarray:
@@ -225,65 +212,16 @@ class SimArm:
             self._ref_v = np.where(overshoot, 0.0, self._ref_v)
             self._q += (self._ref - self._q) * (dt / (self.tau + dt))
             self._step_gripper(dt)
-        if self._held is not None:
-            self._held.T_world_block = self.T_world_tool_fast() @ self._T_tool_block
+        if self._grasp is not None and self._grasp.held is not None and not self._enabled:
+            self._grasp.update(self.T_world_tool_fast(), self._opening, closing=True)
 
     def T_world_tool_fast(self) -> np.ndarray:
         base = self.world.T_world_base if self.world is not None else np.eye(4)
         return base @ self.model.fk(self._q, "tool")
 
     def _step_gripper(self, dt: float) -> None:
-        g = self.servo_map.gripper
         d = self._opening_goal - self._opening
         o = self._opening + float(np.clip(d, -self._opening_speed * dt, self._opening_speed * dt))
-        if self._held is None and d < 0 and self.world is not None:
-            block = self._block_between_fingers()
-            if block is not None and o <= block.side:
-                o = block.side  # the fingers stop on the block's faces
-                self._attach(block)
-        elif self._held is not None:
-            if self._opening_goal > self._held.side + 0.002:
-                if o > self._held.side + 0.001:
-                    self._release()
-            else:
-                o = max(o, self._held.side)
-        self._opening = float(np.clip(o, 0.0, g.max_opening))
-
-    def _block_between_fingers(self) -> Block | None:
-        assert self.world is not None
-        T_world_tool = self.T_world_tool_fast()
-        tilt = math.degrees(math.acos(np.clip(-T_world_tool[2, 2], -1, 1)))
-        if tilt > self.grasp.tilt_deg:
-            return None
-        T_tool_world = inv_T(T_world_tool)
-        for b in self.world.blocks:
-            if b.in_bin is not None or b.held:
-                continue
-            centre_w = transform_points(b.T_world_block, [[0.0, 0.0, -b.side / 2]])
-            c = transform_points(T_tool_world, centre_w)[0]
-            if math.hypot(c[0], c[1]) > self.grasp.lateral:
-                continue
-            if not self.grasp.depth[0] <= c[2] <= self.grasp.depth[1]:
-                continue
-            # finger faces are normal to tool x; block edges along its own x/y
-            R_tool_block = T_tool_world[:3, :3] @ b.T_world_block[:3, :3]
-            yaw = math.degrees(math.atan2(R_tool_block[1, 0], R_tool_block[0, 0]))
-            off = abs((yaw + 45.0) % 90.0 - 45.0)
-            if off <= self.grasp.yaw_deg:
-                return b
-        return None
-
-    def _attach(self, block: Block) -> None:
-        self._held = block
-        block.held = True
-        self._T_tool_block = inv_T(self.T_world_tool_fast()) @ block.T_world_block
-
-    def _release(self) -> None:
-        b = self._held
-        assert b is not None and self.world is not None
-        x, y = b.T_world_block[0, 3], b.T_world_block[1, 3]
-        b.T_world_block = make_T(rot_z(b.yaw), [x, y, b.side])
-        b.held = False
-        bin_ = self.world.bin_at(np.array([x, y]))
-        b.in_bin = bin_.name if bin_ is not None else None
-        self._held = None
+        if self._grasp is not None:
+            o = self._grasp.update(self.T_world_tool_fast(), o, closing=d < 0)
+        self._opening = float(np.clip(o, 0.0, self.servo_map.gripper.max_opening))
