@@ -25,7 +25,7 @@ from picker.hardware.dynamixel import (
 from picker.hardware.ports import PortNotFoundError
 from picker.paths import data_path
 from picker.servo_map import load_servo_map
-from picker.sim.servo_bus import EmulatedServo, ServoBusEmulator
+from picker.sim.servo_bus import STEP_PERIOD_S, EmulatedServo, ServoBusEmulator
 
 ARM4 = load_servo_map(data_path("hardware", "arm4.toml"))  # MX-28, Protocol 1.0
 ARM5 = load_servo_map(data_path("hardware", "arm5.toml"))  # MX-28(2.0), Protocol 2.0
@@ -83,12 +83,12 @@ def test_enable_sets_return_delay_and_motion_profile(servo_map) -> None:
             assert e.read("return_delay_time") == 0
             if servo_map is ARM5:  # 0.229 rpm and 214.577 rev/min^2 per count
                 v, a = e.read("profile_velocity"), e.read("profile_acceleration")
-                assert v == round(s.max_velocity * 60 / (2 * math.pi) / 0.229)
-                assert a == round(s.max_acceleration * 3600 / (2 * math.pi) / 214.577)
+                assert v == math.floor(s.max_velocity * 60 / (2 * math.pi) / 0.229)
+                assert a == math.floor(s.max_acceleration * 3600 / (2 * math.pi) / 214.577)
             else:  # 0.114 rpm and 8.583 deg/s^2 per count
                 v, a = e.read("moving_speed"), e.read("goal_acceleration")
-                assert v == round(s.max_velocity * 60 / (2 * math.pi) / 0.114)
-                assert a == round(math.degrees(s.max_acceleration) / 8.583)
+                assert v == math.floor(s.max_velocity * 60 / (2 * math.pi) / 0.114)
+                assert a == math.floor(math.degrees(s.max_acceleration) / 8.583)
             assert v > 0 and a > 0  # 0 would mean "as fast as possible"
 
 
@@ -199,7 +199,9 @@ def test_one_far_command_is_run_at_the_velocity_limit(servo_map) -> None:
         elapsed = arm.clock.now() - start_t
         vmax = np.array([j.max_velocity for j in servo_map.joints])
         assert np.all(np.abs(q) > 0.2 * vmax * 0.2), "it moved"
-        assert np.all(np.abs(q) <= vmax * elapsed + 2 * TICK), "no faster than max_velocity"
+        # The emulator integrates motion in 5 ms steps (STEP_PERIOD_S): allow one more.
+        slack = vmax * STEP_PERIOD_S + 2 * TICK
+        assert np.all(np.abs(q) <= vmax * elapsed + slack), "no faster than max_velocity"
         # One command is enough to get there, as with the simulated arm.
         t0 = arm.clock.now()
         while np.any(np.abs(arm.read_positions() - target) > 0.005):

@@ -898,8 +898,9 @@ class DynamixelArm:
                     self.notes.append(f"servo {_who(sid, self._names)}: none of {names}")
                     continue
                 reg = s.table[name]
-                # At least 1 count: 0 means "no limit" in all of these registers.
-                self.bus.write(sid, reg, max(1, int(round(value / _unit_si(reg)))))
+                # Rounded down, so the servo never exceeds the servo map's limit; at least 1
+                # count, since 0 means "no limit" in all of these registers.
+                self.bus.write(sid, reg, max(1, math.floor(value / _unit_si(reg) + 1e-9)))
 
     def disable(self) -> None:
         """Torque off on every servo (the arm goes limp)."""
