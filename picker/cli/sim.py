@@ -64,6 +64,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         help="draw the ground truth: boxes, labels, fiducial centres",
     )
     p.add_argument("--truth", metavar="FILE.json", help="also write the ground truth as JSON")
+    p.add_argument(
+        "--hil",
+        action="store_true",
+        help="hardware in the loop: the real Dynamixel driver moves emulated servos on a "
+        "pseudo-terminal, and the camera renders the pose they report",
+    )
     add_rerun_args(p)
     p.set_defaults(func=cmd_render)
 
@@ -81,12 +87,24 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    from picker.camera import load_camera
     from picker.sim.rig import make_rig
+    from picker.sim.scene import load_scene
     from picker.viz import draw_truth
 
     scene = Path(args.scene)
-    rig = make_rig(scene, args.seed, arm=args.arm)
-    frame, truth = rig.camera.read_with_truth()
+    if args.hil:
+        from picker.sim.hil import make_hil_rig
+
+        with make_hil_rig(scene, args.seed, arm=args.arm) as hil:
+            frame, truth = hil.camera.read_with_truth()
+            print(
+                f"HIL: driver on {hil.emulator.port}, {len(hil.servo_map.servos)} emulated servos"
+            )
+        rig = None
+    else:
+        rig = make_rig(scene, args.seed, arm=args.arm)
+        frame, truth = rig.camera.read_with_truth()
     image = draw_truth(frame.image, truth) if args.overlay else frame.image
     out = Path(args.out)
     if out.suffix.lower() != ".png":
@@ -102,11 +120,16 @@ def cmd_render(args: argparse.Namespace) -> int:
         atomic_write_text(args.truth, json.dumps(truth_json(truth), indent=1))
     rec = open_rerun(args, "picker-sim-render")
     if rec is not None:
-        log_rig(rec, rig, frame.image, truth)
+        if rig is not None:
+            log_rig(rec, rig, frame.image, truth)
+        else:  # HIL: the rig is closed; log what the camera saw
+            cam = load_camera(data_path("calibration", "sim_camera.yaml"))
+            rec.log_blocks(truth, load_scene(scene).block_side)
+            rec.log_camera(truth.T_world_camera, cam.K, (cam.width, cam.height), frame.image)
         rec.close()
     in_view = truth.in_view()
     size = f"{image.shape[1]}x{image.shape[0]}"
-    print(f"wrote {out} ({size}): {len(in_view)} of {len(rig.world.blocks)} blocks in view")
+    print(f"wrote {out} ({size}): {len(in_view)} of {len(truth.blocks)} blocks in view")
     for b in in_view:
         vis = int(b.fiducials_visible.sum())
         box = tuple(round(v, 1) for v in b.box_px)

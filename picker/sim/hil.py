@@ -1,0 +1,142 @@
+"""Hardware in the loop: the real Dynamixel driver moves emulated servos, the simulated
+camera renders what those servos do.
+
+    DynamixelArm --(dynamixel-sdk, pyserial)--> pseudo-terminal --> ServoBusEmulator
+        --(on_step: present ticks)--> joint angles --> FK --> SimCamera renders the world
+
+The emulator runs in real time on its own thread; the rig turns each motion step's present
+positions into joint angles and a gripper opening, and applies the same grasp rules as the
+in-process simulated arm. What the emulator does not model: fingers stalling on a block
+(the gripper servo travels on to its goal; the grasp still attaches when the fingers pass
+the block's width) and gravity or load.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from picker.camera import CameraModel, load_camera
+from picker.clock import WallClock
+from picker.hardware.dynamixel import DynamixelArm
+from picker.kinematics import ArmModel
+from picker.paths import data_path
+from picker.poses import survey_configuration
+from picker.servo_map import ServoMap, load_servo_map
+from picker.sim.camera import SimCamera
+from picker.sim.grasp import Grasp
+from picker.sim.scene import Scene, load_scene
+from picker.sim.servo_bus import ServoBusEmulator
+from picker.sim.world import World, make_world
+
+
+@dataclass
+class EmulatedJoints:
+    """The simulated arm's state as the emulated servos report it (thread-safe)."""
+
+    servo_map: ServoMap
+    model: ArmModel
+    world: World
+    grasp: Grasp
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    q: np.ndarray = field(init=False)
+    opening: float = field(init=False)
+    _last_gripper_ticks: int | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        self.q = np.zeros(len(self.servo_map.joints))
+        self.opening = self.servo_map.gripper.max_opening
+
+    def on_step(self, ticks: dict[int, int]) -> None:
+        """Emulator callback: present positions (ticks by ID) after a motion step."""
+        joints, g = self.servo_map.joints, self.servo_map.gripper
+        q = np.array([j.ticks_to_rad(ticks[j.id]) for j in joints])
+        gt = ticks[g.id]
+        prev = self._last_gripper_ticks if self._last_gripper_ticks is not None else gt
+        # ticks move towards closed_ticks while closing, whichever side that is
+        closing = (gt - prev) * (g.closed_ticks - g.open_ticks) > 0
+        self._last_gripper_ticks = gt
+        T_world_tool = self.world.T_world_base @ self.model.fk(q, "tool")
+        with self.lock:
+            self.q = q
+            self.opening = self.grasp.update(T_world_tool, g.ticks_to_opening(gt), closing)
+
+    def T_world_frame(self, frame: str) -> np.ndarray:
+        with self.lock:
+            q = self.q.copy()
+        return self.world.T_world_base @ self.model.fk(q, frame)
+
+
+@dataclass
+class HilRig:
+    scene: Scene
+    world: World
+    servo_map: ServoMap
+    model: ArmModel
+    emulator: ServoBusEmulator
+    joints: EmulatedJoints
+    arm: DynamixelArm
+    camera: SimCamera
+    q_survey: np.ndarray
+
+    def close(self) -> None:
+        try:
+            self.arm.close()
+        finally:
+            self.emulator.stop()
+
+    def __enter__(self) -> HilRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def make_hil_rig(
+    scene: str | Path | Scene | None = None,
+    seed: int = 0,
+    *,
+    arm: str | None = None,
+    camera: str | Path | CameraModel | None = None,
+    drop: float = 0.0,
+    corrupt: float = 0.0,
+    latency_ms: float = 2.0,
+) -> HilRig:
+    """Start the emulated bus on a pty, open the real driver on it, arm in the survey pose.
+
+    The emulated servos start at the survey pose's ticks; the driver is opened (ping and
+    model check) and enabled (safe start), so the rig is ready for ``command_positions``.
+    """
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene if scene is not None else data_path("sim", "default.toml"))
+    servo_map = load_servo_map(data_path("hardware", f"{arm or scene.arm}.toml"))
+    model = ArmModel(servo_map.urdf, servo_map.joint_names)
+    if not isinstance(camera, CameraModel):
+        camera = load_camera(
+            camera if camera is not None else data_path("calibration", "sim_camera.yaml")
+        )
+    world = make_world(scene, seed)
+    q_survey = survey_configuration(model, world.T_world_base)
+    ticks = {j.id: j.rad_to_ticks(q) for j, q in zip(servo_map.joints, q_survey, strict=True)}
+    g = servo_map.gripper
+    ticks[g.id] = g.opening_to_ticks(g.max_opening)
+    joints = EmulatedJoints(servo_map, model, world, Grasp(world))
+    emulator = ServoBusEmulator(
+        servo_map, initial_ticks=ticks, drop=drop, corrupt=corrupt, seed=seed
+    )
+    emulator.on_step = joints.on_step
+    emulator.start()
+    try:
+        emulator.step(0.0)  # publish the initial pose before anyone looks
+        driver = DynamixelArm(servo_map, port=emulator.port, latency_ms=latency_ms)
+        driver.open()
+        driver.enable()
+    except BaseException:
+        emulator.stop()
+        raise
+    clock = WallClock()
+    cam = SimCamera(camera, world, lambda: joints.T_world_frame("camera"), clock, seed=seed)
+    return HilRig(scene, world, servo_map, model, emulator, joints, driver, cam, q_survey)
