@@ -133,7 +133,11 @@ class SimArm:
         g = self.servo_map.gripper
         servos.append(
             ServoStatus(
-                servo_id=g.id, name=g.name, position=self._opening, temperature_c=35.0, load=0.0
+                servo_id=g.id,
+                name=g.name,
+                position=g.ticks_to_rad(g.opening_to_ticks(self._opening)),
+                temperature_c=35.0,
+                load=0.0,
             )
         )
         return ArmStatus(servos=servos, torque_enabled=self._enabled)
