@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from picker.errors import PickerError
 
 #: Preferred --help order of the command-group modules; others follow alphabetically.
-GROUPS: tuple[str, ...] = ("sim", "servo_bus", "servo", "hw", "calibrate")
+GROUPS: tuple[str, ...] = ("sim", "servo_bus", "fiducials", "servo", "hw", "calibrate")
 
 
 _GROUP_HELP = {
