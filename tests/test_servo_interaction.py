@@ -136,6 +136,18 @@ def test_ippe_square_order_and_depths() -> None:
     np.testing.assert_array_equal(square_object_points(side)[list(IPPE_FROM_OURS)], ippe)
 
 
+def test_square_depths_do_not_depend_on_the_corner_cycle() -> None:
+    """Any order that goes round the square (other start, other direction) gives every corner
+    its own depth: the square's symmetries are rigid motions."""
+    side = 0.021
+    R_down = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    T_camera_block = inv_T(make_T(rot_z(0.7) @ rot_y(0.3) @ R_down, [0.03, 0.01, 0.14]))
+    P_c = transform_points(T_camera_block, square_object_points(side))
+    xy = P_c[:, :2] / P_c[:, 2:]
+    for perm in ([1, 2, 3, 0], [2, 3, 0, 1], [3, 2, 1, 0], [0, 3, 2, 1]):
+        np.testing.assert_allclose(square_depths(xy[perm], side), P_c[perm, 2], atol=1e-12)
+
+
 # ---------------------------------------------------------------------------------------------
 # edge cases
 

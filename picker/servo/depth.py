@@ -13,7 +13,10 @@ Corner order (the project's, ``picker.sim.world.Block.fiducials_block``): in the
 frame (z out of the top face) the corners are (+h, +h), (-h, +h), (-h, -h), (+h, -h) with
 h = side/2. ``SOLVEPNP_IPPE_SQUARE`` requires (-h, +h), (+h, +h), (+h, -h), (-h, -h) instead;
 :data:`IPPE_FROM_OURS` maps one to the other, so the returned pose is that of the same
-square frame.
+square frame. The *depths* do not depend on where the cycle starts or which way it turns:
+every symmetry of a square (turns by 90 deg, flips about an in-plane axis) is a rigid motion,
+so any order that goes round the square (e.g. ``picker.fiducials.order_corners``) gives each
+corner its true depth; only the returned pose's axes change.
 """
 
 from __future__ import annotations
