@@ -152,7 +152,7 @@ def joint_ibvs(
             frame, "local")``).
         cVe: 6x6 twist transform from e to the camera (``twist_transform(T_camera_e)``); the
             identity when e is the camera frame itself.
-        gain: lambda [1/s], evaluated at ``||J^+ e||_inf`` [rad/s / (1/s)].
+        gain: lambda [1/s], evaluated at ``||J^+ e||_inf`` [rad] (ViSP: the task in joint space).
         q: (n,) joint positions [rad].
         dt: control period [s], for the position limits.
         lower, upper: (n,) joint position limits [rad].
