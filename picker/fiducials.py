@@ -29,6 +29,7 @@ image of its centre, which costs up to ~0.7 px in the sim camera's corners (r > 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Sequence
@@ -102,9 +103,7 @@ class FiducialConfig:
         Example:
             >>> cfg = load_config().replace(centroid="binary")
         """
-        from dataclasses import replace
-
-        return replace(self, **changes)
+        return dataclasses.replace(self, **changes)
 
 
 # (section, key, field, kind, lo, hi): kind is int, float, pair, or a tuple of choices.
@@ -466,8 +465,11 @@ def group_squares(
     convex outline; blob areas within ``area_ratio_max`` of each other; and blob size
     matching the square (``size_ratio`` = sqrt(area) / side), which rejects quadrilaterals
     made of fiducials from two neighbouring blocks. Candidates are scored by how far they
-    are from a perfect square; a candidate sharing a blob with a better one is dropped, so
-    the list holds one entry per block in view.
+    are from a perfect square. With a ``roi`` they are ranked by score x (1 - offset / 2),
+    where offset is the distance from the square's centre to the roi's centre over the
+    roi's half-diagonal: a detection box is centred on its block, and a neighbour that the
+    box's margin takes in sits off-centre, however square it is. A candidate sharing a blob
+    with a better-ranked one is dropped, so the list holds one entry per block in view.
 
     Args:
         blobs: from :func:`extract_blobs`.
@@ -475,7 +477,7 @@ def group_squares(
         roi: (x0, y0, x1, y1): only blobs whose centroid lies inside are used.
 
     Returns:
-        Disjoint candidates sorted by score, best first (empty if none qualifies).
+        Disjoint candidates, best first (empty if none qualifies).
 
     Example:
         >>> best = group_squares(extract_blobs(image, cfg), cfg)[0]
@@ -555,9 +557,15 @@ def group_squares(
         + np.log(area_ratio) / max(math.log(cfg.group_area_ratio_max), 1e-9)
     ) / 3.0
     score = np.clip(1.0 - cost, 0.0, 1.0)
+    rank = score.copy()
+    if roi is not None:
+        centre = np.array([roi[0] + roi[2], roi[1] + roi[3]]) / 2
+        half_diag = max(math.hypot(roi[2] - roi[0], roi[3] - roi[1]) / 2, 1e-9)
+        offset = np.linalg.norm(pts.mean(axis=1) - centre, axis=1) / half_diag
+        rank *= 1.0 - 0.5 * np.minimum(offset, 1.0)
     out: list[Corners] = []
     used: set[int] = set()
-    for k in sorted(np.flatnonzero(ok), key=lambda k: -score[k]):
+    for k in sorted(np.flatnonzero(ok), key=lambda k: -rank[k]):
         members = idx[Q[k]]
         if used.intersection(members.tolist()):
             continue

@@ -32,6 +32,10 @@ def sample_views(
 
     Yields:
         (image BGR uint8 H x W x 3, ground truth) per frame.
+
+    Example:
+        >>> rig = make_rig(None, 0)
+        >>> image, truth = next(sample_views(rig, 1, np.random.default_rng(0)))
     """
     renderer = rig.camera._renderer
     for i in range(frames):
@@ -54,6 +58,9 @@ def eligible_fiducials(truth: FrameTruth, world: World, camera: CameraModel) -> 
 
     Truth marks a fiducial visible by its centre; a square whose edge the image border
     cuts has no full-square centroid to compare with, so those near the border are left out.
+
+    Example:
+        >>> true_px = eligible_fiducials(truth, rig.world, rig.camera.model)  # N x 2
     """
     out = []
     for bt, blk in zip(truth.blocks, world.blocks, strict=True):
@@ -69,14 +76,24 @@ def eligible_fiducials(truth: FrameTruth, world: World, camera: CameraModel) -> 
 
 
 def all_fiducials(truth: FrameTruth) -> np.ndarray:
-    """Every block's projected fiducial centres that exist (N x 2), visible or not."""
+    """Every block's projected fiducial centres that exist (N x 2), visible or not.
+
+    Example:
+        >>> all_fiducials(truth).shape[1]
+        2
+    """
     f = np.vstack([b.fiducials_px for b in truth.blocks]).reshape(-1, 2)
     return f[np.isfinite(f).all(axis=1)]
 
 
 def match_errors(blobs: Sequence[Blob], truth_px: np.ndarray) -> np.ndarray:
     """Errors (detected - true, M x 2) of the blob nearest each true centre, for the true
-    centres that have a blob within :data:`MATCH_RADIUS_PX`."""
+    centres that have a blob within :data:`MATCH_RADIUS_PX`.
+
+    Example:
+        >>> e = match_errors(extract_blobs(image, cfg), true_px)
+        >>> rms_px = float(np.sqrt((e**2).sum(axis=1).mean()))
+    """
     if not len(blobs) or not len(truth_px):
         return np.zeros((0, 2))
     P = np.array([b.centroid_px for b in blobs])
@@ -87,7 +104,12 @@ def match_errors(blobs: Sequence[Blob], truth_px: np.ndarray) -> np.ndarray:
 
 
 def count_unmatched(blobs: Sequence[Blob], truth_px: np.ndarray) -> int:
-    """Blobs further than :data:`MATCH_RADIUS_PX` from every true centre in ``truth_px``."""
+    """Blobs further than :data:`MATCH_RADIUS_PX` from every true centre in ``truth_px``.
+
+    Example:
+        >>> count_unmatched(blobs, all_fiducials(truth))
+        0
+    """
     if not len(blobs):
         return 0
     P = np.array([b.centroid_px for b in blobs])

@@ -222,21 +222,23 @@ class TestGrouping:
         assert checked >= 8
 
     def test_roi_picks_the_block_in_it(self, cfg: FiducialConfig) -> None:
-        """A detection box with margin also takes in neighbours' tape; the right block wins."""
-        rig = make_rig(None, 0)
-        frame, truth = rig.camera.read_with_truth()
-        blobs = extract_blobs(frame.image, cfg)
-        seen = 0
-        for b in truth.blocks:
-            if not b.fiducials_visible.all():
-                continue
-            x0, y0, x1, y1 = b.box_px
-            m = 0.6 * (x1 - x0)  # wide enough to take in a neighbour's corner tape
-            roi = (x0 - m, y0 - m, x1 + m, y1 + m)
-            best = group_squares(blobs, cfg, roi)[0]
-            np.testing.assert_allclose(best.corners_px, order_corners(b.fiducials_px), atol=0.3)
-            seen += 1
-        assert seen >= 3
+        """A detection box with a wide margin takes in neighbours too; the right block wins."""
+        crowded = 0
+        for seed in range(3):
+            rig = make_rig(None, seed)
+            frame, truth = rig.camera.read_with_truth()
+            blobs = extract_blobs(frame.image, cfg)
+            for b in truth.blocks:
+                if not b.fiducials_visible.all():
+                    continue
+                x0, y0, x1, y1 = b.box_px
+                m = 1.2 * (x1 - x0)
+                roi = (x0 - m, y0 - m, x1 + m, y1 + m)
+                cands = group_squares(blobs, cfg, roi)
+                want = order_corners(b.fiducials_px)
+                np.testing.assert_allclose(cands[0].corners_px, want, atol=0.3)
+                crowded += len(cands) > 1
+        assert crowded >= 3  # the choice was really made among several blocks
 
     def test_rejects_mixed_and_wrongly_sized_squares(self, cfg: FiducialConfig) -> None:
         """Four blobs in a square whose spacing does not match their size are not a block."""
