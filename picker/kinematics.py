@@ -72,6 +72,22 @@ class ArmModel:
         self.lower: F64 = self.model.lowerPositionLimit.copy()
         self.upper: F64 = self.model.upperPositionLimit.copy()
 
+    def with_frame_offset(self, frame: str, T_delta: ArrayLike) -> ArmModel:
+        """A copy whose ``frame`` is moved by ``T_delta`` (in the frame's own axes).
+
+        For a controller whose belief about a mounting (e.g. the camera's) is off from the
+        truth: ``T_base_frame' = T_base_frame @ T_delta``.
+        """
+        fid = self._frame_id(frame)
+        other = object.__new__(ArmModel)
+        other.__dict__.update(self.__dict__)
+        other.model = self.model.copy()
+        f = other.model.frames[fid]
+        f.placement = f.placement * pin.SE3(np.asarray(T_delta, dtype=float))
+        other.model.frames[fid] = f
+        other.data = other.model.createData()
+        return other
+
     @property
     def nq(self) -> int:
         return self.model.nq

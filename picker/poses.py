@@ -27,17 +27,28 @@ def reach_camera_pose(
     T_world_base: np.ndarray | None = None,
     q0: np.ndarray | None = None,
     frame: str = "camera",
+    *,
+    best_effort: bool = False,
 ) -> np.ndarray:
     """Joint angles that put ``frame`` at a world pose, or the nearest the arm can do.
 
     The full pose is tried first; an arm without enough joints (no wrist roll) then gets the
-    same pose with the rotation about the frame's own z left free.
+    same pose with the rotation about the frame's own z left free. With ``best_effort`` a
+    pose that is not exactly reachable even so (a camera mounted slightly askew cannot look
+    exactly down from every point) gives the damped-least-squares optimum instead of an
+    error, as long as its residual twist is under 0.05 (m and rad).
     """
     T_base_target = inv_T(T_world_base if T_world_base is not None else np.eye(4)) @ T_world_camera
     try:
-        return arm.ik(T_base_target, frame, q0)
+        return arm.ik(T_base_target, frame, q0, restarts=2)
     except UnreachableError:
+        pass
+    try:
         return arm.ik(T_base_target, frame, q0, mask=(True, True, True, True, True, False))
+    except UnreachableError as e:
+        if best_effort and e.residual < 0.05:
+            return np.asarray(e.q)
+        raise
 
 
 def survey_configuration(arm: ArmModel, T_world_base: np.ndarray | None = None) -> np.ndarray:

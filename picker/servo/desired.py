@@ -1,0 +1,102 @@
+"""Desired features s*: where the block's fiducials should be when the camera is aligned.
+
+The desired camera pose is above the block's top face at a set height, optical axis down,
+its image axes along the block's edges (of the four equivalent turns of the symmetric square,
+the one nearest the current camera yaw). An arm that cannot reach that pose exactly (the
+4-joint arm has no wrist roll, so its camera's yaw follows the waist) gets the nearest pose
+it can reach, from IK with the rotation about the optical axis left free; s* is the square
+projected from there through the controller's camera model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from picker.camera import CameraModel
+from picker.errors import PickerError
+from picker.geometry import inv_T, make_T, rot_z, transform_points
+from picker.kinematics import ArmModel
+from picker.poses import R_DOWN, reach_camera_pose
+from picker.servo.depth import square_object_points
+
+
+@dataclass(frozen=True)
+class DesiredFeatures:
+    """s* for one block.
+
+    Attributes:
+        pixels_px: 4 x 2 desired fiducial pixels, in the tracker's corner identities.
+        xy: 4 x 2 the same in normalized coordinates.
+        Z: (4,) depths of the fiducials at the desired pose [m].
+        q: joint angles of the desired (reachable) pose.
+        T_base_camera: the desired camera pose.
+    """
+
+    pixels_px: np.ndarray
+    xy: np.ndarray
+    Z: np.ndarray
+    q: np.ndarray
+    T_base_camera: np.ndarray
+
+
+def desired_camera_pose(
+    T_base_square: np.ndarray, height: float, T_base_camera_now: np.ndarray
+) -> np.ndarray:
+    """Camera ``height`` m above the square's centre, looking down, axes along its edges."""
+    R_sq = T_base_square[:3, :3]
+    yaw_sq = math.atan2(R_sq[1, 0], R_sq[0, 0])
+    R_now = T_base_camera_now[:3, :3]
+    # For R = rot_z(yaw) @ R_DOWN the optical x axis is (sin yaw, -cos yaw, 0).
+    yaw_now = math.atan2(R_now[0, 0], -R_now[1, 0])
+    turns = np.round((yaw_now - yaw_sq) / (math.pi / 2))
+    yaw = yaw_sq + turns * math.pi / 2
+    R = rot_z(yaw) @ R_DOWN
+    centre = T_base_square[:3, 3] + [0.0, 0.0, height]
+    return make_T(R, centre)
+
+
+def desired_features(
+    arm: ArmModel,
+    camera: CameraModel,
+    q_now: np.ndarray,
+    T_camera_square: np.ndarray,
+    square_side: float,
+    height: float,
+) -> DesiredFeatures:
+    """s* from the square's estimated pose in the current camera frame.
+
+    Args:
+        arm: the controller's kinematic model (with its belief of the camera mount).
+        camera: the controller's camera model.
+        q_now: current joint angles.
+        T_camera_square: estimated pose of the fiducial square (e.g. from IPPE_SQUARE),
+            corners in the tracker's identity order.
+        square_side: distance between adjacent fiducial centres [m].
+        height: camera height above the top face at the desired pose [m].
+    """
+    T_base_camera_now = arm.fk(q_now, "camera")
+    T_base_square = T_base_camera_now @ T_camera_square
+    # The square's normal may tilt a little in the estimate; a block lies flat on the table.
+    R = T_base_square[:3, :3]
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    if R[2, 2] < 0.5:
+        raise PickerError(
+            f"the fiducial square's estimated normal points {np.round(R[:, 2], 2).tolist()} in "
+            "the base frame, not up: its corners are not in counter-clockwise order"
+        )
+    flat = make_T(rot_z(yaw), T_base_square[:3, 3])
+    T_target = desired_camera_pose(flat, height, T_base_camera_now)
+    q_star = reach_camera_pose(arm, T_target, q0=q_now, best_effort=True)
+    T_base_cam_star = arm.fk(q_star, "camera")
+    T_cstar_square = inv_T(T_base_cam_star) @ flat
+    P = transform_points(T_cstar_square, square_object_points(square_side))
+    return DesiredFeatures(
+        pixels_px=camera.project(P),
+        xy=P[:, :2] / P[:, 2:3],
+        Z=P[:, 2].copy(),
+        q=q_star,
+        T_base_camera=T_base_cam_star,
+    )

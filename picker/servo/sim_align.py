@@ -1,0 +1,129 @@
+"""Alignment trials on the simulated rig, with the controller's models perturbed.
+
+Used by ``picker servo align --sim`` and ``picker bench align``. The controller never sees
+ground truth; it is read here only to score a trial: the final RMS error is measured on
+the renderer's true fiducial centres against s* (true alignment, not the noisy measurement).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from picker.camera import CameraModel
+from picker.fiducials import load_config
+from picker.geometry import exp_twist
+from picker.kinematics import ArmModel
+from picker.servo.align import AlignConfig, Aligner, AlignResult, fiducial_square_side
+from picker.sim.render import FrameTruth
+from picker.sim.rig import SimRig, make_rig
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """How far the controller's models are from the truth (each drawn uniformly up to)."""
+
+    intrinsics: float = 0.0  # relative error of fx, fy, cx, cy
+    mount_m: float = 0.0  # camera mount translation error [m]
+    mount_rad: float = 0.0  # camera mount rotation error [rad]
+
+
+BENCH_PERTURBATION = Perturbation(intrinsics=0.03, mount_m=0.003, mount_rad=math.radians(2.0))
+
+
+def perturbed_models(
+    model: ArmModel, camera: CameraModel, p: Perturbation, rng: np.random.Generator
+) -> tuple[ArmModel, CameraModel]:
+    """The controller's beliefs: a camera model and a camera mount off by up to ``p``."""
+    K = camera.K.copy()
+    # One focal scale for fx and fy: calibration pins the aspect ratio far better than the
+    # focal length, and with independent errors s* (a square drawn with the wrong aspect)
+    # would be a shape no camera pose can show. The principal point errs on its own.
+    K[:2, :2] *= 1.0 + rng.uniform(-p.intrinsics, p.intrinsics)
+    for i in (0, 1):
+        K[i, 2] *= 1.0 + rng.uniform(-p.intrinsics, p.intrinsics)
+    cam = CameraModel(K, camera.dist.copy(), camera.width, camera.height)
+
+    def direction() -> np.ndarray:
+        v = rng.normal(size=3)
+        return v / np.linalg.norm(v)
+
+    xi = np.concatenate(
+        [direction() * rng.uniform(0, p.mount_m), direction() * rng.uniform(0, p.mount_rad)]
+    )
+    return model.with_frame_offset("camera", exp_twist(xi)), cam
+
+
+@dataclass
+class Trial:
+    result: AlignResult
+    true_final_rms_px: float
+    block_label: str
+    rig: SimRig
+
+
+def _gt_mapping(truth: FrameTruth, corners_px: np.ndarray) -> tuple[int, np.ndarray]:
+    """The block (index in truth.blocks) and fiducial index per tracked corner."""
+    best, best_d, best_map = -1, math.inf, np.zeros(4, int)
+    for i, b in enumerate(truth.blocks):
+        d = np.linalg.norm(corners_px[:, None, :] - b.fiducials_px[None, :, :], axis=-1)
+        m = d.argmin(axis=1)
+        total = float(d[np.arange(4), m].sum())
+        if total < best_d and len(set(m.tolist())) == 4:
+            best, best_d, best_map = i, total, m
+    return best, best_map
+
+
+def run_trial(
+    seed: int,
+    *,
+    arm: str | None = None,
+    scene: str | None = None,
+    config: AlignConfig | None = None,
+    perturbation: Perturbation = Perturbation(),
+    start_jitter: float = 0.0,
+    on_frame=None,
+) -> Trial:
+    """Build a rig from ``seed``, perturb the controller, jitter the start pose, align.
+
+    Args:
+        start_jitter: uniform +-range added to each survey joint angle [rad].
+    """
+    rng = np.random.default_rng(seed + 1_000_003)
+    rig = make_rig(scene, seed, arm=arm)
+    if start_jitter > 0:
+        q0 = rig.model.clamp(
+            rig.q_survey + rng.uniform(-start_jitter, start_jitter, rig.q_survey.shape)
+        )
+        rig.arm.set_state(q0)
+    model, cam = perturbed_models(rig.model, rig.camera.model, perturbation, rng)
+    s = rig.scene
+    cfg = config or AlignConfig()
+    truths: list[FrameTruth] = []
+
+    def record(frame) -> None:
+        truths.append(rig.camera.last_truth)
+        if on_frame is not None:
+            on_frame(frame, rig)
+
+    aligner = Aligner(
+        rig.arm, rig.camera, rig.clock, model, cam, load_config(),
+        fiducial_square_side(s.block_side, s.fiducial_side, s.fiducial_inset),
+        np.array([j.max_velocity for j in rig.servo_map.joints]), cfg, rng=rng, on_frame=record,
+        tick_rad=np.array([2 * math.pi / j.resolution for j in rig.servo_map.joints]),
+    )  # fmt: skip
+    result = aligner.run()
+    bi, mapping = _gt_mapping(truths[0], result.corner_identity)
+    final_truth = truths[-1].blocks[bi]
+    true_rms = float(
+        np.sqrt(
+            np.mean(np.sum((final_truth.fiducials_px[mapping] - result.s_star_px) ** 2, axis=1))
+        )
+    )
+    return Trial(result, true_rms, final_truth.label, rig)
+
+
+def with_noise(cfg: AlignConfig, sigma_px: float) -> AlignConfig:
+    return replace(cfg, pixel_noise_px=sigma_px)
