@@ -32,6 +32,7 @@ nearly overhead is better than from the survey pose.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -158,6 +159,7 @@ class Aligner:
         self.qdot_max = self.cfg.qdot_fraction * np.asarray(max_velocity, float)
         self.rng = rng or np.random.default_rng(0)
         self.on_frame = on_frame
+        self.cycle_s: list[float] = []  # wall time of each full control cycle (no render/sleep)
         self.tick = (
             np.full(model.nq, 2 * math.pi / 4096) if tick_rad is None else np.asarray(tick_rad)
         )
@@ -206,8 +208,27 @@ class Aligner:
         pred = e[None, :] + (corners - q) @ J.T
         return corners[int(np.argmin(np.sum(pred**2, axis=1)))]
 
-    def run(self, choose: Callable[[list[Corners]], Corners] | None = None) -> AlignResult:
-        """Acquire a block and align on it; see the module docstring for the phases."""
+    def taught(self, pixels_px: np.ndarray) -> DesiredFeatures:
+        """s* taught by showing (``picker servo teach``): the pixels as they were seen."""
+        xy = normalized_from_pixels(self.camera_model, pixels_px)
+        Z = square_depths(xy, self.side)
+        return DesiredFeatures(
+            np.asarray(pixels_px, float), xy, Z, np.full(self.model.nq, np.nan), np.eye(4)
+        )
+
+    def run(
+        self,
+        choose: Callable[[list[Corners]], Corners] | None = None,
+        desired_px: np.ndarray | None = None,
+    ) -> AlignResult:
+        """Acquire a block and align on it; see the module docstring for the phases.
+
+        Args:
+            choose: picks the block among the complete squares in view (default: the one
+                nearest the image centre).
+            desired_px: a taught s* (4 x 2, :func:`picker.fiducials.order_corners` order);
+                default: planned from the block's estimated pose and kept up to date.
+        """
         cfg = self.cfg
         t0 = self.clock.now()
         frame = self._read()
@@ -215,8 +236,8 @@ class Aligner:
         tracker = CornerTracker(self.fcfg, square.corners_px, square.area_px)
         q_meas = self.arm.read_positions()
         xy0 = normalized_from_pixels(self.camera_model, square.corners_px)
-        desired = self._plan(xy0, q_meas)
-        replanned = False
+        desired = self._plan(xy0, q_meas) if desired_px is None else self.taught(desired_px)
+        replanned = desired_px is not None  # a taught s* is final
         q_cmd = q_meas.copy()
         steps: list[AlignStep] = []
         lost_run = held = 0
@@ -233,6 +254,7 @@ class Aligner:
         while self.clock.now() - t0 <= cfg.timeout_s:
             if steps:  # the acquisition frame is the first measurement
                 frame = self._read()
+            t_cycle = time.perf_counter()  # compute time per cycle, for `picker bench loop`
             pred = tracker.predicted_px
             m = cfg.roi_margin_px
             roi = (*(pred.min(axis=0) - m), *(pred.max(axis=0) + m))
@@ -303,6 +325,7 @@ class Aligner:
                 q_cmd = np.clip(q_cmd, self.model.lower, self.model.upper)
                 self.arm.command_positions(q_cmd)
             q_prev = q_meas
+            self.cycle_s.append(time.perf_counter() - t_cycle)
             steps.append(AlignStep(self.clock.now(), meas, err_px, q_meas, q_dot))
             self.clock.sleep(cfg.dt)
         return result(False, f"not aligned within {cfg.timeout_s} s")

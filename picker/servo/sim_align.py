@@ -62,6 +62,7 @@ class Trial:
     true_final_rms_px: float
     block_label: str
     rig: SimRig
+    cycle_s: list[float]
 
 
 def _gt_mapping(truth: FrameTruth, corners_px: np.ndarray) -> tuple[int, np.ndarray]:
@@ -85,6 +86,7 @@ def run_trial(
     perturbation: Perturbation = Perturbation(),
     start_jitter: float = 0.0,
     on_frame=None,
+    desired_px: np.ndarray | None = None,
 ) -> Trial:
     """Build a rig from ``seed``, perturb the controller, jitter the start pose, align.
 
@@ -114,7 +116,7 @@ def run_trial(
         np.array([j.max_velocity for j in rig.servo_map.joints]), cfg, rng=rng, on_frame=record,
         tick_rad=np.array([2 * math.pi / j.resolution for j in rig.servo_map.joints]),
     )  # fmt: skip
-    result = aligner.run()
+    result = aligner.run(desired_px=desired_px)
     bi, mapping = _gt_mapping(truths[0], result.corner_identity)
     final_truth = truths[-1].blocks[bi]
     true_rms = float(
@@ -122,7 +124,7 @@ def run_trial(
             np.mean(np.sum((final_truth.fiducials_px[mapping] - result.s_star_px) ** 2, axis=1))
         )
     )
-    return Trial(result, true_rms, final_truth.label, rig)
+    return Trial(result, true_rms, final_truth.label, rig, aligner.cycle_s)
 
 
 def with_noise(cfg: AlignConfig, sigma_px: float) -> AlignConfig:

@@ -1,0 +1,207 @@
+"""``picker servo align``, ``picker servo teach``, ``picker bench align`` and ``bench loop``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from picker.cli import group
+from picker.cli.sim import add_rerun_args, open_rerun
+from picker.errors import PickerError
+
+
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    servo = group(commands, "servo")
+    p = servo.add_parser(
+        "align",
+        help="servo the wrist camera onto a block's fiducials (closed loop, joint-space IBVS)",
+        description=(
+            "Start in the survey pose, pick the block nearest the image centre and servo the "
+            "arm until the RMS feature error stays <= 0.5 px for 5 consecutive frames. Writes "
+            "a PNG of the feature trajectories in the image plane and the error over time."
+        ),
+    )
+    p.add_argument(
+        "--sim", action="store_true", help="on the simulated arm and camera (required for now)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="world and lighting seed (default: %(default)s)"
+    )
+    p.add_argument("--arm", help="arm description in hardware/ (default: the scene's, arm4)")
+    p.add_argument("--scene", help="scene file (default: sim/default.toml)")
+    p.add_argument(
+        "--noise", type=float, default=0.0, metavar="PX", help="extra centroid noise sigma [px]"
+    )
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="controller models off as in `bench align` (3 %%, 3 mm, 2 deg)",
+    )
+    p.add_argument("--desired", metavar="FILE.json", help="a taught s* (from `picker servo teach`)")
+    p.add_argument("--out", default="align.png", help="figure to write (default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_rerun_args(p)
+    p.set_defaults(func=cmd_align)
+
+    t = servo.add_parser(
+        "teach",
+        help="record s* from the current image (teach by showing)",
+        description=(
+            "Record the fiducial square the camera sees now as the desired features s*. In "
+            "simulation (--sim) the arm is first moved to the planned desired pose above "
+            "the block nearest the image centre."
+        ),
+    )
+    t.add_argument(
+        "--sim", action="store_true", help="on the simulated arm and camera (required for now)"
+    )
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--arm", help="arm description in hardware/")
+    t.add_argument("--out", default="s_star.json", help="file to write (previous kept as .bak)")
+    t.set_defaults(func=cmd_teach)
+
+    b = bench.add_parser(
+        "align",
+        help="alignment accuracy over random trials (JSON: success_rate, final_rms_px_*)",
+        description="Random block placements and start poses, 0.3 px noise, perturbed models.",
+    )
+    b.add_argument("--trials", type=int, default=200)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
+    b.set_defaults(func=cmd_bench_align)
+
+    lb = bench.add_parser(
+        "loop",
+        help="per-cycle compute time of the alignment loop (JSON: cycle_ms_median, cycle_ms_p99)",
+    )
+    lb.add_argument(
+        "--trials", type=int, default=3, help="alignment runs to time (default: %(default)s)"
+    )
+    lb.add_argument("--seed", type=int, default=0)
+    lb.add_argument("--arm", help="arm description in hardware/")
+    lb.set_defaults(func=cmd_bench_loop)
+
+
+def _need_sim(args: argparse.Namespace, what: str) -> None:
+    if not args.sim:
+        raise PickerError(
+            f"{what} on the real arm needs the USB camera driver, which is not built yet; "
+            "use --sim (simulated arm and camera)"
+        )
+
+
+def cmd_align(args: argparse.Namespace) -> int:
+    _need_sim(args, "picker servo align")
+    from picker.servo.align import AlignConfig
+    from picker.servo.plot import save_alignment_png
+    from picker.servo.sim_align import BENCH_PERTURBATION, Perturbation, run_trial, with_noise
+    from picker.servo.teach import load_taught
+
+    desired = load_taught(args.desired) if args.desired else None
+    rec = open_rerun(args, "picker-servo-align")
+
+    def log(frame, rig) -> None:
+        if rec is None:
+            return
+        rec.set_time(frame.t, frame.index)
+        if frame.index % 3 == 0:
+            truth = rig.camera.last_truth
+            rec.log_camera(
+                truth.T_world_camera,
+                rig.camera.model.K,
+                (rig.camera.model.width, rig.camera.model.height),
+                frame.image,
+            )
+
+    tr = run_trial(
+        args.seed,
+        arm=args.arm,
+        scene=args.scene,
+        config=with_noise(AlignConfig(), args.noise),
+        perturbation=BENCH_PERTURBATION if args.perturb else Perturbation(),
+        on_frame=log,
+        desired_px=desired,
+    )
+    r = tr.result
+    if rec is not None:
+        for s in r.steps:
+            rec.set_time(s.t)
+            rec.log_scalar(
+                "align/error_rms_px", s.error_rms_px if np.isfinite(s.error_rms_px) else 0.0
+            )
+            if np.isfinite(s.features_px).all():
+                rec.log_image_points("world/camera/image/features", s.features_px)
+        rec.log_image_points("world/camera/image/s_star", r.s_star_px, color=(255, 0, 255))
+        rec.close()
+    out = save_alignment_png(r, args.out)
+    summary = {
+        "converged": r.converged,
+        "reason": r.reason,
+        "block": tr.block_label,
+        "steps": len(r.steps),
+        "duration_s": round(r.duration_s, 3),
+        "final_error_px": round(r.final_error_px, 4),
+        "true_final_rms_px": round(tr.true_final_rms_px, 4),
+        "figure": str(out),
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        state = "aligned" if r.converged else "NOT aligned"
+        when = f"after {r.duration_s:.2f} s ({len(r.steps)} frames)"
+        print(f"{state} on the {tr.block_label} block {when}: {r.reason}")
+        err = f"{r.final_error_px:.3f} px measured, {tr.true_final_rms_px:.3f} px true"
+        print(f"final RMS error {err}; figure {out}")
+    return 0 if r.converged else 1
+
+
+def cmd_teach(args: argparse.Namespace) -> int:
+    _need_sim(args, "picker servo teach")
+    from picker.fiducials import load_config
+    from picker.servo.align import AlignConfig, Aligner, fiducial_square_side
+    from picker.servo.teach import save_taught, teach
+    from picker.sim.rig import make_rig
+
+    rig = make_rig(None, args.seed, arm=args.arm)
+    s = rig.scene
+    aligner = Aligner(
+        rig.arm, rig.camera, rig.clock, rig.model, rig.camera.model, load_config(),
+        fiducial_square_side(s.block_side, s.fiducial_side, s.fiducial_inset),
+        np.array([j.max_velocity for j in rig.servo_map.joints]), AlignConfig(),
+    )  # fmt: skip
+    frame = rig.camera.read()
+    square = aligner.acquire(frame)
+    from picker.servo.features import normalized_from_pixels
+
+    plan = aligner._plan(
+        normalized_from_pixels(rig.camera.model, square.corners_px), rig.arm.read_positions()
+    )
+    rig.arm.command_positions(plan.q)
+    rig.clock.sleep(3.0)
+    pixels = teach(rig.camera, aligner.fcfg)
+    save_taught(
+        args.out,
+        pixels,
+        arm=rig.servo_map.name,
+        seed=args.seed,
+        q=np.round(rig.arm.read_positions(), 6).tolist(),
+    )
+    print(f"taught s* {np.round(pixels, 2).tolist()} -> {args.out}", file=sys.stdout)
+    return 0
+
+
+def cmd_bench_align(args: argparse.Namespace) -> int:
+    from picker.servo.bench import bench_align
+
+    print(json.dumps(bench_align(args.trials, args.seed, args.arm)))
+    return 0
+
+
+def cmd_bench_loop(args: argparse.Namespace) -> int:
+    from picker.servo.bench import bench_loop
+
+    print(json.dumps(bench_loop(args.trials, args.seed, args.arm)))
+    return 0

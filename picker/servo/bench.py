@@ -1,0 +1,91 @@
+"""``picker bench align`` and ``picker bench loop``: alignment accuracy and control-cycle time."""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections import Counter
+from dataclasses import asdict
+
+import numpy as np
+
+from picker.servo.align import AlignConfig
+from picker.servo.sim_align import BENCH_PERTURBATION, run_trial, with_noise
+
+BENCH_NOISE_PX = 0.3
+BENCH_START_JITTER = 0.08  # rad, per joint, around the survey pose
+
+
+def bench_align(
+    trials: int = 200, seed: int = 0, arm: str | None = None, progress: bool = True
+) -> dict:
+    """Random worlds and start poses, noisy pixels, perturbed controller models.
+
+    Each trial: a world from seed ``seed + i``; the start pose jittered around the survey
+    pose; centroid noise sigma 0.3 px; the controller's focal length and principal point
+    off by up to 3 % and its camera mount by up to 3 mm / 2 deg. Success: the loop
+    declares convergence within 10 sim seconds without losing the block. The final RMS
+    error is measured on the renderer's true fiducial centres against s*.
+    """
+    cfg = with_noise(AlignConfig(), BENCH_NOISE_PX)
+    ok, rms, conv, reasons = [], [], [], Counter()
+    for i in range(trials):
+        tr = run_trial(
+            seed + i,
+            arm=arm,
+            config=cfg,
+            perturbation=BENCH_PERTURBATION,
+            start_jitter=BENCH_START_JITTER,
+        )
+        ok.append(tr.result.converged)
+        rms.append(tr.true_final_rms_px)
+        if tr.result.converged:
+            conv.append(tr.result.duration_s)
+        else:
+            reasons[tr.result.reason.split(":")[0]] += 1
+        if progress:
+            print(
+                f"\rbench align: trial {i + 1}/{trials}, success {np.mean(ok):.1%}",
+                end="",
+                file=sys.stderr,
+            )
+    if progress:
+        print(file=sys.stderr)
+    finite = np.array([r for r in rms if math.isfinite(r)])
+    return {
+        "arm": arm or "arm4",
+        "trials": trials,
+        "success_rate": round(float(np.mean(ok)), 4),
+        "final_rms_px_median": round(float(np.median(finite)), 4),
+        "final_rms_px_p95": round(float(np.percentile(finite, 95)), 4),
+        "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
+        "failures": dict(reasons),
+        "pixel_noise_px": BENCH_NOISE_PX,
+        "perturbation": {k: round(v, 5) for k, v in asdict(BENCH_PERTURBATION).items()},
+        "desired_height_m": cfg.height,
+    }
+
+
+def bench_loop(trials: int = 3, seed: int = 0, arm: str | None = None) -> dict:
+    """Per-cycle compute time of the alignment loop on 640x480 frames.
+
+    A cycle is: fiducial extraction in the tracked square's ROI, tracking, normalisation,
+    IPPE depth, interaction matrix, joint-space IBVS and the arm command. Rendering the
+    simulated frame and the simulated wait are not part of it.
+    """
+    cycles: list[float] = []
+    for i in range(trials):
+        tr = run_trial(
+            seed + i,
+            arm=arm,
+            config=with_noise(AlignConfig(), BENCH_NOISE_PX),
+            start_jitter=BENCH_START_JITTER,
+        )
+        cycles += tr.cycle_s
+    ms = np.array(cycles) * 1e3
+    return {
+        "arm": arm or "arm4",
+        "cycles": int(ms.size),
+        "cycle_ms_median": round(float(np.median(ms)), 3),
+        "cycle_ms_p99": round(float(np.percentile(ms, 99)), 3),
+    }

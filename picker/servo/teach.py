@@ -1,0 +1,51 @@
+"""Teach by showing: record s* from what the camera sees with the arm where it should be."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from picker.errors import ConfigError
+from picker.fiducials import FiducialConfig, extract
+from picker.fileio import atomic_write_text
+from picker.interfaces import Camera
+
+
+def teach(camera: Camera, cfg: FiducialConfig) -> np.ndarray:
+    """The fiducial square seen now (4 x 2 px, ``order_corners`` order): the taught s*.
+
+    Raises:
+        ConfigError-free PickerError from alignment if no complete square is in view.
+    """
+    from picker.servo.align import AlignError
+
+    square = extract(camera.read().image, cfg)
+    if square is None:
+        raise AlignError("teach: no complete fiducial square (4 red corners) in view")
+    return square.corners_px
+
+
+def save_taught(path: str | Path, pixels_px: np.ndarray, **meta: object) -> None:
+    doc = {"s_star_px": np.round(pixels_px, 4).tolist(), **meta}
+    atomic_write_text(path, json.dumps(doc, indent=1) + "\n", backup=True)
+
+
+def load_taught(path: str | Path) -> np.ndarray:
+    """s* pixels (4 x 2) from a file written by ``picker servo teach``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(path, "file not found")
+    try:
+        doc = json.loads(path.read_text())
+        px = np.array(doc["s_star_px"], dtype=float)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(path, f"not valid JSON: {e}") from None
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(path, "expected a list of 4 [u, v] pixels", key="s_star_px") from None
+    if px.shape != (4, 2) or not np.isfinite(px).all():
+        raise ConfigError(
+            path, f"expected 4 x 2 finite pixels, got shape {px.shape}", key="s_star_px"
+        )
+    return px
