@@ -1,0 +1,167 @@
+"""Closed-loop alignment on the simulated arm: s* planning, convergence, teaching, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from picker.cli import main
+from picker.errors import ConfigError
+from picker.fiducials import order_corners
+from picker.geometry import inv_T, transform_points
+from picker.servo.align import AlignConfig
+from picker.servo.depth import square_object_points
+from picker.servo.desired import desired_features
+from picker.servo.sim_align import BENCH_PERTURBATION, run_trial, with_noise
+from picker.servo.teach import load_taught
+from picker.sim.rig import make_rig
+
+SIDE = 0.021  # fiducial centre to centre on the default blocks
+
+
+class TestDesiredFeatures:
+    @pytest.mark.parametrize("arm", ["arm4", "arm5"])
+    def test_centred_square_seen_from_above(self, arm: str) -> None:
+        rig = make_rig(None, 0, arm=arm)
+        block = rig.world.blocks[0]
+        # the square's true pose, corners in screen-CCW order as the tracker gives them
+        T_cam = rig.model.fk(rig.q_survey, "camera")
+        T_c_sq = inv_T(T_cam) @ block.T_world_block
+        d = desired_features(rig.model, rig.camera.model, rig.q_survey, T_c_sq, SIDE, 0.2)
+        assert np.all(np.isfinite(d.pixels_px))
+        np.testing.assert_allclose(d.Z, 0.2, atol=2e-3)  # 20 cm above the face, looking down
+        side_px = np.linalg.norm(np.diff(d.pixels_px, axis=0, append=d.pixels_px[:1]), axis=1)
+        np.testing.assert_allclose(side_px, rig.camera.model.fx * SIDE / 0.2, rtol=0.03)
+        T_cstar = rig.model.fk(d.q, "camera")
+        assert T_cstar[2, 2] < -0.999  # optical axis down
+        centre = transform_points(inv_T(T_cstar), block.T_world_block[:3, 3][None])[0]
+        assert math.hypot(centre[0], centre[1]) < 1e-3  # over the block's centre
+
+    def test_arm4_cannot_roll_arm5_can(self) -> None:
+        """A block turned 30 deg from radial: arm5 turns its camera to the edges, arm4 can't."""
+        from picker.sim.world import block_pose
+
+        angles = {}
+        for arm in ("arm4", "arm5"):
+            rig = make_rig(None, 0, arm=arm)
+            b = rig.world.blocks[0]
+            b.T_world_block = block_pose(0.2, 0.0, math.radians(30), 0.03)
+            T_c_sq = inv_T(rig.model.fk(rig.q_survey, "camera")) @ b.T_world_block
+            d = desired_features(rig.model, rig.camera.model, rig.q_survey, T_c_sq, SIDE, 0.2)
+            edge = d.pixels_px[1] - d.pixels_px[0]
+            angles[arm] = math.degrees(math.atan2(edge[0], edge[1])) % 90
+        assert min(angles["arm5"], 90 - angles["arm5"]) < 0.5  # square upright in the image
+        assert min(abs(angles["arm4"] - 30), abs(angles["arm4"] - 60)) < 1.0  # stays turned
+
+
+@pytest.mark.parametrize("arm", ["arm4", "arm5"])
+def test_closed_loop_converges(arm: str) -> None:
+    tr = run_trial(3, arm=arm, config=AlignConfig())
+    r = tr.result
+    assert r.converged, r.reason
+    assert r.final_error_px <= 0.5
+    assert tr.true_final_rms_px <= 0.5  # truly aligned, not just measured so
+    assert r.duration_s < 10.0
+    e = np.array([s.error_rms_px for s in r.steps])
+    assert e[0] > 5 * e[-1]  # it did move the features
+
+
+def test_converges_with_noise_and_perturbed_models() -> None:
+    cfg = with_noise(AlignConfig(), 0.3)
+    tr = run_trial(1, arm="arm5", config=cfg, perturbation=BENCH_PERTURBATION, start_jitter=0.08)
+    assert tr.result.converged, tr.result.reason
+    assert tr.true_final_rms_px <= 0.5
+
+
+def test_covered_block_is_reported_lost() -> None:
+    """A grey card slid over one fiducial mid-run: the loop says which corner went missing."""
+
+    def cover(frame, rig) -> None:
+        if frame.index >= 10:
+            truth = rig.camera.last_truth
+            u, v = truth.blocks[chosen[0]].fiducials_px[0]
+            cv2.rectangle(
+                frame.image,
+                (int(u) - 20, int(v) - 20),
+                (int(u) + 20, int(v) + 20),
+                (128, 128, 128),
+                -1,
+            )
+
+    chosen = [0]
+
+    def pick_first(frame, rig) -> None:
+        if frame.index == 0:
+            truth = rig.camera.last_truth
+            c = np.array([rig.camera.model.cx, rig.camera.model.cy])
+            chosen[0] = int(
+                np.argmin(
+                    [
+                        np.linalg.norm(b.fiducials_px.mean(0) - c) if b.box_px else 1e9
+                        for b in truth.blocks
+                    ]
+                )
+            )
+        cover(frame, rig)
+
+    tr = run_trial(3, arm="arm4", on_frame=pick_first)
+    assert not tr.result.converged
+    assert tr.result.reason.startswith("block lost: corners [")
+
+
+class TestTeach:
+    def test_taught_s_star_round_trip(self, tmp_path: Path, capsys) -> None:
+        out = tmp_path / "s.json"
+        assert main(["servo", "teach", "--sim", "--seed", "3", "--out", str(out)]) == 0
+        px = load_taught(out)
+        np.testing.assert_array_equal(order_corners(px), px)  # canonical corner order
+        assert np.ptp(px[:, 0]) > 40  # a real square, not a point
+        fig = tmp_path / "a.png"
+        code = main(
+            [
+                "servo",
+                "align",
+                "--sim",
+                "--seed",
+                "3",
+                "--desired",
+                str(out),
+                "--out",
+                str(fig),
+                "--json",
+            ]
+        )
+        r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert code == 0 and r["converged"] and r["true_final_rms_px"] <= 0.5
+        assert cv2.imread(str(fig)).shape == (480, 1280, 3)
+
+    @pytest.mark.parametrize("text", ["{", '{"s_star_px": [[1, 2], [3, 4]]}', '{"other": 1}'])
+    def test_bad_taught_file(self, tmp_path: Path, text: str) -> None:
+        p = tmp_path / "s.json"
+        p.write_text(text)
+        with pytest.raises(ConfigError) as e:
+            load_taught(p)
+        assert str(p) in str(e.value)
+
+
+def test_align_needs_sim_for_now(capsys) -> None:
+    assert main(["servo", "align"]) == 2
+    assert "--sim" in capsys.readouterr().err
+
+
+def test_bench_loop_json(capsys) -> None:
+    assert main(["bench", "loop", "--trials", "1", "--seed", "3"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["cycles"] > 10 and 0 < r["cycle_ms_median"] <= r["cycle_ms_p99"]
+
+
+def test_square_object_points_match_block_fiducials() -> None:
+    rig = make_rig(None, 0)
+    np.testing.assert_allclose(
+        square_object_points(SIDE), rig.world.blocks[0].fiducials_block, atol=1e-12
+    )
