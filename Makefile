@@ -1,4 +1,4 @@
-# make demo: set up .venv if needed, then run the simulated rig.
+# make demo: set up .venv if needed, then run the simulated rig (render, then align on a block).
 # make test: set up .venv if needed, then run the test suite.
 VENV  := .venv
 PY    := $(VENV)/bin/python
@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/picker sim render --scene sim/default.toml --seed 1 --overlay --out out/demo_frame.png
+	$(VENV)/bin/picker servo align --sim --seed 1 --out out/demo_align.png
 
 test: $(STAMP)
 	$(PY) -m pytest -q
