@@ -122,7 +122,9 @@ class ArmModel:
     def joint_poses(self, q: ArrayLike) -> dict[str, F64]:
         """Pose ``T_base_joint`` (4x4) of every joint frame, for drawing the arm."""
         pin.forwardKinematics(self.model, self.data, self._check_q(q))
-        return {n: self.data.oMi[i].homogeneous.copy() for i, n in enumerate(self.model.names) if i > 0}
+        return {
+            n: self.data.oMi[i].homogeneous.copy() for i, n in enumerate(self.model.names) if i > 0
+        }
 
     def jacobian(self, q: ArrayLike, frame: str, reference: str = "local") -> F64:
         """Frame Jacobian (6 x nq) mapping q_dot to the frame's twist (v, w).
@@ -174,7 +176,8 @@ class ArmModel:
         if rows.size == 0:
             raise ValueError("IK mask selects no error component")
         rng = np.random.default_rng(seed)
-        starts = [self.clamp(q0) if q0 is not None else 0.5 * (self.lower + self.upper)]
+        mid = 0.5 * (self.lower + self.upper)
+        starts = [self.clamp(q0), mid] if q0 is not None else [mid]
         starts += [rng.uniform(self.lower, self.upper) for _ in range(restarts)]
         best_q, best_r = starts[0], np.inf
         for q in starts:

@@ -29,6 +29,7 @@ def reach_camera_pose(
     frame: str = "camera",
     *,
     best_effort: bool = False,
+    full: bool | None = None,
 ) -> np.ndarray:
     """Joint angles that put ``frame`` at a world pose, or the nearest the arm can do.
 
@@ -36,13 +37,16 @@ def reach_camera_pose(
     same pose with the rotation about the frame's own z left free. With ``best_effort`` a
     pose that is not exactly reachable even so (a camera mounted slightly askew cannot look
     exactly down from every point) gives the damped-least-squares optimum instead of an
-    error, as long as its residual twist is under 0.05 (m and rad).
+    error, as long as its residual twist is under 0.05 (m and rad). ``full=True`` tries
+    only the full pose, ``full=False`` only the one with the free rotation.
     """
     T_base_target = inv_T(T_world_base if T_world_base is not None else np.eye(4)) @ T_world_camera
-    try:
-        return arm.ik(T_base_target, frame, q0, restarts=2)
-    except UnreachableError:
-        pass
+    if full is not False:
+        try:
+            return arm.ik(T_base_target, frame, q0, restarts=2)
+        except UnreachableError:
+            if full:
+                raise
     try:
         return arm.ik(T_base_target, frame, q0, mask=(True, True, True, True, True, False))
     except UnreachableError as e:

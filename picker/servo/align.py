@@ -31,6 +31,7 @@ nearly overhead is better than from the survey pose.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -39,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.errors import PickerError
+from picker.errors import PickerError, UnreachableError
 from picker.fiducials import Corners, CornerTracker, FiducialConfig, extract_blobs, group_squares
 from picker.interfaces import Arm, Camera, Clock, Frame
 from picker.kinematics import ArmModel
@@ -60,6 +61,7 @@ class AlignConfig:
     """Parameters of the alignment loop (SI units; pixels where named ``_px``)."""
 
     height: float = 0.20  # camera above the block's top face at s* [m]
+    min_height: float = 0.12  # ... or as high as reachable down to this
     dt: float = 1.0 / 30.0  # control period = camera frame period [s]
     gain: Gain = field(
         default_factory=lambda: AdaptiveGain(lambda0=4.0, lambda_inf=1.2, slope0=40.0)
@@ -184,8 +186,9 @@ class Aligner:
 
     def _plan(self, xy: np.ndarray, q: np.ndarray) -> DesiredFeatures:
         T_c_sq = square_pose(xy, self.side)
+        c = self.cfg
         return desired_features(
-            self.model, self.camera_model, q, T_c_sq, self.side, self.cfg.height
+            self.model, self.camera_model, q, T_c_sq, self.side, c.height, c.min_height
         )
 
     def _same_ticks(self, a: np.ndarray, b: np.ndarray) -> bool:
@@ -236,7 +239,10 @@ class Aligner:
         tracker = CornerTracker(self.fcfg, square.corners_px, square.area_px)
         q_meas = self.arm.read_positions()
         xy0 = normalized_from_pixels(self.camera_model, square.corners_px)
-        desired = self._plan(xy0, q_meas) if desired_px is None else self.taught(desired_px)
+        try:
+            desired = self._plan(xy0, q_meas) if desired_px is None else self.taught(desired_px)
+        except UnreachableError as e:
+            raise AlignError(f"no reachable desired pose above this block: {e}") from None
         replanned = desired_px is not None  # a taught s* is final
         q_cmd = q_meas.copy()
         steps: list[AlignStep] = []
@@ -287,7 +293,8 @@ class Aligner:
             meas = np.mean(rest, axis=0)
             err_px = _rms(meas, desired.pixels_px)
             if not replanned and err_px < cfg.replan_px:
-                desired = self._plan(xy, q_meas)
+                with contextlib.suppress(UnreachableError):  # else keep the first plan
+                    desired = self._plan(xy, q_meas)
                 replanned = True
                 err_px = _rms(meas, desired.pixels_px)
             held = held + 1 if (replanned and err_px <= cfg.tol_px) else 0

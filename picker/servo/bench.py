@@ -9,7 +9,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from picker.servo.align import AlignConfig
+from picker.servo.align import AlignConfig, AlignError
 from picker.servo.sim_align import BENCH_PERTURBATION, run_trial, with_noise
 
 BENCH_NOISE_PX = 0.3
@@ -30,13 +30,18 @@ def bench_align(
     cfg = with_noise(AlignConfig(), BENCH_NOISE_PX)
     ok, rms, conv, reasons = [], [], [], Counter()
     for i in range(trials):
-        tr = run_trial(
-            seed + i,
-            arm=arm,
-            config=cfg,
-            perturbation=BENCH_PERTURBATION,
-            start_jitter=BENCH_START_JITTER,
-        )
+        try:
+            tr = run_trial(
+                seed + i,
+                arm=arm,
+                config=cfg,
+                perturbation=BENCH_PERTURBATION,
+                start_jitter=BENCH_START_JITTER,
+            )
+        except AlignError as e:  # no block in view, or none the arm can align on
+            ok.append(False)
+            reasons[str(e).split(":")[0]] += 1
+            continue
         ok.append(tr.result.converged)
         rms.append(tr.true_final_rms_px)
         if tr.result.converged:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.errors import PickerError
+from picker.errors import PickerError, UnreachableError
 from picker.geometry import inv_T, make_T, rot_z, transform_points
 from picker.kinematics import ArmModel
 from picker.poses import R_DOWN, reach_camera_pose
@@ -65,6 +65,7 @@ def desired_features(
     T_camera_square: np.ndarray,
     square_side: float,
     height: float,
+    min_height: float | None = None,
 ) -> DesiredFeatures:
     """s* from the square's estimated pose in the current camera frame.
 
@@ -76,7 +77,9 @@ def desired_features(
             corners in the tracker's identity order.
         square_side: distance between adjacent fiducial centres [m].
         height: camera height above the top face at the desired pose [m].
+        min_height: if the arm cannot reach ``height``, try lower in 1 cm steps down to this.
     """
+    min_height = height if min_height is None else min_height
     T_base_camera_now = arm.fk(q_now, "camera")
     T_base_square = T_base_camera_now @ T_camera_square
     # The square's normal may tilt a little in the estimate; a block lies flat on the table.
@@ -88,8 +91,27 @@ def desired_features(
             "the base frame, not up: its corners are not in counter-clockwise order"
         )
     flat = make_T(rot_z(yaw), T_base_square[:3, 3])
-    T_target = desired_camera_pose(flat, height, T_base_camera_now)
-    q_star = reach_camera_pose(arm, T_target, q0=q_now, best_effort=True)
+    # The full pose at the highest height the arm reaches it; else (no wrist roll, or the
+    # wrist on its limit over a block near the base) the pose with the rotation about the
+    # optical axis left free, again as high as possible.
+    heights = np.arange(height, min_height - 1e-9, -0.01) if min_height < height else [height]
+    q_star = None
+    for full in (True, False):
+        for h in heights:
+            T_target = desired_camera_pose(flat, float(h), T_base_camera_now)
+            try:
+                q_star = reach_camera_pose(arm, T_target, q0=q_now, best_effort=not full, full=full)
+                break
+            except UnreachableError:
+                continue
+        if q_star is not None:
+            break
+    if q_star is None:
+        raise UnreachableError(
+            f"no pose {min_height:.2f}-{height:.2f} m above the block is reachable",
+            residual=float("nan"),
+            q=q_now,
+        )
     T_base_cam_star = arm.fk(q_star, "camera")
     T_cstar_square = inv_T(T_base_cam_star) @ flat
     P = transform_points(T_cstar_square, square_object_points(square_side))
