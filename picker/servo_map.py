@@ -34,7 +34,6 @@ Joint angle from ticks: ``q = direction * (ticks - zero_offset_ticks) * 2 pi / r
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -42,6 +41,7 @@ import numpy as np
 
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
+from picker.tomlfile import read_toml
 
 
 @dataclass(frozen=True)
@@ -243,12 +243,7 @@ def load_servo_map(path: str | Path) -> ServoMap:
         ConfigError: naming the file, the key and the problem.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(path, "file not found")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(path, f"not valid TOML: {e}") from None
+    doc = read_toml(path)
     arm = doc.get("arm")
     if not isinstance(arm, dict):
         raise ConfigError(path, "missing [arm] table")

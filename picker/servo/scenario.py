@@ -9,7 +9,6 @@ Unknown keys are errors too, so a typo cannot silently fall back to a default.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from picker.errors import ConfigError
 from picker.geometry import inv_T, make_T, transform_points
 from picker.servo.gains import AdaptiveGain, ConstantGain, Gain
 from picker.servo.interaction import INTERACTION_CHOICES
+from picker.tomlfile import read_toml
 
 F64 = NDArray[np.float64]
 
@@ -166,12 +166,7 @@ def load_scenario(path: str | Path) -> Scenario:
         ConfigError: naming the file, the key and the problem.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(path, "scenario file not found")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(path, f"not valid TOML: {e}") from None
+    doc = read_toml(path, "scenario file")
     r = _Reader(path, doc)
     unknown = sorted(set(doc) - set(_KEYS))
     if unknown:

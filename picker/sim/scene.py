@@ -7,7 +7,6 @@ colours as RGB 0-255 in the file and BGR inside (OpenCV's order).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import numpy as np
 from picker.errors import ConfigError
 from picker.paths import data_path
 from picker.sim.glyphs import GLYPHS
+from picker.tomlfile import read_toml
 
 BGR = tuple[int, int, int]
 
@@ -108,12 +108,7 @@ def load_scene(path: str | Path) -> Scene:
         ConfigError: naming the file, the key and the problem.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(path, "scene file not found")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(path, f"not valid TOML: {e}") from None
+    doc = read_toml(path, "scene file")
     table = doc.get("table", {})
     blocks = doc.get("blocks")
     if not isinstance(blocks, dict):
