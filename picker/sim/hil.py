@@ -19,16 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
-from picker.camera import CameraModel, load_camera
+from picker.camera import CameraModel
 from picker.clock import WallClock
 from picker.hardware.dynamixel import DynamixelArm
 from picker.kinematics import ArmModel
-from picker.paths import data_path
 from picker.poses import survey_configuration
-from picker.servo_map import ServoMap, load_servo_map
+from picker.servo_map import ServoMap
 from picker.sim.camera import SimCamera
 from picker.sim.grasp import Grasp
-from picker.sim.scene import Scene, load_scene
+from picker.sim.rig import load_rig_parts
+from picker.sim.scene import Scene
 from picker.sim.servo_bus import ServoBusEmulator
 from picker.sim.world import World, make_world
 
@@ -110,14 +110,7 @@ def make_hil_rig(
     The emulated servos start at the survey pose's ticks; the driver is opened (ping and
     model check) and enabled (safe start), so the rig is ready for ``command_positions``.
     """
-    if not isinstance(scene, Scene):
-        scene = load_scene(scene if scene is not None else data_path("sim", "default.toml"))
-    servo_map = load_servo_map(data_path("hardware", f"{arm or scene.arm}.toml"))
-    model = ArmModel(servo_map.urdf, servo_map.joint_names)
-    if not isinstance(camera, CameraModel):
-        camera = load_camera(
-            camera if camera is not None else data_path("calibration", "sim_camera.yaml")
-        )
+    scene, servo_map, model, camera = load_rig_parts(scene, arm, camera)
     world = make_world(scene, seed)
     q_survey = survey_configuration(model, world.T_world_base)
     ticks = {j.id: j.rad_to_ticks(q) for j, q in zip(servo_map.joints, q_survey, strict=True)}

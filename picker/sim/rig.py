@@ -31,6 +31,21 @@ class SimRig:
     q_survey: np.ndarray
 
 
+def load_rig_parts(
+    scene: str | Path | Scene | None, arm: str | None, camera: str | Path | CameraModel | None
+) -> tuple[Scene, ServoMap, ArmModel, CameraModel]:
+    """Scene, servo map, kinematic model and camera model, defaults filled in."""
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene if scene is not None else data_path("sim", "default.toml"))
+    servo_map = load_servo_map(data_path("hardware", f"{arm or scene.arm}.toml"))
+    model = ArmModel(servo_map.urdf, servo_map.joint_names)
+    if not isinstance(camera, CameraModel):
+        camera = load_camera(
+            camera if camera is not None else data_path("calibration", "sim_camera.yaml")
+        )
+    return scene, servo_map, model, camera
+
+
 def make_rig(
     scene: str | Path | Scene | None = None,
     seed: int = 0,
@@ -47,14 +62,7 @@ def make_rig(
         arm: an arm description name in ``hardware/`` (overrides the scene's).
         camera: a camera file or model (default ``calibration/sim_camera.yaml``).
     """
-    if not isinstance(scene, Scene):
-        scene = load_scene(scene if scene is not None else data_path("sim", "default.toml"))
-    servo_map = load_servo_map(data_path("hardware", f"{arm or scene.arm}.toml"))
-    model = ArmModel(servo_map.urdf, servo_map.joint_names)
-    if not isinstance(camera, CameraModel):
-        camera = load_camera(
-            camera if camera is not None else data_path("calibration", "sim_camera.yaml")
-        )
+    scene, servo_map, model, camera = load_rig_parts(scene, arm, camera)
     world = make_world(scene, seed)
     clock = SimClock()
     q_survey = survey_configuration(model, world.T_world_base)
