@@ -103,7 +103,7 @@ def make_hil_rig(
     camera: str | Path | CameraModel | None = None,
     drop: float = 0.0,
     corrupt: float = 0.0,
-    latency_ms: float = 2.0,
+    latency_ms: float = 16.0,
 ) -> HilRig:
     """Start the emulated bus on a pty, open the real driver on it, arm in the survey pose.
 
