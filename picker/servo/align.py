@@ -45,7 +45,7 @@ from picker.fiducials import Corners, CornerTracker, FiducialConfig, extract_blo
 from picker.interfaces import Arm, Camera, Clock, Frame
 from picker.kinematics import ArmModel
 from picker.servo.depth import square_depths, square_pose
-from picker.servo.desired import DesiredFeatures, desired_features
+from picker.servo.desired import DesiredFeatures, desired_features, with_rotation_of
 from picker.servo.features import normalized_from_pixels, stack
 from picker.servo.gains import AdaptiveGain, Gain
 from picker.servo.interaction import estimate_interaction
@@ -248,6 +248,7 @@ class Aligner:
         steps: list[AlignStep] = []
         lost_run = held = 0
         fine = False  # fine phase: the arm holds still, errors are averaged, tick steps
+        rotation_matched = False
         rest: list[np.ndarray] = []  # measurements since the arm last stood still
         q_prev = q_meas.copy()
         n = len(q_meas)
@@ -282,19 +283,21 @@ class Aligner:
             meas = track.corners_px
             if cfg.pixel_noise_px > 0:
                 meas = meas + self.rng.normal(0.0, cfg.pixel_noise_px, meas.shape)
-            try:
-                xy = normalized_from_pixels(self.camera_model, meas)
-            except ValueError:
-                return result(False, "a corner left the camera model's domain")
             # While the arm stands still the scene is static, so frames are repeated
             # measurements of the same features: their running mean is the estimate.
             still = self._same_ticks(q_meas, q_prev) and self._same_ticks(q_meas, q_cmd)
             rest = rest + [meas] if (fine and still) else [meas]
             meas = np.mean(rest, axis=0)
+            try:
+                xy = normalized_from_pixels(self.camera_model, meas)
+            except ValueError:
+                return result(False, "a corner left the camera model's domain")
             err_px = _rms(meas, desired.pixels_px)
             if not replanned and err_px < cfg.replan_px:
                 with contextlib.suppress(UnreachableError):  # else keep the first plan
                     desired = self._plan(xy, q_meas)
+                if desired.yaw_free:
+                    desired = with_rotation_of(desired, self.camera_model, meas)
                 replanned = True
                 err_px = _rms(meas, desired.pixels_px)
             held = held + 1 if (replanned and err_px <= cfg.tol_px) else 0
@@ -314,10 +317,16 @@ class Aligner:
                 q_cmd = q_meas.copy()
             elif not fine and replanned and err_px <= cfg.fine_enter_px:
                 fine = True
+                rotation_matched = False
                 q_cmd = q_meas.copy()
                 self.arm.command_positions(q_cmd)  # stop here
             if fine:
                 if still and len(rest) >= cfg.fine_average and len(rest) % cfg.fine_average == 0:
+                    if desired.yaw_free and not rotation_matched:
+                        # at rest next to s*, the averaged image shows the final rotation best
+                        desired = with_rotation_of(desired, self.camera_model, meas)
+                        rotation_matched = True
+                        e = stack(xy) - stack(desired.xy)
                     # e is from the averaged features already
                     q_next = self._best_ticks(L @ eJe, e, q_meas)
                     if not self._same_ticks(q_next, q_meas):

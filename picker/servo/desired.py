@@ -33,6 +33,9 @@ class DesiredFeatures:
         Z: (4,) depths of the fiducials at the desired pose [m].
         q: joint angles of the desired (reachable) pose.
         T_base_camera: the desired camera pose.
+        yaw_free: the pose came from IK with the rotation about the optical axis left free
+            (the arm cannot turn the image on its own), so s*'s in-plane rotation is only the
+            model's prediction; see :func:`with_rotation_of`.
     """
 
     pixels_px: np.ndarray
@@ -40,6 +43,7 @@ class DesiredFeatures:
     Z: np.ndarray
     q: np.ndarray
     T_base_camera: np.ndarray
+    yaw_free: bool = False  # the arm could not take the full pose: image rotation not chosen
 
 
 def desired_camera_pose(
@@ -121,4 +125,30 @@ def desired_features(
         Z=P[:, 2].copy(),
         q=q_star,
         T_base_camera=T_base_cam_star,
+        yaw_free=not full,
     )
+
+
+def with_rotation_of(
+    desired: DesiredFeatures, camera: CameraModel, seen_px: np.ndarray
+) -> DesiredFeatures:
+    """s* turned in the image plane to the rotation of the square as seen now.
+
+    For an arm that cannot turn the image without moving it (no wrist roll: the camera's
+    yaw follows the waist), the image rotation at the aligned pose is whatever the arm's
+    position gives, and the model predicts it only as well as it knows the camera (a 3 %
+    principal-point error puts the block ~3 mm off, and the waist, with the yaw, 1 deg off).
+    Close to s* the image shows that rotation directly; this keeps s*'s centre and size and
+    takes its rotation from the image, so s* is a shape the arm can actually produce.
+
+    Args:
+        seen_px: 4 x 2 current features, corresponding to ``desired.pixels_px``.
+    """
+    p = desired.pixels_px
+    c_s, c_m = p.mean(axis=0), seen_px.mean(axis=0)
+    a, b = p - c_s, seen_px - c_m
+    theta = math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a * b)))
+    c, s = math.cos(theta), math.sin(theta)
+    px = c_s + a @ np.array([[c, s], [-s, c]])
+    xy = camera.normalize(px)
+    return DesiredFeatures(px, xy, desired.Z, desired.q, desired.T_base_camera, desired.yaw_free)
