@@ -165,3 +165,25 @@ def test_square_object_points_match_block_fiducials() -> None:
     np.testing.assert_allclose(
         square_object_points(SIDE), rig.world.blocks[0].fiducials_block, atol=1e-12
     )
+
+
+def test_with_rotation_of_takes_only_the_in_plane_angle() -> None:
+    from picker.servo.desired import DesiredFeatures, with_rotation_of
+
+    rig = make_rig(None, 0)
+    cam = rig.camera.model
+    square = np.array([[300.0, 200.0], [300.0, 272.0], [372.0, 272.0], [372.0, 200.0]])
+    d = DesiredFeatures(
+        square, cam.normalize(square), np.full(4, 0.2), np.zeros(4), np.eye(4), True
+    )
+    c = square.mean(axis=0)
+    th = math.radians(3.0)
+    R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    seen = (square - c) @ R.T * 1.02 + c + [5.0, -4.0]  # turned, a little larger, shifted
+    out = with_rotation_of(d, cam, seen)
+    np.testing.assert_allclose(out.pixels_px.mean(axis=0), c, atol=1e-9)  # centre kept
+    np.testing.assert_allclose(
+        np.linalg.norm(out.pixels_px - c, axis=1), np.linalg.norm(square - c, axis=1), atol=1e-9
+    )  # size kept
+    a = out.pixels_px[3] - out.pixels_px[0]
+    assert math.degrees(math.atan2(a[1], a[0])) == pytest.approx(3.0, abs=1e-6)  # turned as seen
