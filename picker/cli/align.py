@@ -40,6 +40,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         action="store_true",
         help="controller models off as in `bench align` (3 %%, 3 mm, 2 deg)",
     )
+    p.add_argument(
+        "--start-jitter",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="random offset of each joint from the survey pose at the start (bench: 0.08)",
+    )
     p.add_argument("--desired", metavar="FILE.json", help="a taught s* (from `picker servo teach`)")
     p.add_argument("--out", default="align.png", help="figure to write (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -124,6 +131,7 @@ def cmd_align(args: argparse.Namespace) -> int:
         perturbation=BENCH_PERTURBATION if args.perturb else Perturbation(),
         on_frame=log,
         desired_px=desired,
+        start_jitter=args.start_jitter,
     )
     r = tr.result
     if rec is not None:

@@ -28,7 +28,7 @@ def bench_align(
     error is measured on the renderer's true fiducial centres against s*.
     """
     cfg = with_noise(AlignConfig(), BENCH_NOISE_PX)
-    ok, rms, conv, reasons = [], [], [], Counter()
+    ok, rms, conv, reasons, failed = [], [], [], Counter(), []
     for i in range(trials):
         try:
             tr = run_trial(
@@ -41,6 +41,7 @@ def bench_align(
         except AlignError as e:  # no block in view, or none the arm can align on
             ok.append(False)
             reasons[str(e).split(":")[0]] += 1
+            failed.append(seed + i)
             continue
         ok.append(tr.result.converged)
         rms.append(tr.true_final_rms_px)
@@ -48,6 +49,7 @@ def bench_align(
             conv.append(tr.result.duration_s)
         else:
             reasons[tr.result.reason.split(":")[0]] += 1
+            failed.append(seed + i)
         if progress:
             print(
                 f"\rbench align: trial {i + 1}/{trials}, success {np.mean(ok):.1%}",
@@ -65,6 +67,9 @@ def bench_align(
         "final_rms_px_p95": round(float(np.percentile(finite, 95)), 4),
         "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
         "failures": dict(reasons),
+        # each reruns alone: picker servo align --sim --seed N --arm A --perturb --noise 0.3
+        # --start-jitter 0.08
+        "failed_seeds": failed,
         "pixel_noise_px": BENCH_NOISE_PX,
         "perturbation": {k: round(v, 5) for k, v in asdict(BENCH_PERTURBATION).items()},
         "desired_height_m": cfg.height,
