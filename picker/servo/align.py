@@ -62,6 +62,7 @@ class AlignConfig:
 
     height: float = 0.20  # camera above the block's top face at s* [m]
     min_height: float = 0.12  # ... or as high as reachable down to this
+    yaw_free_height: float = 0.24  # start height for arms that cannot roll the camera
     dt: float = 1.0 / 30.0  # control period = camera frame period [s]
     gain: Gain = field(
         default_factory=lambda: AdaptiveGain(lambda0=4.0, lambda_inf=1.2, slope0=40.0)
@@ -188,8 +189,9 @@ class Aligner:
         T_c_sq = square_pose(xy, self.side)
         c = self.cfg
         return desired_features(
-            self.model, self.camera_model, q, T_c_sq, self.side, c.height, c.min_height
-        )
+            self.model, self.camera_model, q, T_c_sq, self.side, c.height, c.min_height,
+            c.yaw_free_height,
+        )  # fmt: skip
 
     def _same_ticks(self, a: np.ndarray, b: np.ndarray) -> bool:
         return bool(np.all(np.abs(a - b) < 0.25 * self.tick))

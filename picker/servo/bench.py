@@ -73,6 +73,7 @@ def bench_align(
         "pixel_noise_px": BENCH_NOISE_PX,
         "perturbation": {k: round(v, 5) for k, v in asdict(BENCH_PERTURBATION).items()},
         "desired_height_m": cfg.height,
+        "desired_height_no_roll_m": cfg.yaw_free_height,
     }
 
 

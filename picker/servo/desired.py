@@ -70,6 +70,7 @@ def desired_features(
     square_side: float,
     height: float,
     min_height: float | None = None,
+    yaw_free_height: float | None = None,
 ) -> DesiredFeatures:
     """s* from the square's estimated pose in the current camera frame.
 
@@ -82,6 +83,12 @@ def desired_features(
         square_side: distance between adjacent fiducial centres [m].
         height: camera height above the top face at the desired pose [m].
         min_height: if the arm cannot reach ``height``, try lower in 1 cm steps down to this.
+        yaw_free_height: the height to start from when only the pose with a free rotation
+            about the optical axis is reachable (an arm without wrist roll). Such an arm moves
+            the camera sideways with the waist alone, one encoder tick at a time: at 0.2 m
+            over a block 0.2 m from the base one tick shifts the image 1.05 px, so s* may
+            lie half a tick (0.5 px) from every pose the arm can take; from higher up a
+            tick is a smaller image step (0.88 px at 0.24 m).
     """
     min_height = height if min_height is None else min_height
     T_base_camera_now = arm.fk(q_now, "camera")
@@ -98,10 +105,11 @@ def desired_features(
     # The full pose at the highest height the arm reaches it; else (no wrist roll, or the
     # wrist on its limit over a block near the base) the pose with the rotation about the
     # optical axis left free, again as high as possible.
-    heights = np.arange(height, min_height - 1e-9, -0.01) if min_height < height else [height]
+    yaw_free_height = height if yaw_free_height is None else yaw_free_height
     q_star = None
     for full in (True, False):
-        for h in heights:
+        top = height if full else yaw_free_height
+        for h in np.arange(top, min(min_height, top) - 1e-9, -0.01):
             T_target = desired_camera_pose(flat, float(h), T_base_camera_now)
             try:
                 q_star = reach_camera_pose(arm, T_target, q0=q_now, best_effort=not full, full=full)
