@@ -25,7 +25,7 @@ GROUPS: tuple[str, ...] = ("sim", "servo_bus", "fiducials", "servo", "hw", "cali
 _GROUP_HELP = {
     "sim": "the simulated world: render frames, run the emulated servo bus",
     "hw": "tools for the real arm: scan the bus, status, jog, torque",
-    "calibrate": "camera intrinsics, hand-eye and joint zero offsets",
+    "calibrate": "calibration: joint zero offsets and ranges (hand-guided)",
     "servo": "visual servoing: free-flying camera simulator, alignment, teaching s*",
 }
 
