@@ -62,7 +62,7 @@ class AlignConfig:
 
     height: float = 0.20  # camera above the block's top face at s* [m]
     min_height: float = 0.12  # ... or as high as reachable down to this
-    yaw_free_height: float = 0.24  # start height for arms that cannot roll the camera
+    yaw_free_height: float = 0.24  # start height for 4-joint arms (no wrist roll)
     dt: float = 1.0 / 30.0  # control period = camera frame period [s]
     gain: Gain = field(
         default_factory=lambda: AdaptiveGain(lambda0=4.0, lambda_inf=1.2, slope0=40.0)
@@ -188,9 +188,13 @@ class Aligner:
     def _plan(self, xy: np.ndarray, q: np.ndarray) -> DesiredFeatures:
         T_c_sq = square_pose(xy, self.side)
         c = self.cfg
+        # Four joints (waist + three pitch) cannot turn the camera about its optical axis
+        # without moving it: the waist does both. A wrist roll can; a full pose that is
+        # missed only through the controller's model errors does not make the arm yaw-free.
+        yaw_free_height = c.yaw_free_height if self.model.nq < 5 else c.height
         return desired_features(
             self.model, self.camera_model, q, T_c_sq, self.side, c.height, c.min_height,
-            c.yaw_free_height,
+            yaw_free_height,
         )  # fmt: skip
 
     def _same_ticks(self, a: np.ndarray, b: np.ndarray) -> bool:
