@@ -26,6 +26,10 @@ def atomic_write_bytes(path: str | Path, data: bytes, *, backup: bool = False) -
         bak = path.with_name(path.name + ".bak")
         shutil.copy2(path, bak)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # mkstemp makes 0600 files; give the result the mode a plain open() would (umask).
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)

@@ -71,6 +71,7 @@ def desired_features(
     height: float,
     min_height: float | None = None,
     yaw_free_height: float | None = None,
+    try_full: bool = True,
 ) -> DesiredFeatures:
     """s* from the square's estimated pose in the current camera frame.
 
@@ -89,6 +90,8 @@ def desired_features(
             over a block 0.2 m from the base one tick shifts the image 1.05 px, so s* may
             lie half a tick (0.5 px) from every pose the arm can take; from higher up a
             tick is a smaller image step (0.88 px at 0.24 m).
+        try_full: try the full pose first (skip for arms that cannot take it: the failing
+            IK over every height costs ~0.15 s).
     """
     min_height = height if min_height is None else min_height
     T_base_camera_now = arm.fk(q_now, "camera")
@@ -107,7 +110,7 @@ def desired_features(
     # optical axis left free, again as high as possible.
     yaw_free_height = height if yaw_free_height is None else yaw_free_height
     q_star = None
-    for full in (True, False):
+    for full in (True, False) if try_full else (False,):
         top = height if full else yaw_free_height
         for h in np.arange(top, min(min_height, top) - 1e-9, -0.01):
             T_target = desired_camera_pose(flat, float(h), T_base_camera_now)
