@@ -39,6 +39,8 @@ class TestDesiredFeatures:
         np.testing.assert_allclose(side_px, rig.camera.model.fx * SIDE / 0.2, rtol=0.03)
         T_cstar = rig.model.fk(d.q, "camera")
         assert T_cstar[2, 2] < -0.999  # optical axis down
+        # room left at every joint limit for the real arm's calibration errors
+        assert np.all(d.q >= rig.model.lower + 0.05) and np.all(d.q <= rig.model.upper - 0.05)
         centre = transform_points(inv_T(T_cstar), block.T_world_block[:3, 3][None])[0]
         assert math.hypot(centre[0], centre[1]) < 1e-3  # over the block's centre
 

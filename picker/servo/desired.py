@@ -72,6 +72,7 @@ def desired_features(
     min_height: float | None = None,
     yaw_free_height: float | None = None,
     try_full: bool = True,
+    limit_margin: float = 0.05,
 ) -> DesiredFeatures:
     """s* from the square's estimated pose in the current camera frame.
 
@@ -90,6 +91,7 @@ def desired_features(
             over a block 0.2 m from the base one tick shifts the image 1.05 px, so s* may
             lie half a tick (0.5 px) from every pose the arm can take; from higher up a
             tick is a smaller image step (0.88 px at 0.24 m).
+        limit_margin: a plan must keep every joint this far inside its limits [rad].
         try_full: try the full pose first (skip for arms that cannot take it: the failing
             IK over every height costs ~0.15 s).
     """
@@ -115,10 +117,14 @@ def desired_features(
         for h in np.arange(top, min(min_height, top) - 1e-9, -0.01):
             T_target = desired_camera_pose(flat, float(h), T_base_camera_now)
             try:
-                q_star = reach_camera_pose(arm, T_target, q0=q_now, best_effort=not full, full=full)
-                break
+                q = reach_camera_pose(arm, T_target, q0=q_now, best_effort=not full, full=full)
             except UnreachableError:
                 continue
+            # The real arm's solution differs from the model's by its calibration errors; a
+            # plan that leaves no room at a joint limit can be unreachable in reality.
+            if np.all(q >= arm.lower + limit_margin) and np.all(q <= arm.upper - limit_margin):
+                q_star = q
+                break
         if q_star is not None:
             break
     if q_star is None:
