@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from itertools import combinations
@@ -44,6 +43,7 @@ from scipy.optimize import linear_sum_assignment
 
 from picker.errors import ConfigError
 from picker.paths import data_path
+from picker.tomlfile import read_toml
 
 __all__ = [
     "Blob",
@@ -169,16 +169,7 @@ def load_config(path: str | Path | None = None) -> FiducialConfig:
         True
     """
     path = Path(path) if path is not None else data_path("calibration", "fiducials.toml")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(path, "file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(path, "is a directory, not a config file") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(path, f"not a text (UTF-8) file: {e.reason}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(path, f"not valid TOML: {e}") from None
+    doc = read_toml(path)
     known: dict[str, set[str]] = {}
     for section, key, *_ in _SCHEMA:
         known.setdefault(section, set()).add(key)
