@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import dynamixel_sdk as sdk
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,3 +17,24 @@ def refdata() -> Path:
     if not REFDATA.is_dir():
         pytest.skip("../shared/refdata is not present (it is only in CI and dev checkouts)")
     return REFDATA
+
+
+@pytest.fixture(scope="module")
+def emanual() -> dict:
+    """The e-Manual's example packets (refdata), skipping where refdata is absent."""
+    path = REFDATA / "dynamixel" / "packets_emanual.json"
+    if not path.is_file():
+        pytest.skip("../shared/refdata not present (only in CI and dev checkouts)")
+    return json.loads(path.read_text())
+
+
+@pytest.fixture(autouse=True)
+def sdk_latency_allowance(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Give the SDK's status timeout room for a loaded CI machine.
+
+    The SDK waits 2 x LATENCY_TIMER + 2 ms (34 ms) for a status packet, sized for a USB
+    adapter's 16 ms latency. Here the SDK's busy-wait loop and the emulator's thread share
+    the CPU and the GIL; on a loaded machine an answer can take longer than that. 40 ms
+    (an 82 ms timeout) keeps the tests' timeout paths short but not flaky.
+    """
+    monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 40)

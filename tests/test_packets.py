@@ -2,24 +2,10 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from picker.hardware import packets as pk
-
-REFDATA = Path(__file__).parents[1] / ".." / "shared" / "refdata"
-
-
-@pytest.fixture(scope="module")
-def emanual() -> dict:
-    path = REFDATA / "dynamixel" / "packets_emanual.json"
-    if not path.is_file():
-        pytest.skip("../shared/refdata not present (only in CI and dev checkouts)")
-    return json.loads(path.read_text())
 
 
 def _all_packets(emanual: dict):

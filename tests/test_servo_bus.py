@@ -38,16 +38,7 @@ ROOT = Path(__file__).parents[1]
 TICKS_PER_S_PER_RPM = 4096 / 60
 
 
-@pytest.fixture(autouse=True)
-def sdk_latency_allowance(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Give the SDK's status timeout room for a loaded CI machine.
-
-    The SDK waits 2 x LATENCY_TIMER + 2 ms (34 ms) for a status packet, sized for a USB
-    adapter's 16 ms latency. Here the SDK's busy-wait loop and the emulator's thread share
-    the CPU and the GIL; on a loaded machine an answer can take longer than that. 40 ms
-    (an 82 ms timeout) keeps the tests' timeout paths short but not flaky.
-    """
-    monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 40)
+pytestmark = pytest.mark.usefixtures("sdk_latency_allowance")
 
 
 def transact(ser: serial.Serial, data: bytes, want: int, timeout: float = 0.5) -> bytes:

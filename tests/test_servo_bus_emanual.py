@@ -7,25 +7,12 @@ back must equal the e-Manual's status packets exactly (none for broadcast writes
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
-from pathlib import Path
 
-import pytest
 import serial
 
 from picker.sim.servo_bus import EmulatedServo, ServoBusEmulator
-
-REFDATA = Path(__file__).parents[1] / ".." / "shared" / "refdata"
-
-
-@pytest.fixture(scope="module")
-def emanual() -> dict:
-    path = REFDATA / "dynamixel" / "packets_emanual.json"
-    if not path.is_file():
-        pytest.skip("../shared/refdata not present (only in CI and dev checkouts)")
-    return json.loads(path.read_text())
 
 
 def exchange(ser: serial.Serial, data: bytes, expect: int, quiet_s: float = 0.05) -> bytes:

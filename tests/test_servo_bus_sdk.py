@@ -20,16 +20,7 @@ from picker.sim.servo_bus import NO_LOAD_RPM, ServoBusEmulator
 ARMS = {1.0: "arm4.toml", 2.0: "arm5.toml"}
 
 
-@pytest.fixture(autouse=True)
-def sdk_latency_allowance(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Give the SDK's status timeout room for a loaded CI machine.
-
-    The SDK waits 2 x LATENCY_TIMER + 2 ms (34 ms) for a status packet, sized for a USB
-    adapter's 16 ms latency. Here the SDK's busy-wait loop and the emulator's thread share
-    the CPU and the GIL; on a loaded machine an answer can take longer than that. 40 ms
-    (an 82 ms timeout) keeps the tests' timeout paths short but not flaky.
-    """
-    monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 40)
+pytestmark = pytest.mark.usefixtures("sdk_latency_allowance")
 
 
 class Peer:
