@@ -290,6 +290,8 @@ class Renderer:
         T_camera_world = inv_T(T_world_camera)
         canvas = self._canvas
         self._draw_table(canvas, world, T_camera_world)
+        for prop in world.props:
+            prop.draw_ideal(self, canvas, T_camera_world)
         order = sorted(
             world.blocks,
             key=lambda b: (

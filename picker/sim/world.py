@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -65,12 +66,29 @@ class Block:
         return math.atan2(R[1, 0], R[0, 0])
 
 
+if TYPE_CHECKING:
+    from picker.sim.render import Renderer
+
+
+class Prop(Protocol):
+    """Something lying on the table that is not a block: a calibration board, a distractor.
+
+    The renderer draws props after the table and before the blocks (painter's order: a
+    prop is flat on the table or lower than any block), into its ideal pinhole canvas.
+    """
+
+    def draw_ideal(
+        self, renderer: Renderer, canvas: np.ndarray, T_camera_world: np.ndarray
+    ) -> None: ...
+
+
 @dataclass
 class World:
     scene: Scene
     blocks: list[Block]
     bins: tuple[BinSpec, ...]
     T_world_base: np.ndarray = field(default_factory=lambda: np.eye(4))
+    props: list[Prop] = field(default_factory=list)
 
     def block(self, block_id: int) -> Block:
         for b in self.blocks:
