@@ -17,8 +17,8 @@ import numpy as np
 from picker.camera import CameraModel
 from picker.fiducials import Blob, FiducialConfig, extract_blobs, load_config
 from picker.poses import camera_down
+from picker.rigs.sim import SimRig, make_rig
 from picker.sim.render import FrameTruth, Lighting
-from picker.sim.rig import SimRig, make_rig
 from picker.sim.world import World
 
 #: A detected centroid further than this from a true centre is not that fiducial.

@@ -18,9 +18,9 @@ from picker.calibration.joints import (
     joint_calibration,
     write_calibration,
 )
+from picker.dynamixel.servo_map import load_servo_map
 from picker.hardware.dynamixel import DynamixelArm
 from picker.paths import data_path
-from picker.servo_map import load_servo_map
 from picker.sim.servo_bus import ServoBusEmulator
 
 TICK = 2 * math.pi / 4096

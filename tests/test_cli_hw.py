@@ -11,8 +11,8 @@ import shutil
 import pytest
 
 from picker.cli import main
+from picker.dynamixel.servo_map import load_servo_map
 from picker.paths import data_path
-from picker.servo_map import load_servo_map
 from picker.sim.servo_bus import ServoBusEmulator
 
 ARM4 = data_path("hardware", "arm4.toml")

@@ -7,8 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from picker.errors import PickerError
-from picker.hardware.control_table import (
+from picker.dynamixel.control_table import (
     ALARM_BITS_P1,
     HARDWARE_ERROR_BITS_P2,
     control_table,
@@ -17,7 +16,8 @@ from picker.hardware.control_table import (
     models,
     table_for_model_number,
 )
-from picker.servo_map import KNOWN_MODELS
+from picker.dynamixel.servo_map import KNOWN_MODELS
+from picker.errors import PickerError
 
 REFDATA = Path(__file__).parents[1] / ".." / "shared" / "refdata"
 

@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import ConfigError
 from picker.hardware.dynamixel import (
     DynamixelArm,
@@ -24,7 +25,6 @@ from picker.hardware.dynamixel import (
 )
 from picker.hardware.ports import PortNotFoundError
 from picker.paths import data_path
-from picker.servo_map import load_servo_map
 from picker.sim.servo_bus import STEP_PERIOD_S, EmulatedServo, ServoBusEmulator
 
 ARM4 = load_servo_map(data_path("hardware", "arm4.toml"))  # MX-28, Protocol 1.0

@@ -26,8 +26,8 @@ from picker.fiducials import (
 from picker.fiducials_bench import eligible_fiducials, match_errors
 from picker.paths import data_path
 from picker.poses import camera_down
+from picker.rigs.sim import make_rig
 from picker.sim.render import Lighting, Renderer
-from picker.sim.rig import make_rig
 from picker.sim.scene import load_scene
 from picker.sim.world import World, block_pose, make_world
 

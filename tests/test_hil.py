@@ -9,7 +9,7 @@ import pytest
 
 from picker.geometry import inv_T, log_T
 from picker.poses import camera_down, reach_camera_pose
-from picker.sim.hil import make_hil_rig
+from picker.rigs.hil import make_hil_rig
 
 
 def wait_until_reached(rig, q, timeout=6.0, tol=3e-3) -> np.ndarray:

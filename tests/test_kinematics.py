@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import ConfigError, UnreachableError
 from picker.geometry import exp_twist, inv_T, log_T, make_T, rot_y
 from picker.kinematics import ArmModel
 from picker.paths import data_path
-from picker.servo_map import load_servo_map
 
 ARMS = ["arm4", "arm5"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from picker.hardware import packets as pk
+from picker.dynamixel import packets as pk
 
 
 def _all_packets(emanual: dict):

@@ -12,8 +12,8 @@ from picker.camera import sim_camera
 from picker.geometry import inv_T, transform_points
 from picker.paths import data_path
 from picker.poses import camera_down
+from picker.rigs.sim import make_rig
 from picker.sim.render import Lighting, Renderer
-from picker.sim.rig import make_rig
 from picker.sim.scene import load_scene
 from picker.sim.world import block_pose, make_world
 

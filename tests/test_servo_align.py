@@ -10,16 +10,16 @@ import cv2
 import numpy as np
 import pytest
 
+from picker.bench.trials import BENCH_PERTURBATION, run_trial, with_noise
 from picker.cli import main
 from picker.errors import ConfigError
 from picker.fiducials import order_corners
 from picker.geometry import inv_T, transform_points
-from picker.servo.align import AlignConfig
-from picker.servo.depth import square_object_points
-from picker.servo.desired import desired_features
-from picker.servo.sim_align import BENCH_PERTURBATION, run_trial, with_noise
-from picker.servo.teach import load_taught
-from picker.sim.rig import make_rig
+from picker.rigs.sim import make_rig
+from picker.visual_servo.align import AlignConfig
+from picker.visual_servo.depth import square_object_points
+from picker.visual_servo.desired import desired_features
+from picker.visual_servo.teach import load_taught
 
 SIDE = 0.021  # fiducial centre to centre on the default blocks
 
@@ -170,7 +170,7 @@ def test_square_object_points_match_block_fiducials() -> None:
 
 
 def test_with_rotation_of_takes_only_the_in_plane_angle() -> None:
-    from picker.servo.desired import DesiredFeatures, with_rotation_of
+    from picker.visual_servo.desired import DesiredFeatures, with_rotation_of
 
     rig = make_rig(None, 0)
     cam = rig.camera.model

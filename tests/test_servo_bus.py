@@ -22,9 +22,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from picker.clock import SimClock
-from picker.hardware import packets as pk
+from picker.dynamixel import packets as pk
+from picker.dynamixel.servo_map import load_servo_map
 from picker.paths import data_path
-from picker.servo_map import load_servo_map
 from picker.sim.servo_bus import (
     AMBIENT_C,
     NO_LOAD_RPM,

@@ -12,9 +12,9 @@ from collections.abc import Iterator
 import dynamixel_sdk as sdk
 import pytest
 
-from picker.hardware.control_table import control_table
+from picker.dynamixel.control_table import control_table
+from picker.dynamixel.servo_map import load_servo_map
 from picker.paths import data_path
-from picker.servo_map import load_servo_map
 from picker.sim.servo_bus import NO_LOAD_RPM, ServoBusEmulator
 
 ARMS = {1.0: "arm4.toml", 2.0: "arm5.toml"}

@@ -8,20 +8,20 @@ import doctest
 import numpy as np
 import pytest
 
-import picker.servo.depth
-import picker.servo.features
-import picker.servo.interaction
+import picker.visual_servo.depth
+import picker.visual_servo.features
+import picker.visual_servo.interaction
 from picker.camera import CameraModel, sim_camera
 from picker.geometry import exp_twist, inv_T, make_T, rot_x, rot_y, rot_z, transform_points
-from picker.servo.depth import (
+from picker.visual_servo.depth import (
     IPPE_FROM_OURS,
     depths_from_pose,
     square_depths,
     square_object_points,
     square_pose,
 )
-from picker.servo.features import PointFeatures, feature_error, stack, unstack
-from picker.servo.interaction import estimate_interaction, interaction_matrix
+from picker.visual_servo.features import PointFeatures, feature_error, stack, unstack
+from picker.visual_servo.interaction import estimate_interaction, interaction_matrix
 
 
 def _features(T_world_camera: np.ndarray, P_world: np.ndarray) -> np.ndarray:
@@ -34,7 +34,8 @@ def _features(T_world_camera: np.ndarray, P_world: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "module", [picker.servo.features, picker.servo.interaction, picker.servo.depth]
+    "module",
+    [picker.visual_servo.features, picker.visual_servo.interaction, picker.visual_servo.depth],
 )
 def test_docstring_examples(module) -> None:
     result = doctest.testmod(module, extraglobs={"CameraModel": CameraModel, "np": np})

@@ -13,9 +13,9 @@ from picker.geometry import inv_T, make_T, rot_z, transform_points, twist_transf
 from picker.kinematics import ArmModel
 from picker.paths import data_path
 from picker.poses import camera_down, reach_camera_pose, survey_configuration
-from picker.servo.features import PointFeatures
-from picker.servo.interaction import estimate_interaction
-from picker.servo.laws import joint_ibvs
+from picker.visual_servo.features import PointFeatures
+from picker.visual_servo.interaction import estimate_interaction
+from picker.visual_servo.laws import joint_ibvs
 
 JOINTS4 = ["waist", "shoulder", "elbow", "wrist_pitch"]
 DT = 0.02

@@ -10,21 +10,21 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import picker.servo.gains
-import picker.servo.laws
+import picker.visual_servo.gains
+import picker.visual_servo.laws
 from picker.geometry import inv_T, make_T, rot_x, rot_z, theta_u
 from picker.paths import data_path
-from picker.servo.gains import AdaptiveGain, ConstantGain, as_gain
-from picker.servo.interaction import interaction_matrix
-from picker.servo.laws import ibvs_twist, pbvs_twist, saturate, saturate_twist
-from picker.servo.scenario import load_scenario
-from picker.servo.simulator import FreeFlyingCamera, ServoSimulation
+from picker.visual_servo.gains import AdaptiveGain, ConstantGain, as_gain
+from picker.visual_servo.interaction import interaction_matrix
+from picker.visual_servo.laws import ibvs_twist, pbvs_twist, saturate, saturate_twist
+from picker.visual_servo.scenario import load_scenario
+from picker.visual_servo.simulator import FreeFlyingCamera, ServoSimulation
 
 # ---------------------------------------------------------------------------------------------
 # smoke
 
 
-@pytest.mark.parametrize("module", [picker.servo.gains, picker.servo.laws])
+@pytest.mark.parametrize("module", [picker.visual_servo.gains, picker.visual_servo.laws])
 def test_docstring_examples(module) -> None:
     result = doctest.testmod(module)
     assert result.attempted > 0 and result.failed == 0

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from picker.dynamixel.servo_map import dumps_servo_map, load_servo_map, save_servo_map
 from picker.errors import ConfigError
 from picker.paths import data_path
-from picker.servo_map import dumps_servo_map, load_servo_map, save_servo_map
 
 ARM4 = data_path("hardware", "arm4.toml")
 

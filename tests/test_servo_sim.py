@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import picker.servo.simulator
+import picker.visual_servo.simulator
 from picker.cli import main
 from picker.errors import ConfigError
 from picker.geometry import exp_twist, inv_T, make_T, rot_z, transform_points
 from picker.paths import data_path
-from picker.servo.scenario import load_scenario
-from picker.servo.simulator import FreeFlyingCamera, ServoSimulation
+from picker.visual_servo.scenario import load_scenario
+from picker.visual_servo.simulator import FreeFlyingCamera, ServoSimulation
 
 SCENARIOS = data_path("sim", "scenarios")
 SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.toml"))
@@ -34,7 +34,7 @@ def _scenario(name: str):
 
 
 def test_simulator_docstring_example() -> None:
-    result = doctest.testmod(picker.servo.simulator)
+    result = doctest.testmod(picker.visual_servo.simulator)
     assert result.attempted > 0 and result.failed == 0
 
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from picker.clock import SimClock
+from picker.dynamixel.servo_map import load_servo_map
 from picker.geometry import make_T, rot_z
 from picker.kinematics import ArmModel
 from picker.paths import data_path
 from picker.poses import camera_down, reach_camera_pose
-from picker.servo_map import load_servo_map
 from picker.sim.arm import ArmDisabledError, SimArm
 from picker.sim.scene import load_scene
 from picker.sim.world import block_pose, make_world

@@ -17,9 +17,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from picker.dynamixel.servo_map import ServoMap, save_servo_map
 from picker.errors import PickerError
 from picker.hardware.dynamixel import DynamixelArm
-from picker.servo_map import ServoMap, save_servo_map
 
 #: Called with an instruction; returns when the user has done it (``input`` at a terminal).
 Prompt = Callable[[str], object]

@@ -102,10 +102,10 @@ def _need_sim(args: argparse.Namespace, what: str) -> None:
 
 def cmd_align(args: argparse.Namespace) -> int:
     _need_sim(args, "picker servo align")
-    from picker.servo.align import AlignConfig
-    from picker.servo.plot import save_alignment_png
-    from picker.servo.sim_align import BENCH_PERTURBATION, Perturbation, run_trial, with_noise
-    from picker.servo.teach import load_taught
+    from picker.bench.trials import BENCH_PERTURBATION, Perturbation, run_trial, with_noise
+    from picker.visual_servo.align import AlignConfig
+    from picker.visual_servo.teach import load_taught
+    from picker.viz.align_plot import save_alignment_png
 
     desired = load_taught(args.desired) if args.desired else None
     rec = open_rerun(args, "picker-servo-align")
@@ -169,9 +169,9 @@ def cmd_align(args: argparse.Namespace) -> int:
 def cmd_teach(args: argparse.Namespace) -> int:
     _need_sim(args, "picker servo teach")
     from picker.fiducials import load_config
-    from picker.servo.align import AlignConfig, Aligner, fiducial_square_side
-    from picker.servo.teach import save_taught, teach
-    from picker.sim.rig import make_rig
+    from picker.rigs.sim import make_rig
+    from picker.visual_servo.align import AlignConfig, Aligner, fiducial_square_side
+    from picker.visual_servo.teach import save_taught, teach
 
     rig = make_rig(None, args.seed, arm=args.arm)
     s = rig.scene
@@ -182,7 +182,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
     )  # fmt: skip
     frame = rig.camera.read()
     square = aligner.acquire(frame)
-    from picker.servo.features import normalized_from_pixels
+    from picker.visual_servo.features import normalized_from_pixels
 
     plan = aligner._plan(
         normalized_from_pixels(rig.camera.model, square.corners_px), rig.arm.read_positions()
@@ -202,14 +202,14 @@ def cmd_teach(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_align(args: argparse.Namespace) -> int:
-    from picker.servo.bench import bench_align
+    from picker.bench.align import bench_align
 
     print(json.dumps(bench_align(args.trials, args.seed, args.arm)))
     return 0
 
 
 def cmd_bench_loop(args: argparse.Namespace) -> int:
-    from picker.servo.bench import bench_loop
+    from picker.bench.align import bench_loop
 
     print(json.dumps(bench_loop(args.trials, args.seed, args.arm)))
     return 0

@@ -16,11 +16,11 @@ import numpy as np
 
 from picker.cli import group
 from picker.clock import WallClock
+from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import PickerError
 from picker.hardware.ports import SDK_LATENCY_MS
 from picker.interfaces import ArmStatus
 from picker.paths import data_path, resolve
-from picker.servo_map import load_servo_map
 
 
 def add_arm_args(p: argparse.ArgumentParser) -> None:
@@ -163,7 +163,7 @@ def cmd_torque(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_bus(args: argparse.Namespace) -> int:
-    from picker.hardware.bench import run_bus_bench
+    from picker.bench.bus import run_bus_bench
 
     report = run_bus_bench(
         resolve(args.servo_map, "hardware"),

@@ -1,6 +1,6 @@
 """``picker servo sim``: run a visual-servoing scenario on the free-flying camera simulator.
 
-Thin: parse, call :mod:`picker.servo.simulator`, print. Other modules add ``servo align``
+Thin: parse, call :mod:`picker.visual_servo.simulator`, print. Other modules add ``servo align``
 and ``servo teach`` to the same ``picker servo`` group.
 """
 
@@ -42,8 +42,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from picker.servo.scenario import load_scenario
-    from picker.servo.simulator import ServoSimulation
+    from picker.visual_servo.scenario import load_scenario
+    from picker.visual_servo.simulator import ServoSimulation
 
     scenario = load_scenario(resolve(args.scenario, "sim"))
     sim = ServoSimulation(scenario)

@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 from picker.cli import group
+from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import PickerError
 from picker.paths import data_path, resolve
-from picker.servo_map import load_servo_map
 from picker.sim.servo_bus import ServoBusEmulator
 
 _DESCRIPTION = """\

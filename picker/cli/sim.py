@@ -29,7 +29,7 @@ def add_rerun_args(p: argparse.ArgumentParser) -> None:
 def open_rerun(args: argparse.Namespace, app: str):
     if not (args.rerun or args.rerun_save):
         return None
-    from picker.viz import RerunLog
+    from picker.viz.rerun_log import RerunLog
 
     return RerunLog(app, spawn=args.rerun, save=args.rerun_save)
 
@@ -88,13 +88,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 def cmd_render(args: argparse.Namespace) -> int:
     from picker.camera import load_camera
-    from picker.sim.rig import make_rig
+    from picker.rigs.sim import make_rig
     from picker.sim.scene import load_scene
-    from picker.viz import draw_truth
+    from picker.viz.rerun_log import draw_truth
 
     scene = Path(args.scene)
     if args.hil:
-        from picker.sim.hil import make_hil_rig
+        from picker.rigs.hil import make_hil_rig
 
         with make_hil_rig(scene, args.seed, arm=args.arm) as hil:
             frame, truth = hil.camera.read_with_truth()
@@ -174,7 +174,7 @@ def log_rig(rec, rig, image, truth) -> None:
 
 
 def cmd_bench_render(args: argparse.Namespace) -> int:
-    from picker.sim.bench import bench_render
+    from picker.bench.render import bench_render
 
     print(json.dumps(bench_render(args.frames, args.seed, args.scene)))
     return 0

@@ -9,7 +9,7 @@ Two layers, in the style of LeRobot's motor bus:
   instruction, the SDK's result text and the retries made when the budget runs out.
 * :class:`DynamixelArm` maps the servo map's joints onto the bus: radians <-> ticks with each
   joint's direction and zero offset, per-model registers from
-  :func:`picker.hardware.control_table.control_table` (no model branches here), a safe start
+  :func:`picker.dynamixel.control_table.control_table` (no model branches here), a safe start
   (ping and model check of every servo; present position written as goal before torque is
   enabled), one Sync Write of all goals per cycle, and a read-back of present position, load,
   temperature and hardware error status every cycle. Alarms raise :class:`ServoAlarm` and stop
@@ -62,8 +62,7 @@ from dynamixel_sdk import (
 from numpy.typing import NDArray
 
 from picker.clock import WallClock
-from picker.errors import ConfigError, PickerError
-from picker.hardware.control_table import (
+from picker.dynamixel.control_table import (
     ALERT_BIT_P2,
     ControlTable,
     Register,
@@ -73,9 +72,10 @@ from picker.hardware.control_table import (
     decode_status_error_p2,
     table_for_model_number,
 )
+from picker.dynamixel.servo_map import JointServo, ServoMap
+from picker.errors import ConfigError, PickerError
 from picker.hardware.ports import SDK_LATENCY_MS, LatencyPortHandler, open_port
 from picker.interfaces import ArmStatus, Clock, ServoStatus
-from picker.servo_map import JointServo, ServoMap
 
 #: Alarm names that stop the arm (hardware faults, as opposed to rejected instructions).
 ALARMS = frozenset(

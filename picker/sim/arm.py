@@ -17,10 +17,10 @@ import math
 
 import numpy as np
 
+from picker.dynamixel.servo_map import ServoMap
 from picker.errors import PickerError
 from picker.interfaces import ArmStatus, Clock, ServoStatus
 from picker.kinematics import ArmModel
-from picker.servo_map import ServoMap
 from picker.sim.grasp import Grasp, GraspTolerance
 from picker.sim.world import Block, World
 

@@ -2,7 +2,7 @@
 
 :class:`ServoBusEmulator` opens a pty (``os.openpty``) and answers on it as the servos of a
 servo map would: each :class:`EmulatedServo` holds its model's control table as bytes
-(:mod:`picker.hardware.control_table`), follows its goal position at the profile velocity
+(:mod:`picker.dynamixel.control_table`), follows its goal position at the profile velocity
 (P2) / moving speed (P1), and reports present position, velocity, load, temperature and the
 moving flag. The real driver (or the official SDK) opens :attr:`ServoBusEmulator.port` as it
 would ``/dev/ttyUSB0``::
@@ -46,9 +46,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from picker.clock import WallClock
-from picker.errors import PickerError
-from picker.hardware import packets as pk
-from picker.hardware.control_table import (
+from picker.dynamixel import packets as pk
+from picker.dynamixel.control_table import (
     ALARM_BITS_P1,
     ALERT_BIT_P2,
     HARDWARE_ERROR_BITS_P2,
@@ -56,8 +55,9 @@ from picker.hardware.control_table import (
     Register,
     control_table,
 )
+from picker.dynamixel.servo_map import ServoMap, load_servo_map
+from picker.errors import PickerError
 from picker.interfaces import Clock
-from picker.servo_map import ServoMap, load_servo_map
 
 #: MX-28 no-load speed at 12 V (datasheet: 55 rpm); neither protocol's limits go faster.
 NO_LOAD_RPM = 55.0

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
+from picker.rigs.sim import make_rig
 from picker.sim.render import Lighting
-from picker.sim.rig import make_rig
 
 
 def bench_render(

@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from picker.servo.align import AlignResult
+from picker.visual_servo.align import AlignResult
 
 _COLORS = ((40, 40, 220), (40, 160, 40), (200, 120, 30), (30, 170, 230))  # BGR per corner
 

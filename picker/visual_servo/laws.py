@@ -2,7 +2,7 @@
 
 All laws impose an exponential decrease of the task error, ``e_dot = -lambda e``
 (seed 001 eq. 2, seed 004 "basic kinematics controller"). Twists are (v, w), linear first,
-in the camera frame [m/s, rad/s]; gains are :mod:`picker.servo.gains` objects (or numbers).
+in the camera frame [m/s, rad/s]; gains are :mod:`picker.visual_servo.gains` objects (or numbers).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from picker.geometry import theta_u
-from picker.servo.gains import Gain, as_gain
+from picker.visual_servo.gains import Gain, as_gain
 
 F64 = NDArray[np.float64]
 
@@ -60,7 +60,7 @@ def ibvs_twist(L_hat: ArrayLike, e: ArrayLike, gain: Gain | float) -> F64:
 
     Args:
         L_hat: 2N x 6 interaction-matrix estimate
-            (:func:`~picker.servo.interaction.estimate_interaction`).
+            (:func:`~picker.visual_servo.interaction.estimate_interaction`).
         e: (2N,) error ``s - s*`` in normalized coordinates.
         gain: lambda [1/s], evaluated at ``||L_hat^+ e||_inf``.
 

@@ -19,7 +19,7 @@ def teach(camera: Camera, cfg: FiducialConfig) -> np.ndarray:
     Raises:
         ConfigError-free PickerError from alignment if no complete square is in view.
     """
-    from picker.servo.align import AlignError
+    from picker.visual_servo.align import AlignError
 
     square = extract(camera.read().image, cfg)
     if square is None:

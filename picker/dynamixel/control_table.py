@@ -1,4 +1,4 @@
-"""Dynamixel control tables per model, loaded from data (``picker/hardware/tables/*.json``).
+"""Dynamixel control tables per model, loaded from data (``picker/dynamixel/tables/*.json``).
 
 A control table maps register names to (address, size, access, area). The driver and the
 emulated bus both look registers up by name, so supporting a new model means adding a table
@@ -156,7 +156,7 @@ class ControlTable:
 
 
 def _load_file(fname: str) -> tuple[float, dict[str, int], dict[str, Register]]:
-    text = resources.files("picker.hardware").joinpath("tables", fname).read_text()
+    text = resources.files("picker.dynamixel").joinpath("tables", fname).read_text()
     doc = json.loads(text)
     regs = {
         name: Register(
@@ -178,7 +178,7 @@ def _load_file(fname: str) -> tuple[float, dict[str, int], dict[str, Register]]:
             or r.size not in (1, 2, 4)
         ):
             raise PickerError(
-                f"picker/hardware/tables/{fname}: register {r.name!r} is malformed: {r}"
+                f"picker/dynamixel/tables/{fname}: register {r.name!r} is malformed: {r}"
             )
     return float(doc["protocol"]), {k: int(v) for k, v in doc["models"].items()}, regs
 

@@ -9,8 +9,8 @@ from dataclasses import asdict
 
 import numpy as np
 
-from picker.servo.align import AlignConfig, AlignError
-from picker.servo.sim_align import BENCH_PERTURBATION, run_trial, with_noise
+from picker.bench.trials import BENCH_PERTURBATION, run_trial, with_noise
+from picker.visual_servo.align import AlignConfig, AlignError
 
 BENCH_NOISE_PX = 0.3
 BENCH_START_JITTER = 0.08  # rad, per joint, around the survey pose

@@ -44,12 +44,12 @@ from picker.errors import PickerError, UnreachableError
 from picker.fiducials import Corners, CornerTracker, FiducialConfig, extract_blobs, group_squares
 from picker.interfaces import Arm, Camera, Clock, Frame
 from picker.kinematics import ArmModel
-from picker.servo.depth import square_depths, square_pose
-from picker.servo.desired import DesiredFeatures, desired_features, with_rotation_of
-from picker.servo.features import normalized_from_pixels, stack
-from picker.servo.gains import AdaptiveGain, Gain
-from picker.servo.interaction import estimate_interaction
-from picker.servo.laws import dls_pinv, joint_ibvs
+from picker.visual_servo.depth import square_depths, square_pose
+from picker.visual_servo.desired import DesiredFeatures, desired_features, with_rotation_of
+from picker.visual_servo.features import normalized_from_pixels, stack
+from picker.visual_servo.gains import AdaptiveGain, Gain
+from picker.visual_servo.interaction import estimate_interaction
+from picker.visual_servo.laws import dls_pinv, joint_ibvs
 
 
 class AlignError(PickerError):

@@ -84,7 +84,7 @@ def estimate_interaction(
         choice: ``current``, ``desired``, ``mean`` or ``mean_pinv`` (module docstring).
         xy: N x 2 current normalized features.
         Z: (N,) depths used with the current features (true, estimated, Z* or a constant;
-            see :mod:`picker.servo.depth`); unused by ``desired``.
+            see :mod:`picker.visual_servo.depth`); unused by ``desired``.
         xy_star: N x 2 desired normalized features.
         Z_star: (N,) desired depths; unused by ``current``.
 

@@ -24,10 +24,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from picker.geometry import exp_twist, inv_T, theta_u, transform_points
-from picker.servo.features import PointFeatures
-from picker.servo.interaction import estimate_interaction
-from picker.servo.laws import ibvs_twist, saturate_twist
-from picker.servo.scenario import Scenario, load_scenario
+from picker.visual_servo.features import PointFeatures
+from picker.visual_servo.interaction import estimate_interaction
+from picker.visual_servo.laws import ibvs_twist, saturate_twist
+from picker.visual_servo.scenario import Scenario, load_scenario
 
 F64 = NDArray[np.float64]
 

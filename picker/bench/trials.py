@@ -16,9 +16,9 @@ from picker.camera import CameraModel
 from picker.fiducials import load_config
 from picker.geometry import exp_twist
 from picker.kinematics import ArmModel
-from picker.servo.align import AlignConfig, Aligner, AlignResult, fiducial_square_side
+from picker.rigs.sim import SimRig, make_rig
 from picker.sim.render import FrameTruth
-from picker.sim.rig import SimRig, make_rig
+from picker.visual_servo.align import AlignConfig, Aligner, AlignResult, fiducial_square_side
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,9 @@ from numpy.typing import NDArray
 from picker.camera import CameraModel
 from picker.errors import ConfigError
 from picker.geometry import inv_T, make_T, transform_points
-from picker.servo.gains import AdaptiveGain, ConstantGain, Gain
-from picker.servo.interaction import INTERACTION_CHOICES
 from picker.tomlfile import read_toml
+from picker.visual_servo.gains import AdaptiveGain, ConstantGain, Gain
+from picker.visual_servo.interaction import INTERACTION_CHOICES
 
 F64 = NDArray[np.float64]
 

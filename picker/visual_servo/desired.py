@@ -20,7 +20,7 @@ from picker.errors import PickerError, UnreachableError
 from picker.geometry import inv_T, make_T, rot_z, transform_points
 from picker.kinematics import ArmModel
 from picker.poses import R_DOWN, reach_camera_pose
-from picker.servo.depth import square_object_points
+from picker.visual_servo.depth import square_object_points
 
 
 @dataclass(frozen=True)

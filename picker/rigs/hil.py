@@ -21,13 +21,13 @@ import numpy as np
 
 from picker.camera import CameraModel
 from picker.clock import WallClock
+from picker.dynamixel.servo_map import ServoMap
 from picker.hardware.dynamixel import DynamixelArm
 from picker.kinematics import ArmModel
 from picker.poses import survey_configuration
-from picker.servo_map import ServoMap
+from picker.rigs.sim import load_rig_parts
 from picker.sim.camera import SimCamera
 from picker.sim.grasp import Grasp
-from picker.sim.rig import load_rig_parts
 from picker.sim.scene import Scene
 from picker.sim.servo_bus import ServoBusEmulator
 from picker.sim.world import World, make_world

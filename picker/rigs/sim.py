@@ -9,10 +9,10 @@ import numpy as np
 
 from picker.camera import CameraModel, load_camera
 from picker.clock import SimClock
+from picker.dynamixel.servo_map import ServoMap, load_servo_map
 from picker.kinematics import ArmModel
 from picker.paths import data_path
 from picker.poses import survey_configuration
-from picker.servo_map import ServoMap, load_servo_map
 from picker.sim.arm import SimArm
 from picker.sim.camera import SimCamera
 from picker.sim.scene import Scene, load_scene

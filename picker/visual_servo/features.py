@@ -3,7 +3,7 @@
 A point feature is the normalized (undistorted) image point ``x = (x, y) = (X/Z, Y/Z)`` of a
 3D point in the camera (optical) frame. N points stack into the 2N vector
 ``s = (x_1, y_1, x_2, y_2, ..., x_N, y_N)``, the row order of the stacked interaction matrix
-(:func:`picker.servo.interaction.interaction_matrix`). The task error is ``e = s - s*``.
+(:func:`picker.visual_servo.interaction.interaction_matrix`). The task error is ``e = s - s*``.
 
 Example:
     >>> cam = CameraModel(np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]]),
@@ -77,7 +77,7 @@ class PointFeatures:
     Args:
         xy: N x 2 normalized undistorted coordinates.
         Z: (N,) depths along the optical axis [m], or None when unknown (the interaction
-            matrix then needs a depth from elsewhere, see :mod:`picker.servo.depth`).
+            matrix then needs a depth from elsewhere, see :mod:`picker.visual_servo.depth`).
     """
 
     xy: F64

@@ -1,0 +1,1 @@
+"""Visualisation: rerun logging and PNG plots."""
