@@ -370,15 +370,15 @@ BAD_FILES = {
             "rows: 3\n   cols: 1\n   dt: d\n   data: [ 0.2024, -1.2111, 0.0037 ]",
         ),
         "distortion_coefficients",
-        "4 or 5 values",
+        "4, 5 or 8 values",
     ),
-    "dist_8": (
+    "dist_6": (  # 8 is the rational model; 6 is nothing OpenCV writes
         _edit(
             "rows: 5\n   cols: 1\n   dt: d\n   data: [ 0.2024, -1.2111, 0.0037, 0.0019, 0. ]",
-            "rows: 8\n   cols: 1\n   dt: d\n   data: [ 0.2, -1.2, 0.0, 0.0, 0., 0., 0., 0. ]",
+            "rows: 6\n   cols: 1\n   dt: d\n   data: [ 0.2, -1.2, 0.0, 0.0, 0., 0. ]",
         ),
         "distortion_coefficients",
-        "got 8x1",
+        "got 6x1",
     ),
     "dist_inf": (_edit("0.0019, 0. ]", "0.0019, .inf ]"), "distortion_coefficients", "non-finite"),
     "dist_scalar": (

@@ -1,4 +1,4 @@
-"""Pinhole camera with OpenCV's 5-coefficient ("plumb_bob") lens distortion.
+"""Pinhole camera with OpenCV's lens distortion: 5 coefficients ("plumb_bob") or 8 (rational).
 
 Conventions:
     * Camera frame is optical: z forward, x right, y down (metres).
@@ -8,46 +8,36 @@ Conventions:
     * Points are rows: ``N x 3`` camera points, ``N x 2`` normalized or pixel points. Any leading
       shape works (``... x 3 -> ... x 2``).
 
-Distortion (OpenCV order ``k1, k2, p1, p2, k3``), with ``r^2 = x^2 + y^2``::
+Distortion (OpenCV order ``k1, k2, p1, p2, k3[, k4, k5, k6]``), with ``r^2 = x^2 + y^2``::
 
-    x' = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
-    y' = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y
+    radial = (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)
+    x' = x radial + 2 p1 x y + p2 (r^2 + 2 x^2)
+    y' = y radial + p1 (r^2 + 2 y^2) + 2 p2 x y
     u = fx x' + skew y' + cx,   v = fy y' + cy
 
-The polynomial stops being one-to-one where it folds (radially where d r_d / d r = 0, for the
+With 5 coefficients the denominator is 1 (k4 = k5 = k6 = 0); 8 is OpenCV's
+``CALIB_RATIONAL_MODEL`` (ROS ``rational_polynomial``).
+
+The map stops being one-to-one where it folds (radially where d r_d / d r = 0, for the
 sim camera's k2 = -1.2111 at r = 0.678, pulled slightly inwards by the tangential terms).
 Beyond the fold points map back *inwards*, so :meth:`CameraModel.project` returns nan for them
 instead of a ghost pixel; and pixels beyond the fold's image (the extreme corners of the sim
 camera, about 0.3 % of the frame) have no preimage, so :meth:`CameraModel.normalize` returns
 nan for them.
-
-Files: :func:`load_camera` reads OpenCV ``cv2.FileStorage`` YAML and ROS ``camera_info`` YAML;
-:func:`save_opencv_yaml` and :func:`save_ros_yaml` write them.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import re
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
-from typing import Any, Literal
 
 import numpy as np
-import yaml
 
-from picker.errors import ConfigError
-from picker.fileio import atomic_write_text
+__all__ = ["CameraModel", "DIST_SIZES"]
 
-__all__ = [
-    "CameraModel",
-    "load_camera",
-    "save_opencv_yaml",
-    "save_ros_yaml",
-    "sim_camera",
-]
+#: Distortion vector lengths the model supports: plumb_bob and rational.
+DIST_SIZES = (5, 8)
 
 _NEWTON_ITERS = 30
 # Accept a Newton solution only if it reproduces the pixel this closely (normalized units,
@@ -71,8 +61,11 @@ def _check_model(
         return "camera_matrix", f"must be 3x3, got shape {_shape_str(K.shape)}"
     if not np.all(np.isfinite(K)):
         return "camera_matrix", "contains non-finite values (nan or inf)"
-    if dist.shape != (5,):
-        return "distortion_coefficients", f"must have 5 values, got {dist.size}"
+    if dist.ndim != 1 or dist.size not in DIST_SIZES:
+        return (
+            "distortion_coefficients",
+            f"must have 5 values (plumb_bob) or 8 (rational), got {dist.size}",
+        )
     if not np.all(np.isfinite(dist)):
         return "distortion_coefficients", "contains non-finite values (nan or inf)"
     if K[0, 0] <= 0 or K[1, 1] <= 0:
@@ -99,7 +92,8 @@ class CameraModel:
 
     Args:
         K: 3x3 intrinsics ``[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`` in pixels.
-        dist: (5,) distortion ``k1, k2, p1, p2, k3`` (OpenCV order, unitless).
+        dist: (5,) distortion ``k1, k2, p1, p2, k3`` or (8,) ``k1, k2, p1, p2, k3, k4, k5, k6``
+            (OpenCV order, unitless).
         width: image width in pixels.
         height: image height in pixels.
 
@@ -146,12 +140,22 @@ class CameraModel:
     __hash__ = None  # type: ignore[assignment]  # holds arrays
 
     def __repr__(self) -> str:
-        k1, k2, p1, p2, k3 = self.dist
+        names = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+        coeffs = ", ".join(f"{n}={v:g}" for n, v in zip(names, self.dist, strict=False))
         return (
             f"CameraModel({self.width}x{self.height}, fx={self.fx:g}, fy={self.fy:g}, "
-            f"cx={self.cx:g}, cy={self.cy:g}, skew={self.skew:g}, "
-            f"k1={k1:g}, k2={k2:g}, p1={p1:g}, p2={p2:g}, k3={k3:g})"
+            f"cx={self.cx:g}, cy={self.cy:g}, skew={self.skew:g}, {coeffs})"
         )
+
+    @property
+    def rational(self) -> bool:
+        """Whether the model has the rational denominator (8 coefficients)."""
+        return self.dist.size == 8
+
+    def _coeffs(self) -> tuple[float, ...]:
+        """``(k1, k2, p1, p2, k3, k4, k5, k6)``, zeros for a 5-coefficient model."""
+        d = self.dist
+        return tuple(float(v) for v in d) + (0.0,) * (8 - d.size)
 
     @property
     def fx(self) -> float:
@@ -189,14 +193,21 @@ class CameraModel:
 
         Points of the normalized plane beyond it are not imaged by the model.
         """
-        k1, k2, _, _, k3 = self.dist
-        # d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)] = 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3, s = r^2
-        coeffs = np.array([7 * k3, 5 * k2, 3 * k1, 1.0])
-        # Negligible terms (denormals) would send np.roots to inf; they fold nothing anyway.
-        coeffs[np.abs(coeffs) < 1e-12] = 0.0
-        coeffs = np.trim_zeros(coeffs, "f")
-        roots = np.roots(coeffs) if coeffs.size > 1 else np.array([])
-        s = [r.real for r in roots if abs(r.imag) <= 1e-12 * max(1.0, abs(r)) and r.real > 0]
+        k1, k2, _, _, k3, k4, k5, k6 = self._coeffs()
+        P = np.polynomial.Polynomial
+        # radial(s) = N(s) / D(s), s = r^2; d/dr [r radial] = (N D + 2 s (N' D - N D')) / D^2.
+        # (5 coefficients: D = 1 and this is 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3.) A pole of the
+        # radial factor (D = 0) also ends the usable domain.
+        N, D = P([1.0, k1, k2, k3]), P([1.0, k4, k5, k6])
+        fold = N * D + 2 * P([0.0, 1.0]) * (N.deriv() * D - N * D.deriv())
+        s: list[float] = []
+        for poly in (fold, D):
+            coeffs = poly.coef.copy()
+            # Negligible terms (denormals) would send the roots to inf; they fold nothing.
+            coeffs[np.abs(coeffs) < 1e-12] = 0.0
+            coeffs = np.trim_zeros(coeffs, "b")
+            roots = P(coeffs).roots() if coeffs.size > 1 else np.array([])
+            s += [r.real for r in roots if abs(r.imag) <= 1e-12 * max(1.0, abs(r)) and r.real > 0]
         return math.sqrt(min(s)) if s else math.inf
 
     def distort(self, xy_n: np.ndarray) -> np.ndarray:
@@ -313,7 +324,7 @@ class CameraModel:
 
     def undistorted(self) -> CameraModel:
         """The same intrinsics with zero distortion (an ideal pinhole)."""
-        return CameraModel(self.K, np.zeros(5), self.width, self.height)
+        return CameraModel(self.K, np.zeros(self.dist.size), self.width, self.height)
 
     def in_image(self, uv_px: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
         """Whether pixels fall on the sensor, at least ``margin_px`` inside its edge.
@@ -336,10 +347,12 @@ class CameraModel:
         )
 
     def _distort_normalized(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        k1, k2, p1, p2, k3 = self.dist
+        k1, k2, p1, p2, k3, k4, k5, k6 = self._coeffs()
         x2, y2, xy = x * x, y * y, x * y
         r2 = x2 + y2
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        if self.rational:
+            radial = radial / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
         xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x2)
         yd = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy
         return xd, yd
@@ -348,10 +361,16 @@ class CameraModel:
         self, x: np.ndarray, y: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """d(xd, yd)/d(x, y) as the four entries ``(dxd/dx, dxd/dy, dyd/dx, dyd/dy)``."""
-        k1, k2, p1, p2, k3 = self.dist
+        k1, k2, p1, p2, k3, k4, k5, k6 = self._coeffs()
         r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
         g = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
+        radial = num
+        if self.rational:
+            den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+            dden = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+            radial = num / den
+            g = (g * den - num * dden) / (den * den)
         cross = 2.0 * g * x * y + 2.0 * p1 * x + 2.0 * p2 * y
         a = radial + 2.0 * g * x * x + 2.0 * p1 * y + 6.0 * p2 * x
         d = radial + 2.0 * g * y * y + 6.0 * p1 * y + 2.0 * p2 * x
@@ -368,244 +387,3 @@ def _as_points(a: np.ndarray, dim: int, name: str) -> np.ndarray:
     if arr.ndim == 0 or arr.shape[-1] != dim:
         raise ValueError(f"{name} must be ... x {dim} (points are rows), got shape {arr.shape}")
     return arr
-
-
-# ---------------------------------------------------------------------------------------------
-# Files
-
-
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that understands OpenCV's ``!!opencv-matrix`` tags (as plain mappings)."""
-
-
-def _construct_opencv(loader: yaml.SafeLoader, tag_suffix: str, node: yaml.Node) -> Any:
-    if isinstance(node, yaml.MappingNode):
-        return loader.construct_mapping(node, deep=True)
-    if isinstance(node, yaml.SequenceNode):
-        return loader.construct_sequence(node, deep=True)
-    return loader.construct_scalar(node)
-
-
-_Loader.add_multi_constructor("tag:yaml.org,2002:opencv-", _construct_opencv)
-
-# OpenCV < 5 writes "%YAML:1.0", which is not a valid YAML directive.
-_OPENCV_HEADER = re.compile(r"\A\s*%YAML:1\.0[^\n]*\n")
-
-
-def _read_yaml(path: Path) -> tuple[dict[str, Any], Literal["opencv", "ros"]]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(path, "file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(path, "is a directory, not a camera file") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(path, f"not a text (UTF-8) file: {e.reason}") from None
-    except OSError as e:
-        raise ConfigError(path, f"cannot read: {e.strerror or e}") from None
-    fmt: Literal["opencv", "ros"] = (
-        "opencv" if _OPENCV_HEADER.match(text) or "!!opencv-matrix" in text else "ros"
-    )
-    text = _OPENCV_HEADER.sub("%YAML 1.1\n", text, count=1)
-    try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise ConfigError(path, f"not valid YAML{where}: {problem}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(path, f"expected a YAML mapping of keys, got {type(data).__name__}")
-    return data, fmt
-
-
-def _matrix(path: Path, data: dict[str, Any], key: str) -> np.ndarray:
-    """A ``{rows, cols, data}`` matrix (OpenCV or ROS) as a rows x cols float array."""
-    if key not in data:
-        raise ConfigError(path, "missing", key=key)
-    node = data[key]
-    if not isinstance(node, dict):
-        raise ConfigError(path, f"must be a matrix with rows, cols and data, got {node!r}", key=key)
-    for field in ("rows", "cols", "data"):
-        if field not in node:
-            raise ConfigError(path, f"matrix has no '{field}'", key=key)
-    rows, cols, values = node["rows"], node["cols"], node["data"]
-    for field, n in (("rows", rows), ("cols", cols)):
-        if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
-            raise ConfigError(path, f"'{field}' must be a positive integer, got {n!r}", key=key)
-    if not isinstance(values, list):
-        raise ConfigError(path, f"'data' must be a list of numbers, got {values!r}", key=key)
-    if len(values) != rows * cols:
-        raise ConfigError(
-            path, f"'data' has {len(values)} values but rows x cols = {rows}x{cols}", key=key
-        )
-    for i, v in enumerate(values):
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ConfigError(path, f"'data' value {i} is not a number: {v!r}", key=key)
-    return np.array(values, dtype=np.float64).reshape(rows, cols)
-
-
-def _int(path: Path, data: dict[str, Any], key: str) -> int:
-    if key not in data:
-        raise ConfigError(path, "missing", key=key)
-    v = data[key]
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise ConfigError(path, f"must be an integer number of pixels, got {v!r}", key=key)
-    if v <= 0:
-        raise ConfigError(path, f"must be positive, got {v}", key=key)
-    return v
-
-
-def load_camera(path: str | Path, expect_size: tuple[int, int] | None = None) -> CameraModel:
-    """Read a camera file, OpenCV ``cv2.FileStorage`` YAML or ROS ``camera_info`` YAML.
-
-    The format is detected from the content (``%YAML:1.0`` header or ``!!opencv-matrix`` tags
-    mean OpenCV). Distortion may have 4 coefficients (k3 = 0) or 5.
-
-    Args:
-        path: the file.
-        expect_size: ``(width, height)`` the caller needs; a file for another size is rejected.
-
-    Raises:
-        ConfigError: the file is missing, not YAML, lacks a key, or holds a wrong shape,
-            non-finite value, non-positive focal length or image size, a principal point
-            outside the image, or a size other than ``expect_size``.
-
-    Example:
-        >>> from picker.paths import data_path
-        >>> load_camera(data_path("calibration", "sim_camera.yaml"), expect_size=(640, 480)).fx
-        683.23
-    """
-    path = Path(path)
-    data, fmt = _read_yaml(path)
-    width = _int(path, data, "image_width")
-    height = _int(path, data, "image_height")
-    K = _matrix(path, data, "camera_matrix")
-    if K.shape != (3, 3):
-        raise ConfigError(path, f"must be 3x3, got {_shape_str(K.shape)}", key="camera_matrix")
-    if fmt == "ros" and "distortion_model" in data:
-        model = data["distortion_model"]
-        if model != "plumb_bob":
-            raise ConfigError(
-                path,
-                f"unsupported distortion model {model!r} (only plumb_bob: k1, k2, p1, p2, k3)",
-                key="distortion_model",
-            )
-    if fmt == "ros":
-        # Not used by the model, but a wrong shape means a damaged or mislabelled file.
-        for key, shape in (("rectification_matrix", (3, 3)), ("projection_matrix", (3, 4))):
-            if key in data and (m := _matrix(path, data, key)).shape != shape:
-                want = _shape_str(shape)
-                raise ConfigError(path, f"must be {want}, got {_shape_str(m.shape)}", key=key)
-    D = _matrix(path, data, "distortion_coefficients")
-    if min(D.shape) != 1 or D.size not in (4, 5):
-        raise ConfigError(
-            path,
-            f"must be a vector of 4 or 5 values (k1, k2, p1, p2[, k3]), got {_shape_str(D.shape)}",
-            key="distortion_coefficients",
-        )
-    dist = np.zeros(5)
-    dist[: D.size] = D.ravel()
-    problem = _check_model(K, dist, width, height)
-    if problem is not None:
-        raise ConfigError(path, problem[1], key=problem[0])
-    if expect_size is not None and (width, height) != tuple(expect_size):
-        raise ConfigError(
-            path,
-            f"image size {width}x{height} does not match the expected "
-            f"{expect_size[0]}x{expect_size[1]}",
-            key="image_width/image_height",
-        )
-    return CameraModel(K, dist, width, height)
-
-
-def _num(v: float) -> str:
-    # repr is the shortest string that reads back to the same float64: exact round trips.
-    s = repr(float(v)) if v != 0 else "0.0"
-    # PyYAML (YAML 1.1) reads "1e-05" as a string; it needs the mantissa's dot.
-    if "e" in s and "." not in s:
-        s = s.replace("e", ".0e")
-    return s
-
-
-def _comment_lines(comment: str | None) -> list[str]:
-    return [f"# {line}".rstrip() for line in comment.splitlines()] if comment else []
-
-
-def save_opencv_yaml(model: CameraModel, path: str | Path, comment: str | None = None) -> None:
-    """Write ``model`` as OpenCV ``cv2.FileStorage`` YAML, atomically.
-
-    Args:
-        model: the camera.
-        path: destination (``.yaml``).
-        comment: optional text written as ``#`` lines under the header (e.g. provenance).
-    """
-
-    def matrix(name: str, m: np.ndarray) -> list[str]:
-        rows, cols = m.shape
-        return [
-            f"{name}: !!opencv-matrix",
-            f"   rows: {rows}",
-            f"   cols: {cols}",
-            "   dt: d",
-            f"   data: [ {', '.join(_num(v) for v in m.ravel())} ]",
-        ]
-
-    lines = [
-        "%YAML:1.0",
-        "---",
-        *_comment_lines(comment),
-        f"image_width: {model.width}",
-        f"image_height: {model.height}",
-        *matrix("camera_matrix", model.K),
-        *matrix("distortion_coefficients", model.dist.reshape(5, 1)),
-    ]
-    atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def save_ros_yaml(
-    model: CameraModel, path: str | Path, camera_name: str = "camera", comment: str | None = None
-) -> None:
-    """Write ``model`` as a ROS ``camera_info`` YAML (as camera_calibration_parsers does).
-
-    The rectification is identity and the projection ``[K | 0]`` (a monocular camera).
-
-    Args:
-        model: the camera.
-        path: destination (``.yaml``).
-        camera_name: the ``camera_name`` field.
-        comment: optional text written as ``#`` lines at the top.
-    """
-
-    def matrix(name: str, m: np.ndarray) -> list[str]:
-        rows, cols = m.shape
-        return [
-            f"{name}:",
-            f"  rows: {rows}",
-            f"  cols: {cols}",
-            f"  data: [{', '.join(_num(v) for v in m.ravel())}]",
-        ]
-
-    P = np.hstack([model.K, np.zeros((3, 1))])
-    name = (
-        camera_name if re.fullmatch(r"[A-Za-z][\w/.-]*", camera_name) else json.dumps(camera_name)
-    )
-    lines = [
-        *_comment_lines(comment),
-        f"image_width: {model.width}",
-        f"image_height: {model.height}",
-        f"camera_name: {name}",
-        *matrix("camera_matrix", model.K),
-        "distortion_model: plumb_bob",
-        *matrix("distortion_coefficients", model.dist.reshape(1, 5)),
-        *matrix("rectification_matrix", np.eye(3)),
-        *matrix("projection_matrix", P),
-    ]
-    atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def sim_camera() -> CameraModel:
-    """The simulated camera, ``calibration/sim_camera.yaml`` (seed 003 Table 3, 640x480)."""
-    from picker.paths import data_path
-
-    return load_camera(data_path("calibration", "sim_camera.yaml"), expect_size=(640, 480))
