@@ -1,4 +1,12 @@
-"""The protocols every backend implements: Camera, Arm, Clock, and the data they exchange."""
+"""The protocols every backend implements: Camera, Arm, Clock, Rig, and the data they exchange.
+
+A task (alignment, pick-and-place) takes a :class:`Rig` and never asks which backend it is:
+the simulated rig (in-process, deterministic sim clock), the HIL rig (the real Dynamixel
+driver over a pseudo-terminal to the emulated servo bus, the simulated camera) and the real
+rig (the driver on ``/dev/ttyUSB*`` and a USB camera) all satisfy the same protocols and
+raise the same errors (:mod:`picker.errors`: ``ArmNotEnabledError``, ``ServoAlarm``,
+``MotionTimeoutError``).
+"""
 
 from __future__ import annotations
 
@@ -10,6 +18,18 @@ from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from picker.camera import CameraModel
+    from picker.dynamixel.servo_map import ServoMap
+    from picker.errors import PickerError
+    from picker.kinematics import ArmModel
+
+#: Joint angles [rad], shape (n_joints,).
+JointVector = NDArray[np.float64]
+#: A BGR uint8 image, H x W x 3.
+ImageBGR = NDArray[np.uint8]
+#: A homogeneous transform, 4 x 4 (``T_a_b`` maps points from frame b to frame a).
+Transform = NDArray[np.float64]
+#: Pixel points, N x 2 (u right, v down; pixel centres at integers).
+PixelPoints = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -22,7 +42,7 @@ class Frame:
         index: frame counter since the camera opened.
     """
 
-    image: NDArray[np.uint8]
+    image: ImageBGR
     t: float
     index: int
 
@@ -37,6 +57,7 @@ class ServoStatus:
     temperature_c: float = float("nan")
     load: float = float("nan")  # signed fraction of max torque, -1..1
     errors: tuple[str, ...] = ()
+    torque_enabled: bool | None = None  # None where the backend does not read it back
 
 
 @dataclass
@@ -51,15 +72,43 @@ class ArmStatus:
         return any(s.errors for s in self.servos)
 
 
+@dataclass(frozen=True)
+class GripperState:
+    """The gripper as its servo measures it.
+
+    Attributes:
+        opening: measured distance between the fingers [m].
+        load: squeeze, as a fraction of the servo's maximum torque: > 0 while the fingers
+            press on something (closing against a block), about 0 when they move freely.
+        goal: the opening commanded [m].
+        moving: the servo is still travelling towards its goal.
+    """
+
+    opening: float
+    load: float
+    goal: float
+    moving: bool
+
+
 @runtime_checkable
 class Clock(Protocol):
+    """``now()`` [s] and ``sleep(dt)``; the only source of time for library code."""
+
     def now(self) -> float: ...
     def sleep(self, dt: float) -> None: ...
 
 
 @runtime_checkable
 class Camera(Protocol):
+    """A camera with its (believed) model.
+
+    ``paced`` says whether ``read()`` itself waits for the next frame (a real camera: its
+    frame period paces the loop, so the loop adds no sleep) or returns at once (the
+    simulated camera renders on demand: the loop sleeps its period on the clock).
+    """
+
     model: CameraModel
+    paced: bool
 
     def read(self) -> Frame: ...
     def close(self) -> None: ...
@@ -67,12 +116,54 @@ class Camera(Protocol):
 
 @runtime_checkable
 class Arm(Protocol):
+    """Joint-space position control of the arm and its gripper, on any backend.
+
+    Every command is clamped to the joint limits. Errors are those of :mod:`picker.errors`:
+    ``ArmNotEnabledError`` before ``enable()``, ``ServoAlarm`` (or another ``ArmFault``)
+    after a servo fault (the arm has stopped itself), ``MotionTimeoutError`` from ``move_to``.
+    """
+
     joint_names: tuple[str, ...]
 
-    def read_positions(self) -> NDArray[np.float64]: ...
-    def command_positions(self, q: NDArray[np.float64]) -> None: ...
+    def read_positions(self) -> JointVector: ...
+    def command_positions(self, q: JointVector) -> None: ...
     def set_gripper(self, opening: float) -> None: ...
+    def read_gripper(self) -> GripperState: ...
     def status(self) -> ArmStatus: ...
     def enable(self) -> None: ...
     def disable(self) -> None: ...
     def close(self) -> None: ...
+    def move_to(
+        self, q: JointVector, *, timeout: float = 10.0, tol: float = 0.01
+    ) -> JointVector: ...
+    def is_moving(self) -> bool: ...
+    def stop(self) -> list[PickerError]: ...
+    @property
+    def faulted(self) -> PickerError | None: ...
+
+
+@runtime_checkable
+class Rig(Protocol):
+    """One backend: its arm, camera and clock, and the models the controller uses.
+
+    A context manager: ``with rig:`` leaves the arm stopped and the ports closed however
+    the block ends.
+
+    Attributes:
+        model: the controller's kinematic model, with the calibrated camera mount.
+        camera_model: the controller's camera model (calibrated intrinsics); on real
+            hardware the camera's own ``model``, in a simulator possibly not the truth.
+        q_home: the survey pose the rig starts in [rad].
+    """
+
+    arm: Arm
+    camera: Camera
+    clock: Clock
+    model: ArmModel
+    camera_model: CameraModel
+    servo_map: ServoMap
+    q_home: JointVector
+
+    def close(self) -> None: ...
+    def __enter__(self) -> Rig: ...
+    def __exit__(self, *exc: object) -> None: ...

@@ -9,11 +9,12 @@ import pytest
 
 from picker.clock import SimClock
 from picker.dynamixel.servo_map import load_servo_map
+from picker.errors import ArmNotEnabledError
 from picker.geometry import make_T, rot_z
 from picker.kinematics import ArmModel
 from picker.paths import data_path
 from picker.poses import camera_down, reach_camera_pose
-from picker.sim.arm import ArmDisabledError, SimArm
+from picker.sim.arm import SimArm
 from picker.sim.scene import load_scene
 from picker.sim.world import block_pose, make_world
 
@@ -79,7 +80,7 @@ class TestMotion:
     def test_disabled_arm_refuses_and_holds(self) -> None:
         a, clock, _, _ = make()
         a.disable()
-        with pytest.raises(ArmDisabledError):
+        with pytest.raises(ArmNotEnabledError):
             a.command_positions([0.5, 0, 0, 0])
         assert not a.status().torque_enabled
 

@@ -1,15 +1,20 @@
-"""A complete simulated rig: world, arm, camera and clock built from a scene and a seed."""
+"""The simulated rig: world, arm, camera and clock built from a scene and a seed.
+
+Everything runs in-process on a deterministic :class:`~picker.clock.SimClock` (faster than
+real time). The arm and the renderer use the *true* arm model and camera; the controller's
+beliefs (``rig.model``, ``rig.camera_model``) are the same unless the caller gives others
+(a benchmark perturbs them, as calibration errors would).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from picker.camera import CameraModel, load_camera
 from picker.clock import SimClock
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
+from picker.interfaces import JointVector
 from picker.kinematics import ArmModel
 from picker.paths import data_path
 from picker.poses import survey_configuration
@@ -21,6 +26,15 @@ from picker.sim.world import World, make_world
 
 @dataclass
 class SimRig:
+    """A :class:`picker.interfaces.Rig` on the simulator, plus the truth it knows.
+
+    Attributes:
+        model: the controller's kinematic model (its belief of the camera mount).
+        camera_model: the controller's camera model (its belief of the intrinsics).
+        true_model: the arm as simulated (what the arm and the renderer use).
+        q_home: the survey pose the arm starts in [rad].
+    """
+
     scene: Scene
     world: World
     servo_map: ServoMap
@@ -28,7 +42,23 @@ class SimRig:
     clock: SimClock
     arm: SimArm
     camera: SimCamera
-    q_survey: np.ndarray
+    q_home: JointVector
+    camera_model: CameraModel
+    true_model: ArmModel
+
+    @property
+    def q_survey(self) -> JointVector:
+        return self.q_home
+
+    def close(self) -> None:
+        self.arm.stop()
+        self.camera.close()
+
+    def __enter__(self) -> SimRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def load_rig_parts(
@@ -53,6 +83,8 @@ def make_rig(
     arm: str | None = None,
     camera: str | Path | CameraModel | None = None,
     randomize_lighting: bool = True,
+    belief_model: ArmModel | None = None,
+    belief_camera: CameraModel | None = None,
 ) -> SimRig:
     """Build the simulated rig, with the arm resting in the survey pose, torque on.
 
@@ -60,13 +92,20 @@ def make_rig(
         scene: a scene file or Scene (default ``sim/default.toml``).
         seed: draws the world (blocks) and the per-frame lighting.
         arm: an arm description name in ``hardware/`` (overrides the scene's).
-        camera: a camera file or model (default ``calibration/sim_camera.yaml``).
+        camera: the true camera: a file or model (default ``calibration/sim_camera.yaml``).
+        belief_model: the controller's arm model (default: the true one).
+        belief_camera: the controller's camera model (default: the true one).
+
+    Example:
+        >>> with make_rig(seed=1) as rig:
+        ...     rig.arm.move_to(rig.q_home).shape
+        (4,)
     """
     scene, servo_map, model, camera = load_rig_parts(scene, arm, camera)
     world = make_world(scene, seed)
     clock = SimClock()
-    q_survey = survey_configuration(model, world.T_world_base)
-    sim_arm = SimArm(servo_map, model, clock, world, q0=q_survey)
+    q_home = survey_configuration(model, world.T_world_base)
+    sim_arm = SimArm(servo_map, model, clock, world, q0=q_home)
     sim_arm.enable()
     cam = SimCamera(
         camera,
@@ -76,4 +115,15 @@ def make_rig(
         seed=seed,
         randomize_lighting=randomize_lighting,
     )
-    return SimRig(scene, world, servo_map, model, clock, sim_arm, cam, q_survey)
+    return SimRig(
+        scene=scene,
+        world=world,
+        servo_map=servo_map,
+        model=belief_model or model,
+        clock=clock,
+        arm=sim_arm,
+        camera=cam,
+        q_home=q_home,
+        camera_model=belief_camera or camera,
+        true_model=model,
+    )

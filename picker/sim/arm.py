@@ -9,6 +9,14 @@ integrates lazily up to ``clock.now()`` in fixed substeps, so runs are reproduci
 Grasping is kinematic: when the gripper closes on a block that sits between the fingers
 (position and yaw within tolerance) the block attaches to the tool frame; when the gripper
 opens it drops to the table where it is, and into the bin under it if there is one.
+
+Feedback as an MX-28 gives it: fingers closing on a block stop at its width and the gripper
+servo's load rises with the squeeze (goal past the block, up to the torque limit), while an
+empty close runs to the closed position with no load. Joint loads come from the motion
+(acceleration and speed), and each servo's temperature rises slowly with its load
+(:mod:`picker.sim.servo_thermal`). A servo alarm can be injected (``inject_alarm``); the arm
+then stops as the servo map's ``on_stop`` says and raises :class:`picker.errors.ServoAlarm`,
+as the real driver does.
 """
 
 from __future__ import annotations
@@ -18,15 +26,16 @@ import math
 import numpy as np
 
 from picker.dynamixel.servo_map import ServoMap
-from picker.errors import PickerError
-from picker.interfaces import ArmStatus, Clock, ServoStatus
+from picker.errors import ArmNotEnabledError, MotionTimeoutError, PickerError, ServoAlarm
+from picker.interfaces import ArmStatus, Clock, GripperState, JointVector, ServoStatus
 from picker.kinematics import ArmModel
 from picker.sim.grasp import Grasp, GraspTolerance
+from picker.sim.servo_thermal import ServoLoadModel
 from picker.sim.world import Block, World
 
-
-class ArmDisabledError(PickerError):
-    """A motion command reached the arm while its torque is off."""
+#: Gripper load per metre that the goal lies past where the fingers stopped (the servo's
+#: proportional position control pushing against the block), capped at the torque limit.
+STALL_LOAD_PER_M = 60.0
 
 
 class SimArm:
@@ -75,6 +84,7 @@ class SimArm:
         self._q = q.copy()  # shaft angle
         self._ref = q.copy()  # profile reference
         self._ref_v = np.zeros_like(q)
+        self._acc = np.zeros_like(q)
         self._goal = q.copy()
         g = servo_map.gripper
         self._opening = g.max_opening
@@ -84,14 +94,23 @@ class SimArm:
         self._grasp = Grasp(world, grasp) if world is not None else None
         self._t = clock.now()
         self._enabled = False
+        self._alarms: dict[int, tuple[str, ...]] = {}
+        self._fault: PickerError | None = None
+        self._fault_raised = False
+        self._thermal = ServoLoadModel([j.id for j in servo_map.servos])
         if hasattr(clock, "subscribe"):
             clock.subscribe(self._advance)
 
     # -- Arm protocol ---------------------------------------------------------------------
 
-    def read_positions(self) -> np.ndarray:
-        """Encoder readings [rad], quantised to the servos' ticks."""
+    def read_positions(self) -> JointVector:
+        """Encoder readings [rad], quantised to the servos' ticks.
+
+        Raises:
+            ServoAlarm: a servo raised an alarm since the last read (the arm has stopped).
+        """
         self._advance()
+        self._raise_new_fault()
         return self._quantise(self._q)
 
     def _quantise(self, q: np.ndarray) -> np.ndarray:
@@ -108,8 +127,7 @@ class SimArm:
         if not np.all(np.isfinite(q)):
             raise ValueError(f"non-finite joint command {q}")
         self._advance()
-        if not self._enabled:
-            raise ArmDisabledError("arm torque is off: call enable() before commanding positions")
+        self._check_can_move("commanding positions")
         # A Dynamixel takes integer goal ticks: the shaft can only be sent to the tick grid.
         goal = self._quantise(np.clip(q, self._lo, self._hi))
         # Rounding to a tick may cross a limit; the tick just inside it is used instead.
@@ -120,30 +138,160 @@ class SimArm:
     def set_gripper(self, opening: float) -> None:
         """Set the gripper's goal opening between the fingers [m] (clamped to its range)."""
         self._advance()
-        if not self._enabled:
-            raise ArmDisabledError("arm torque is off: call enable() before moving the gripper")
+        self._check_can_move("moving the gripper")
         self._opening_goal = float(np.clip(opening, 0.0, self.servo_map.gripper.max_opening))
 
-    def status(self) -> ArmStatus:
-        q = self.read_positions()
-        servos = [
-            ServoStatus(servo_id=j.id, name=j.name, position=float(p), temperature_c=35.0, load=0.0)
-            for j, p in zip(self.servo_map.joints, q, strict=True)
-        ]
+    def _update_loads(self) -> None:
+        """Loads from what each servo does now: joints from their motion (inertia and
+        friction, as fractions of the torque limit), the gripper from its squeeze."""
+        joint_load = 0.15 * self._acc / self._amax + 0.05 * self._ref_v / self._vmax
+        if not self._enabled:
+            joint_load = np.zeros_like(joint_load)
+        loads = {j.id: float(v) for j, v in zip(self.servo_map.joints, joint_load, strict=True)}
         g = self.servo_map.gripper
-        servos.append(
+        squeeze = 0.0
+        held = self._grasp.held if self._grasp is not None else None
+        if self._enabled and held is not None and self._opening_goal < self._opening:
+            squeeze = min(1.0, STALL_LOAD_PER_M * (self._opening - self._opening_goal))
+        elif self._gripper_moving():
+            squeeze = 0.02 if self._opening_goal < self._opening else -0.02  # friction
+        loads[g.id] = squeeze
+        self._thermal.set_loads(self.clock.now(), loads)
+
+    def status(self) -> ArmStatus:
+        """Every servo now: position, temperature, load, alarms (reported, not raised)."""
+        self._advance()
+        self._update_loads()
+        q = self._quantise(self._q)
+        g = self.servo_map.gripper
+        positions = [*q, g.ticks_to_rad(g.opening_to_ticks(self._opening))]
+        servos = [
             ServoStatus(
-                servo_id=g.id,
-                name=g.name,
-                position=g.ticks_to_rad(g.opening_to_ticks(self._opening)),
-                temperature_c=35.0,
-                load=0.0,
+                servo_id=s.id,
+                name=s.name,
+                position=float(p),
+                temperature_c=self._thermal.temperature(s.id),
+                load=self._thermal.load(s.id),
+                errors=self._alarms.get(s.id, ()),
+                torque_enabled=self._enabled,
             )
-        )
+            for s, p in zip(self.servo_map.servos, positions, strict=True)
+        ]
         return ArmStatus(servos=servos, torque_enabled=self._enabled)
 
-    def enable(self) -> None:
+    def read_gripper(self) -> GripperState:
+        """The gripper as its servo reads: opening [m] on the tick grid, squeeze load."""
         self._advance()
+        self._update_loads()
+        g = self.servo_map.gripper
+        measured = g.ticks_to_opening(g.opening_to_ticks(self._opening))
+        return GripperState(
+            opening=float(measured),
+            load=self._thermal.load(g.id),
+            goal=self._opening_goal,
+            moving=self._gripper_moving(),
+        )
+
+    def is_moving(self) -> bool:
+        """A joint or the gripper is still travelling towards its goal."""
+        self._advance()
+        tick = np.array([2 * math.pi / j.resolution for j in self.servo_map.joints])
+        arm = bool(np.any(np.abs(self._goal - self._q) > 0.5 * tick) or np.any(self._ref_v))
+        return arm or self._gripper_moving()
+
+    def _gripper_moving(self) -> bool:
+        return self._enabled and self._gripper_free_gap() > 1e-5
+
+    def _gripper_free_gap(self) -> float:
+        """How far the fingers can still travel towards their goal before they stop [m]."""
+        gap = abs(self._opening_goal - self._opening)
+        held = self._grasp.held if self._grasp is not None else None
+        if held is not None and self._opening_goal < self._opening:
+            gap = max(0.0, self._opening - max(self._opening_goal, held.side))
+        return gap
+
+    def move_to(self, q: JointVector, *, timeout: float = 10.0, tol: float = 0.01) -> JointVector:
+        """Send ``q`` (clamped to the limits) and wait on the clock until the joints arrive.
+
+        Returns:
+            the joint angles read on arrival [rad].
+
+        Raises:
+            MotionTimeoutError: a joint is still more than ``tol`` from its goal after
+                ``timeout`` seconds (the arm keeps its goal).
+            ServoAlarm: a servo alarm stopped the arm on the way.
+        """
+        self.command_positions(q)
+        target = self._goal.copy()
+        t0 = self.clock.now()
+        while True:
+            pos = self.read_positions()
+            if np.all(np.abs(pos - target) <= tol) and not self.is_moving():
+                return pos
+            if self.clock.now() - t0 >= timeout:
+                worst = int(np.argmax(np.abs(pos - target)))
+                raise MotionTimeoutError(
+                    self.joint_names[worst], float(pos[worst]), float(target[worst]), timeout
+                )
+            self.clock.sleep(min(0.01, max(timeout - (self.clock.now() - t0), 1e-3)))
+
+    def stop(self) -> list[PickerError]:
+        """Stop as the servo map's ``on_stop`` says: hold where the arm is, or torque off."""
+        self._advance()
+        if self.servo_map.on_stop == "disable":
+            self._enabled = False
+        else:
+            self._hold()
+        return []
+
+    @property
+    def faulted(self) -> PickerError | None:
+        """The fault that stopped the arm (until :meth:`enable` succeeds again), or None."""
+        return self._fault
+
+    def inject_alarm(self, servo_id: int, name: str = "overload") -> None:
+        """Make servo ``servo_id`` raise a hardware alarm now (tests, fault drills)."""
+        if servo_id not in {s.id for s in self.servo_map.servos}:
+            raise ValueError(f"no servo with ID {servo_id} in {self.servo_map.path}")
+        self._advance()
+        self._alarms[servo_id] = (*self._alarms.get(servo_id, ()), name)
+        names = {s.id: s.name for s in self.servo_map.servos}
+        self._fault = ServoAlarm(self._alarms, names)
+        self._fault_raised = False
+        self.stop()
+
+    def clear_alarms(self) -> None:
+        """The alarms are gone (a reboot); ``enable()`` then clears the fault."""
+        self._alarms.clear()
+
+    def _raise_new_fault(self) -> None:
+        if self._fault is not None and not self._fault_raised:
+            self._fault_raised = True
+            raise self._fault
+
+    def _check_can_move(self, what: str) -> None:
+        if self._fault is not None:
+            self._fault_raised = True
+            raise self._fault
+        if not self._enabled:
+            raise ArmNotEnabledError(f"arm torque is off: call enable() before {what}")
+
+    def _hold(self) -> None:
+        self._goal = self._quantise(self._q)
+        self._ref = self._q.copy()
+        self._ref_v[:] = 0.0
+        self._opening_goal = self._opening
+
+    def enable(self) -> None:
+        """Torque on, holding where the shafts are (never a jump).
+
+        Raises:
+            ServoAlarm: a servo still reports an alarm (torque stays off).
+        """
+        self._advance()
+        if self._alarms:
+            raise ServoAlarm(self._alarms, {s.id: s.name for s in self.servo_map.servos})
+        self._fault = None
         # Like the real driver's safe start: hold where the shaft is, never jump.
         self._goal = self._q.copy()
         self._ref = self._q.copy()
@@ -209,6 +357,7 @@ class SimArm:
             v_stop = 0.5 * (np.sqrt(a_dt * a_dt + 8 * self._amax * np.abs(e)) - a_dt)
             v_des = np.sign(e) * np.minimum(self._vmax, v_stop)
             dv = np.clip(v_des - self._ref_v, -self._amax * dt, self._amax * dt)
+            self._acc = dv / dt
             self._ref_v += dv
             step = self._ref_v * dt
             overshoot = np.abs(step) >= np.abs(e)

@@ -26,6 +26,9 @@ class SimCamera:
             neutral lighting with the scene's mean noise.
     """
 
+    #: ``read()`` renders at once; the loop paces itself on the clock.
+    paced = False
+
     def __init__(
         self,
         model: CameraModel,
