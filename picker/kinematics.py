@@ -88,6 +88,27 @@ class ArmModel:
         other.data = other.model.createData()
         return other
 
+    def mount_parent(self, frame: str) -> str:
+        """The link a fixed frame hangs from in the URDF (the camera's: ``wrist_link``)."""
+        f = self.model.frames[self._frame_id(frame)]
+        while f.parentFrame != 0:
+            p = self.model.frames[f.parentFrame]
+            if p.type == pin.FrameType.BODY:
+                return p.name
+            f = p
+        return self.model.frames[0].name
+
+    def with_mount(self, frame: str, T_parent_frame: ArrayLike) -> ArmModel:
+        """A copy with ``frame`` fixed at ``T_parent_frame`` in its :meth:`mount_parent` link.
+
+        For a calibrated camera mount (``picker calibrate hand-eye``) in place of the URDF's
+        nominal one; the URDF keeps the design value.
+        """
+        parent = self.model.frames[self._frame_id(self.mount_parent(frame))].placement
+        T = np.asarray(T_parent_frame, dtype=float)
+        T_now = (parent.inverse() * self.model.frames[self._frame_id(frame)].placement).homogeneous
+        return self.with_frame_offset(frame, np.linalg.inv(T_now) @ T)
+
     @property
     def nq(self) -> int:
         return self.model.nq

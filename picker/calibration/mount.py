@@ -1,0 +1,118 @@
+"""The calibrated camera mount: a file in ``calibration/`` the rig loads in place of the
+URDF's nominal mount (the URDF stays the design value).
+
+Format (YAML)::
+
+    # picker camera mount (hand-eye calibration)
+    parent: wrist_link            # the link the camera hangs from
+    frame: camera
+    translation_m: [0.05, 0.0, 0.035]
+    rotation_thetau_rad: [-1.2092, 1.2092, -1.2092]
+    method: park
+    residual_deg: 0.02
+    residual_mm: 0.3
+    views: 20
+
+Example:
+    >>> mount = load_mount("calibration/camera_mount.yaml")
+    >>> model = apply_mount(ArmModel(urdf), mount)  # model.fk(q, "camera") uses it
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from picker.calibration.hand_eye import pose_from_vector, pose_to_vector
+from picker.errors import ConfigError
+from picker.fileio import atomic_write_text
+from picker.kinematics import ArmModel
+
+__all__ = ["CameraMount", "apply_mount", "load_mount", "save_mount"]
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """``T_parent_frame``: the camera frame's pose in its parent link [m]."""
+
+    parent: str
+    T_parent_frame: np.ndarray
+    frame: str = "camera"
+    info: dict | None = None
+
+
+def save_mount(mount: CameraMount, path: str | Path, comment: str = "") -> Path | None:
+    """Write atomically, keeping the previous file as ``.bak``; returns the backup's path."""
+    v = pose_to_vector(mount.T_parent_frame)
+    lines = [f"# {line}" for line in (comment or "picker camera mount").splitlines()]
+    lines += [
+        f"parent: {mount.parent}",
+        f"frame: {mount.frame}",
+        f"translation_m: [{', '.join(repr(float(x)) for x in v[:3])}]",
+        f"rotation_thetau_rad: [{', '.join(repr(float(x)) for x in v[3:])}]",
+    ]
+    for k, val in (mount.info or {}).items():
+        lines.append(f"{k}: {val!r}" if not isinstance(val, str) else f"{k}: {val}")
+    return atomic_write_text(path, "\n".join(lines) + "\n", backup=True)
+
+
+def load_mount(path: str | Path) -> CameraMount:
+    """Read a mount file.
+
+    Raises:
+        ConfigError: missing file, not YAML, or a missing or malformed key.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(path, "file not found") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise ConfigError(path, f"cannot read: {str(e).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(path, "expected a YAML mapping")
+    for key in ("parent", "translation_m", "rotation_thetau_rad"):
+        if key not in data:
+            raise ConfigError(path, "missing", key=key)
+    vals = []
+    for key in ("translation_m", "rotation_thetau_rad"):
+        v = data[key]
+        if (
+            not isinstance(v, list)
+            or len(v) != 3
+            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+        ):
+            raise ConfigError(path, f"must be a list of 3 numbers, got {v!r}", key=key)
+        vals += [float(x) for x in v]
+    info = {
+        k: v
+        for k, v in data.items()
+        if k not in ("parent", "frame", "translation_m", "rotation_thetau_rad")
+    }
+    return CameraMount(
+        parent=str(data["parent"]),
+        T_parent_frame=pose_from_vector(vals),
+        frame=str(data.get("frame", "camera")),
+        info=info,
+    )
+
+
+def apply_mount(model: ArmModel, mount: CameraMount) -> ArmModel:
+    """The model with the calibrated mount in place of the URDF's.
+
+    Raises:
+        ConfigError: the mount's parent is not the link the frame hangs from in this URDF.
+    """
+    if not model.has_frame(mount.frame):
+        raise ConfigError(model.urdf, f"no frame {mount.frame!r} for the camera mount")
+    actual = model.mount_parent(mount.frame)
+    if actual != mount.parent:
+        raise ConfigError(
+            model.urdf,
+            f"camera mount is relative to {mount.parent!r} but {mount.frame!r} hangs from "
+            f"{actual!r} in this arm",
+        )
+    return model.with_mount(mount.frame, mount.T_parent_frame)

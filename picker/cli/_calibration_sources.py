@@ -1,0 +1,177 @@
+"""Where calibration views come from: a folder, the simulated arm, or a live camera (and arm).
+
+Wiring only: it builds the backends (which the calibration library must not import) and
+hands their frames and joint readings to :mod:`picker.calibration.capture`.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from picker.calibration.boards import Board
+from picker.calibration.capture import (
+    KeptView,
+    ViewSelector,
+    board_in_camera,
+    capture_with_arm,
+    plan_views,
+)
+from picker.errors import PickerError
+
+#: The board the simulator lays on the table when none is given (fits the view at 0.26 m).
+SIM_CHESSBOARD = (9, 6, 0.018)
+SIM_CHARUCO = (7, 5, 0.024, 0.018)
+
+
+@dataclass
+class SimSession:
+    """What a simulated capture produced, and the simulator's truth to compare with."""
+
+    views: list[KeptView]
+    true_camera: object  # CameraModel
+    T_parent_camera: np.ndarray  # the sim arm's true camera mount
+    parent: str
+    fk_parent: Callable[[np.ndarray], np.ndarray]  # q -> T_base_parent
+
+
+def _make_rig(seed: int, arm: str | None):
+    try:
+        from picker.rigs.sim import make_rig
+    except ImportError:  # before the rigs/ refactor
+        from picker.sim.rig import make_rig  # type: ignore[no-redef]
+    return make_rig(None, seed, arm=arm)
+
+
+def sim_capture(
+    board: Board,
+    *,
+    wanted: int,
+    seed: int = 1,
+    arm: str | None = None,
+    min_distance: float = 0.15,
+    spread: tuple[float, ...] | float = (0.5, 0.3, 0.3, 0.5),
+    log: Callable[[str], None] | None = None,
+) -> SimSession:
+    """Move the simulated arm's wrist camera over a board on the table and keep good views.
+
+    The arm visits configurations from :func:`plan_views` (chosen for varied views of the
+    whole board); each frame goes through the same :class:`ViewSelector` as a live camera.
+    Joint readings (encoder-quantised) come with each kept view as ``extra["q"]``.
+    """
+    from picker.geometry import inv_T
+    from picker.poses import camera_down, reach_camera_pose
+    from picker.sim.boards import place_board
+
+    rig = _make_rig(seed, arm)
+    prop = place_board(rig.world, board, (0.20, 0.0))
+    model = rig.model
+    T_wb = rig.world.T_world_base
+    q_c = reach_camera_pose(model, camera_down(0.20, 0.0, 0.26), T_wb, rig.q_survey)
+    predict = board_in_camera(T_wb, lambda q: model.fk(q, "camera"), prop.corners_world())
+    spread_a = np.resize(np.asarray(spread, float), model.nq)
+    qs = plan_views(
+        predict,
+        q_c,
+        model.lower,
+        model.upper,
+        rig.camera.model,
+        spread=spread_a,
+        n_candidates=40 * wanted,
+        n_views=3 * wanted,
+        seed=seed,
+    )
+
+    def move(q: np.ndarray) -> np.ndarray:
+        rig.arm.move_to(q, timeout=10.0)
+        rig.clock.sleep(0.3)  # let the shafts' lag settle below the encoder's resolution
+        return rig.arm.read_positions()
+
+    selector = ViewSelector(board, wanted=wanted, min_distance=min_distance)
+
+    def progress(i: int, kept: bool, why: str) -> None:
+        if log is not None:
+            log(f"sim view {i:3d}: {why:<40.40} {selector.status_line()}")
+
+    kept = capture_with_arm(selector, qs, move, lambda: rig.camera.read().image, progress=progress)
+    parent = model.mount_parent("camera")
+    q0 = np.zeros(model.nq)
+    T_pc = inv_T(model.fk(q0, parent)) @ model.fk(q0, "camera")
+    return SimSession(kept, rig.camera.model, T_pc, parent, lambda q: model.fk(q, parent))
+
+
+def live_capture(
+    board: Board, device: str, *, wanted: int, log: Callable[[str], None], timeout_s: float = 600
+) -> list[KeptView]:
+    """Read a live camera until the selector has ``wanted`` views (move the board around).
+
+    Progress goes to ``log`` as ROS's camera_calibration shows it (X, Y, Size, Skew bars and
+    views kept / wanted), once per second.
+    """
+    import time
+
+    from picker.hardware.opencv_camera import OpenCVCamera
+
+    selector = ViewSelector(board, wanted=wanted)
+    with OpenCVCamera(device) as cam:
+        t0 = last = time.monotonic()
+        while not selector.done:
+            frame = cam.read()
+            kept, why = selector.offer(frame.image, f"live{frame.index:05d}")
+            now = time.monotonic()
+            if kept or now - last > 1.0:
+                log(f"{why:<40.40} {selector.status_line()}")
+                last = now
+            if now - t0 > timeout_s:
+                raise PickerError(
+                    f"live capture: only {len(selector.kept)} of {wanted} views after "
+                    f"{timeout_s:.0f} s"
+                )
+    return selector.kept
+
+
+def live_arm_views(
+    board: Board, device: str, open_arm: Callable[[], object], log: Callable[[str], None]
+) -> tuple[list[KeptView], Callable[[np.ndarray], np.ndarray], str]:
+    """Hand-guided hand-eye capture on the real arm: torque off, Enter records a view.
+
+    Args:
+        open_arm: opens the real arm (``picker.cli.hw.open_arm``), a context manager.
+
+    Returns the views (``extra["q"]`` joint readings), ``q -> T_base_parent`` and the parent
+    link's name.
+    """
+    from picker.hardware.opencv_camera import OpenCVCamera
+    from picker.kinematics import ArmModel
+
+    selector = ViewSelector(board, wanted=10**6, min_distance=0.0)
+    with OpenCVCamera(device) as cam, open_arm() as arm:
+        sm = arm.servo_map
+        model = ArmModel(sm.urdf, sm.joint_names)
+        parent = model.mount_parent("camera")
+        arm.disable()
+        log("torque off: move the arm by hand (or with `picker hw jog`) between views")
+        while True:
+            answer = input("Enter records a view, q then Enter finishes: ").strip().lower()
+            if answer == "q":
+                break
+            q = arm.read_positions()
+            kept, why = selector.offer(cam.read().image, f"arm{len(selector.kept):03d}", q=q)
+            log(f"{why}; {len(selector.kept)} views")
+    return selector.kept, (lambda q: model.fk(q, parent)), parent
+
+
+def save_views(views: list[KeptView], folder: Path) -> None:
+    """Write kept frames as PNGs (``view000.png``...), so a run can be checked or redone."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for v in views:
+        cv2.imwrite(str(folder / f"{v.record.name}.png"), v.image)
+
+
+def stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
