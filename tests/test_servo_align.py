@@ -10,13 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from picker.bench.trials import BENCH_PERTURBATION, run_trial, with_noise
+from picker.bench.trials import BENCH_PERTURBATION, run_trial
 from picker.cli import main
 from picker.errors import ConfigError
 from picker.fiducials import order_corners
 from picker.geometry import inv_T, transform_points
 from picker.rigs.sim import make_rig
-from picker.visual_servo.align import AlignConfig
+from picker.visual_servo.align import AlignConfig, AlignOutcome
 from picker.visual_servo.depth import square_object_points
 from picker.visual_servo.desired import desired_features
 from picker.visual_servo.teach import load_taught
@@ -74,8 +74,7 @@ def test_closed_loop_converges(arm: str) -> None:
 
 
 def test_converges_with_noise_and_perturbed_models() -> None:
-    cfg = with_noise(AlignConfig(), 0.3)
-    tr = run_trial(1, arm="arm5", config=cfg, perturbation=BENCH_PERTURBATION, start_jitter=0.08)
+    tr = run_trial(1, arm="arm5", noise_px=0.3, perturbation=BENCH_PERTURBATION, start_jitter=0.08)
     assert tr.result.converged, tr.result.reason
     assert tr.true_final_rms_px <= 0.5
 
@@ -112,8 +111,8 @@ def test_covered_block_is_reported_lost() -> None:
         cover(frame, rig)
 
     tr = run_trial(3, arm="arm4", on_frame=pick_first)
-    assert not tr.result.converged
-    assert tr.result.reason.startswith("block lost: corners [")
+    assert tr.result.outcome is AlignOutcome.LOST
+    assert tr.result.reason.startswith("corners [")
 
 
 class TestTeach:

@@ -9,7 +9,8 @@ from dataclasses import asdict
 
 import numpy as np
 
-from picker.bench.trials import BENCH_PERTURBATION, run_trial, with_noise
+from picker.bench.baseline import hsv_components_ms
+from picker.bench.trials import BENCH_PERTURBATION, run_trial
 from picker.visual_servo.align import AlignConfig, AlignError
 
 BENCH_NOISE_PX = 0.3
@@ -27,7 +28,7 @@ def bench_align(
     declares convergence within 10 sim seconds without losing the block. The final RMS
     error is measured on the renderer's true fiducial centres against s*.
     """
-    cfg = with_noise(AlignConfig(), BENCH_NOISE_PX)
+    cfg = AlignConfig()
     ok, rms, conv, reasons, failed = [], [], [], Counter(), []
     for i in range(trials):
         try:
@@ -35,6 +36,7 @@ def bench_align(
                 seed + i,
                 arm=arm,
                 config=cfg,
+                noise_px=BENCH_NOISE_PX,
                 perturbation=BENCH_PERTURBATION,
                 start_jitter=BENCH_START_JITTER,
             )
@@ -48,7 +50,7 @@ def bench_align(
         if tr.result.converged:
             conv.append(tr.result.duration_s)
         else:
-            reasons[tr.result.reason.split(":")[0]] += 1
+            reasons[tr.result.outcome.value] += 1
             failed.append(seed + i)
         if progress:
             print(
@@ -82,21 +84,34 @@ def bench_loop(trials: int = 3, seed: int = 0, arm: str | None = None) -> dict:
 
     A cycle is: fiducial extraction in the tracked square's ROI, tracking, normalisation,
     IPPE depth, interaction matrix, joint-space IBVS and the arm command. Rendering the
-    simulated frame and the simulated wait are not part of it.
+    simulated frame and the simulated wait are not part of it. The baseline, on every
+    fifth frame of the same runs: one full-frame HSV threshold + connected components
+    (``cycle_ratio`` = cycle median / baseline median).
     """
     cycles: list[float] = []
+    frames: list[np.ndarray] = []
+
+    def keep(frame, rig) -> None:
+        if frame.index % 5 == 0:
+            frames.append(frame.image)
+
     for i in range(trials):
         tr = run_trial(
             seed + i,
             arm=arm,
-            config=with_noise(AlignConfig(), BENCH_NOISE_PX),
+            noise_px=BENCH_NOISE_PX,
             start_jitter=BENCH_START_JITTER,
+            on_frame=keep,
         )
         cycles += tr.cycle_s
     ms = np.array(cycles) * 1e3
+    base = float(np.median(hsv_components_ms(frames, repeats=3)))
     return {
         "arm": arm or "arm4",
         "cycles": int(ms.size),
         "cycle_ms_median": round(float(np.median(ms)), 3),
         "cycle_ms_p99": round(float(np.percentile(ms, 99)), 3),
+        "baseline_ms_median": round(base, 3),
+        "cycle_ratio": round(float(np.median(ms)) / base, 3),
+        "baseline": "full-frame HSV threshold + connected components, same frames",
     }

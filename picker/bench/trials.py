@@ -3,22 +3,31 @@
 Used by ``picker servo align --sim`` and ``picker bench align``. The controller never sees
 ground truth; it is read here only to score a trial: the final RMS error is measured on
 the renderer's true fiducial centres against s* (true alignment, not the noisy measurement).
+This is where sensor noise enters (the aligner's ``measure`` hook) and where each control
+cycle is timed (:class:`TimedAligner`); the aligner itself does neither.
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.fiducials import load_config
 from picker.geometry import exp_twist
+from picker.interfaces import Frame
 from picker.kinematics import ArmModel
 from picker.rigs.sim import SimRig, make_rig
 from picker.sim.render import FrameTruth
-from picker.visual_servo.align import AlignConfig, Aligner, AlignResult, fiducial_square_side
+from picker.visual_servo.align import (
+    AlignConfig,
+    Aligner,
+    AlignResult,
+    fiducial_square_side,
+)
 
 
 @dataclass(frozen=True)
@@ -77,45 +86,71 @@ def _gt_mapping(truth: FrameTruth, corners_px: np.ndarray) -> tuple[int, np.ndar
     return best, best_map
 
 
+class TimedAligner(Aligner):
+    """An aligner whose control cycles are timed: compute only, no render, no wait."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.cycle_s: list[float] = []
+
+    def step(self, frame: Frame) -> AlignResult | None:
+        t = time.perf_counter()
+        try:
+            return super().step(frame)
+        finally:
+            self.cycle_s.append(time.perf_counter() - t)
+
+
+def pixel_noise(sigma_px: float, rng: np.random.Generator) -> Callable[[np.ndarray], np.ndarray]:
+    """Centroid noise: adds N(0, sigma_px^2) to each measured coordinate."""
+
+    def measure(px: np.ndarray) -> np.ndarray:
+        return px + rng.normal(0.0, sigma_px, px.shape) if sigma_px > 0 else px
+
+    return measure
+
+
 def run_trial(
     seed: int,
     *,
     arm: str | None = None,
     scene: str | None = None,
     config: AlignConfig | None = None,
+    noise_px: float = 0.0,
     perturbation: Perturbation = Perturbation(),
     start_jitter: float = 0.0,
-    on_frame=None,
+    on_frame: Callable[[Frame, SimRig], None] | None = None,
     desired_px: np.ndarray | None = None,
 ) -> Trial:
     """Build a rig from ``seed``, perturb the controller, jitter the start pose, align.
 
     Args:
+        noise_px: sigma of the centroid noise added to each measurement [px].
         start_jitter: uniform +-range added to each survey joint angle [rad].
     """
     rng = np.random.default_rng(seed + 1_000_003)
     rig = make_rig(scene, seed, arm=arm)
     if start_jitter > 0:
         q0 = rig.model.clamp(
-            rig.q_survey + rng.uniform(-start_jitter, start_jitter, rig.q_survey.shape)
+            rig.q_home + rng.uniform(-start_jitter, start_jitter, rig.q_home.shape)
         )
         rig.arm.set_state(q0)
-    model, cam = perturbed_models(rig.model, rig.camera.model, perturbation, rng)
+    rig.model, rig.camera_model = perturbed_models(
+        rig.true_model, rig.camera.model, perturbation, rng
+    )
     s = rig.scene
-    cfg = config or AlignConfig()
+    cfg = replace(
+        config or AlignConfig(),
+        square_side=fiducial_square_side(s.block_side, s.fiducial_side, s.fiducial_inset),
+    )
     truths: list[FrameTruth] = []
 
-    def record(frame) -> None:
+    def record(frame: Frame) -> None:
         truths.append(rig.camera.last_truth)
         if on_frame is not None:
             on_frame(frame, rig)
 
-    aligner = Aligner(
-        rig.arm, rig.camera, rig.clock, model, cam, load_config(),
-        fiducial_square_side(s.block_side, s.fiducial_side, s.fiducial_inset),
-        np.array([j.max_velocity for j in rig.servo_map.joints]), cfg, rng=rng, on_frame=record,
-        tick_rad=np.array([2 * math.pi / j.resolution for j in rig.servo_map.joints]),
-    )  # fmt: skip
+    aligner = TimedAligner.from_rig(rig, cfg, measure=pixel_noise(noise_px, rng), on_frame=record)
     result = aligner.run(desired_px=desired_px)
     bi, mapping = _gt_mapping(truths[0], result.corner_identity)
     final_truth = truths[-1].blocks[bi]
@@ -125,7 +160,3 @@ def run_trial(
         )
     )
     return Trial(result, true_rms, final_truth.label, rig, aligner.cycle_s)
-
-
-def with_noise(cfg: AlignConfig, sigma_px: float) -> AlignConfig:
-    return replace(cfg, pixel_noise_px=sigma_px)

@@ -47,6 +47,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         metavar="RAD",
         help="random offset of each joint from the survey pose at the start (bench: 0.08)",
     )
+    p.add_argument(
+        "--law",
+        choices=("ibvs", "pbvs"),
+        default="ibvs",
+        help="servo-phase law: joint-space IBVS on the 4 points, or PBVS on the square's "
+        "pose (default: %(default)s)",
+    )
     p.add_argument("--desired", metavar="FILE.json", help="a taught s* (from `picker servo teach`)")
     p.add_argument("--out", default="align.png", help="figure to write (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -102,32 +109,25 @@ def _need_sim(args: argparse.Namespace, what: str) -> None:
 
 def cmd_align(args: argparse.Namespace) -> int:
     _need_sim(args, "picker servo align")
-    from picker.bench.trials import BENCH_PERTURBATION, Perturbation, run_trial, with_noise
+    from picker.bench.trials import BENCH_PERTURBATION, Perturbation, run_trial
     from picker.visual_servo.align import AlignConfig
     from picker.visual_servo.teach import load_taught
     from picker.viz.align_plot import save_alignment_png
+    from picker.viz.rerun_log import log_alignment, log_sim_frame
 
     desired = load_taught(args.desired) if args.desired else None
     rec = open_rerun(args, "picker-servo-align")
 
     def log(frame, rig) -> None:
-        if rec is None:
-            return
-        rec.set_time(frame.t, frame.index)
-        if frame.index % 3 == 0:
-            truth = rig.camera.last_truth
-            rec.log_camera(
-                truth.T_world_camera,
-                rig.camera.model.K,
-                (rig.camera.model.width, rig.camera.model.height),
-                frame.image,
-            )
+        if rec is not None:
+            log_sim_frame(rec, frame, rig)
 
     tr = run_trial(
         args.seed,
         arm=args.arm,
         scene=args.scene,
-        config=with_noise(AlignConfig(), args.noise),
+        config=AlignConfig(law=args.law),
+        noise_px=args.noise,
         perturbation=BENCH_PERTURBATION if args.perturb else Perturbation(),
         on_frame=log,
         desired_px=desired,
@@ -135,18 +135,12 @@ def cmd_align(args: argparse.Namespace) -> int:
     )
     r = tr.result
     if rec is not None:
-        for s in r.steps:
-            rec.set_time(s.t)
-            rec.log_scalar(
-                "align/error_rms_px", s.error_rms_px if np.isfinite(s.error_rms_px) else 0.0
-            )
-            if np.isfinite(s.features_px).all():
-                rec.log_image_points("world/camera/image/features", s.features_px)
-        rec.log_image_points("world/camera/image/s_star", r.s_star_px, color=(255, 0, 255))
+        log_alignment(rec, r)
         rec.close()
     out = save_alignment_png(r, args.out)
     summary = {
         "converged": r.converged,
+        "outcome": r.outcome.value,
         "reason": r.reason,
         "block": tr.block_label,
         "steps": len(r.steps),
@@ -168,35 +162,12 @@ def cmd_align(args: argparse.Namespace) -> int:
 
 def cmd_teach(args: argparse.Namespace) -> int:
     _need_sim(args, "picker servo teach")
-    from picker.fiducials import load_config
     from picker.rigs.sim import make_rig
-    from picker.visual_servo.align import AlignConfig, Aligner, fiducial_square_side
-    from picker.visual_servo.teach import save_taught, teach
+    from picker.visual_servo.teach import save_taught, teach_at_planned_pose
 
     rig = make_rig(None, args.seed, arm=args.arm)
-    s = rig.scene
-    aligner = Aligner(
-        rig.arm, rig.camera, rig.clock, rig.model, rig.camera.model, load_config(),
-        fiducial_square_side(s.block_side, s.fiducial_side, s.fiducial_inset),
-        np.array([j.max_velocity for j in rig.servo_map.joints]), AlignConfig(),
-    )  # fmt: skip
-    frame = rig.camera.read()
-    square = aligner.acquire(frame)
-    from picker.visual_servo.features import normalized_from_pixels
-
-    plan = aligner._plan(
-        normalized_from_pixels(rig.camera.model, square.corners_px), rig.arm.read_positions()
-    )
-    rig.arm.command_positions(plan.q)
-    rig.clock.sleep(3.0)
-    pixels = teach(rig.camera, aligner.fcfg)
-    save_taught(
-        args.out,
-        pixels,
-        arm=rig.servo_map.name,
-        seed=args.seed,
-        q=np.round(rig.arm.read_positions(), 6).tolist(),
-    )
+    pixels, q = teach_at_planned_pose(rig)
+    save_taught(args.out, pixels, arm=rig.servo_map.name, seed=args.seed, q=q.round(6).tolist())
     print(f"taught s* {np.round(pixels, 2).tolist()} -> {args.out}", file=sys.stdout)
     return 0
 

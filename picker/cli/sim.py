@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 import cv2
 
 from picker.cli import group
 from picker.errors import PickerError
+from picker.fileio import atomic_write_bytes, atomic_write_text
 from picker.paths import data_path
 
 
@@ -90,7 +90,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from picker.camera import load_camera
     from picker.rigs.sim import make_rig
     from picker.sim.scene import load_scene
-    from picker.viz.rerun_log import draw_truth
+    from picker.viz.rerun_log import draw_truth, log_rig
 
     scene = Path(args.scene)
     if args.hil:
@@ -111,13 +111,9 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise PickerError(f"--out {out}: expected a .png file name")
     out.parent.mkdir(parents=True, exist_ok=True)
     ok, buf = cv2.imencode(".png", image)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, out)
+    atomic_write_bytes(out, buf.tobytes())
     if args.truth:
-        from picker.fileio import atomic_write_text
-
-        atomic_write_text(args.truth, json.dumps(truth_json(truth), indent=1))
+        atomic_write_text(args.truth, json.dumps(truth.to_json(), indent=1))
     rec = open_rerun(args, "picker-sim-render")
     if rec is not None:
         if rig is not None:
@@ -135,42 +131,6 @@ def cmd_render(args: argparse.Namespace) -> int:
         box = tuple(round(v, 1) for v in b.box_px)
         print(f"  block {b.id} {b.label:7s} box {box}  fiducials visible {vis}/4")
     return 0
-
-
-def truth_json(truth) -> dict:
-    return {
-        "T_world_camera": truth.T_world_camera.round(6).tolist(),
-        "blocks": [
-            {
-                "id": b.id,
-                "label": b.label,
-                "held": b.held,
-                "T_world_block": b.T_world_block.round(6).tolist(),
-                "box_px": None if b.box_px is None else [round(v, 3) for v in b.box_px],
-                "fiducials_px": [
-                    [round(float(u), 4), round(float(v), 4)] for u, v in b.fiducials_px
-                ],
-                "fiducials_visible": [bool(v) for v in b.fiducials_visible],
-            }
-            for b in truth.blocks
-        ],
-    }
-
-
-def log_rig(rec, rig, image, truth) -> None:
-    """Log the arm's frames, the blocks and the camera image to rerun."""
-    rec.set_time(rig.clock.now())
-    q = rig.arm.q_true
-    for name, T in rig.model.joint_poses(q).items():
-        rec.log_pose(f"world/arm/{name}", rig.world.T_world_base @ T)
-    rec.log_pose("world/arm/tool", rig.arm.T_world_frame("tool"))
-    rec.log_blocks(truth, rig.scene.block_side)
-    rec.log_camera(
-        truth.T_world_camera,
-        rig.camera.model.K,
-        (rig.camera.model.width, rig.camera.model.height),
-        image,
-    )
 
 
 def cmd_bench_render(args: argparse.Namespace) -> int:

@@ -91,6 +91,26 @@ class FrameTruth:
     def in_view(self) -> list[BlockTruth]:
         return [b for b in self.blocks if b.box_px is not None]
 
+    def to_json(self) -> dict:
+        """The truth as JSON-ready data (``picker sim render --truth``)."""
+        return {
+            "T_world_camera": self.T_world_camera.round(6).tolist(),
+            "blocks": [
+                {
+                    "id": b.id,
+                    "label": b.label,
+                    "held": b.held,
+                    "T_world_block": b.T_world_block.round(6).tolist(),
+                    "box_px": None if b.box_px is None else [round(v, 3) for v in b.box_px],
+                    "fiducials_px": [
+                        [round(float(u), 4), round(float(v), 4)] for u, v in b.fiducials_px
+                    ],
+                    "fiducials_visible": [bool(v) for v in b.fiducials_visible],
+                }
+                for b in self.blocks
+            ],
+        }
+
 
 _SUPERSAMPLE = 8
 _NOISE_MARGIN = 64

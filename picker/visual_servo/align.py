@@ -27,13 +27,21 @@ consecutive frames are within ``tol_px``, in either phase.
 s* is planned from the square's estimated pose when the block is acquired, and planned
 once more when the error first falls under ``replan_px``: the estimate from close up and
 nearly overhead is better than from the survey pose.
+
+The servo phase runs IBVS by default; ``AlignConfig(law="pbvs")`` runs joint-space PBVS on
+``s = (c*t_c, theta u)`` from the square's estimated pose instead (``L = [[c*R_c, 0], [0,
+I]]``, the same limits and damping). The component is built one way, from a rig
+(:meth:`Aligner.from_rig`), works on every backend, and paces itself by the camera: a
+camera whose ``read()`` waits for the next frame (``paced``) sets the loop's rhythm, a
+simulated one is read after sleeping ``dt`` on the clock. It never adds noise and never
+times itself; benchmarks do that (``picker.bench``), through ``measure`` and by timing
+:meth:`Aligner.step`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -41,101 +49,87 @@ import numpy as np
 
 from picker.camera import CameraModel
 from picker.errors import PickerError, UnreachableError
-from picker.fiducials import Corners, CornerTracker, FiducialConfig, extract_blobs, group_squares
-from picker.interfaces import Arm, Camera, Clock, Frame
+from picker.fiducials import (
+    Corners,
+    CornerTracker,
+    FiducialConfig,
+    extract_blobs,
+    group_squares,
+    load_config,
+)
+from picker.interfaces import Arm, Camera, Clock, Frame, Rig
 from picker.kinematics import ArmModel
+from picker.visual_servo.align_result import (
+    LAWS,
+    AlignConfig,
+    AlignOutcome,
+    AlignResult,
+    AlignStep,
+    fiducial_square_side,
+)
 from picker.visual_servo.depth import square_depths, square_pose
 from picker.visual_servo.desired import DesiredFeatures, desired_features, with_rotation_of
 from picker.visual_servo.features import normalized_from_pixels, stack
-from picker.visual_servo.gains import AdaptiveGain, Gain
 from picker.visual_servo.interaction import estimate_interaction
-from picker.visual_servo.laws import dls_pinv, joint_ibvs
+from picker.visual_servo.laws import joint_ibvs
+from picker.visual_servo.pose_task import pbvs_error
+from picker.visual_servo.ticks import best_tick_goal, same_ticks
+
+__all__ = [
+    "LAWS",
+    "AlignConfig",
+    "AlignError",
+    "AlignOutcome",
+    "AlignResult",
+    "AlignStep",
+    "Aligner",
+    "fiducial_square_side",
+]
 
 
 class AlignError(PickerError):
     """Alignment could not start: no complete fiducial square in view."""
 
 
-@dataclass(frozen=True)
-class AlignConfig:
-    """Parameters of the alignment loop (SI units; pixels where named ``_px``)."""
-
-    height: float = 0.20  # camera above the block's top face at s* [m]
-    min_height: float = 0.12  # ... or as high as reachable down to this
-    yaw_free_height: float = 0.24  # start height for 4-joint arms (no wrist roll)
-    dt: float = 1.0 / 30.0  # control period = camera frame period [s]
-    gain: Gain = field(
-        default_factory=lambda: AdaptiveGain(lambda0=4.0, lambda_inf=1.2, slope0=40.0)
-    )
-    interaction: str = "mean"
-    tol_px: float = 0.5  # RMS feature error that counts as aligned
-    hold_frames: int = 5  # ... for this many consecutive frames
-    timeout_s: float = 10.0
-    lost_frames_max: int = 5  # consecutive frames with a corner missing before giving up
-    replan_px: float = 4.0
-    pixel_noise_px: float = 0.0  # added to measured centroids (benchmarks: sensor realism)
-    qdot_fraction: float = 0.5  # of each joint's max velocity
-    damping: float = 1e-3
-    leash: float = 0.05  # max |q_cmd - q_measured| [rad]
-    roi_margin_px: float = 30.0
-    fine_enter_px: float = 1.5  # below this (after the replan) the fine phase starts
-    fine_exit_px: float = 3.0  # above this the fine phase gives way to servoing again
-    fine_average: int = 4  # frames at rest averaged before each tick step
-    fine_damping: float = 0.01
-
-
-@dataclass
-class AlignStep:
-    t: float
-    features_px: np.ndarray  # 4 x 2 measured (nan rows where lost)
-    error_rms_px: float
-    q: np.ndarray
-    q_dot: np.ndarray
-
-
-@dataclass
-class AlignResult:
-    converged: bool
-    reason: str
-    s_star_px: np.ndarray
-    steps: list[AlignStep]
-    t_start: float
-    t_end: float
-    corner_identity: np.ndarray | None = None  # acquisition corners (4 x 2), for bookkeeping
-
-    @property
-    def duration_s(self) -> float:
-        return self.t_end - self.t_start
-
-    @property
-    def final_error_px(self) -> float:
-        return self.steps[-1].error_rms_px if self.steps else math.inf
-
-
-def fiducial_square_side(block_side: float, fiducial_side: float, inset: float) -> float:
-    """Distance between adjacent fiducial centres on a block's top face [m]."""
-    return 2.0 * (block_side / 2 - inset - fiducial_side / 2)
-
-
 def _rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
 
 
-class Aligner:
-    """Servo one block's fiducials to s* with joint-space IBVS.
+@dataclass
+class _Loop:
+    """The state of one alignment between cycles."""
 
-    Args:
+    t0: float
+    square: Corners
+    tracker: CornerTracker
+    desired: DesiredFeatures
+    replanned: bool
+    q_cmd: np.ndarray
+    q_prev: np.ndarray
+    steps: list[AlignStep] = field(default_factory=list)
+    lost_run: int = 0
+    held: int = 0
+    fine: bool = False  # fine phase: the arm holds still, errors are averaged, tick steps
+    rotation_matched: bool = False
+    rest: list[np.ndarray] = field(default_factory=list)  # measurements since it stood still
+
+
+class Aligner:
+    """Servo one block's fiducials to s* with joint-space visual servoing.
+
+    Build it with :meth:`from_rig`. Args (the rig's parts):
         arm: the arm to command (simulated, HIL or real).
         camera: its wrist camera.
         clock: the loop's clock (the sim clock in simulation).
         model: the controller's kinematic model (its belief of the camera mount).
         camera_model: the controller's camera model (its belief of the intrinsics).
-        fiducials: fiducial extraction thresholds.
-        square_side: distance between adjacent fiducial centres [m].
         max_velocity: (n,) joint velocity limits [rad/s] (from the servo map).
+        tick_rad: (n,) encoder tick of each joint [rad] (from the servo map).
         config: loop parameters.
+        fiducials: fiducial extraction thresholds (default ``calibration/fiducials.toml``).
+        measure: maps each cycle's measured corners (4 x 2 px) to what the controller sees;
+            the identity by default (benchmarks add sensor noise here).
         on_frame: called with every frame (e.g. to log it, or to read ground truth).
-        tick_rad: (n,) encoder tick of each joint [rad] (default 4096 per turn).
     """
 
     def __init__(
@@ -145,26 +139,49 @@ class Aligner:
         clock: Clock,
         model: ArmModel,
         camera_model: CameraModel,
-        fiducials: FiducialConfig,
-        square_side: float,
-        max_velocity: np.ndarray,
-        config: AlignConfig | None = None,
         *,
-        rng: np.random.Generator | None = None,
+        max_velocity: np.ndarray,
+        tick_rad: np.ndarray,
+        config: AlignConfig | None = None,
+        fiducials: FiducialConfig | None = None,
+        measure: Callable[[np.ndarray], np.ndarray] | None = None,
         on_frame: Callable[[Frame], None] | None = None,
-        tick_rad: np.ndarray | None = None,
     ) -> None:
         self.arm, self.camera, self.clock = arm, camera, clock
         self.model, self.camera_model = model, camera_model
-        self.fcfg = fiducials
-        self.side = square_side
         self.cfg = config or AlignConfig()
+        self.fcfg = fiducials or load_config()
+        self.side = self.cfg.square_side
         self.qdot_max = self.cfg.qdot_fraction * np.asarray(max_velocity, float)
-        self.rng = rng or np.random.default_rng(0)
+        self.tick = np.asarray(tick_rad, float)
+        self.measure = measure
         self.on_frame = on_frame
-        self.cycle_s: list[float] = []  # wall time of each full control cycle (no render/sleep)
-        self.tick = (
-            np.full(model.nq, 2 * math.pi / 4096) if tick_rad is None else np.asarray(tick_rad)
+        self._loop: _Loop | None = None
+
+    @classmethod
+    def from_rig(
+        cls,
+        rig: Rig,
+        config: AlignConfig | None = None,
+        *,
+        fiducials: FiducialConfig | None = None,
+        measure: Callable[[np.ndarray], np.ndarray] | None = None,
+        on_frame: Callable[[Frame], None] | None = None,
+    ) -> Aligner:
+        """The aligner of a rig: its arm, camera, clock, models and servo limits."""
+        joints = rig.servo_map.joints
+        return cls(
+            rig.arm,
+            rig.camera,
+            rig.clock,
+            rig.model,
+            rig.camera_model,
+            max_velocity=np.array([j.max_velocity for j in joints]),
+            tick_rad=np.array([2 * math.pi / j.resolution for j in joints]),
+            config=config,
+            fiducials=fiducials,
+            measure=measure,
+            on_frame=on_frame,
         )
 
     def _read(self) -> Frame:
@@ -177,7 +194,8 @@ class Aligner:
         self, frame: Frame, choose: Callable[[list[Corners]], Corners] | None = None
     ) -> Corners:
         """The block to align on: the complete square nearest the image centre (or ``choose``)."""
-        squares = group_squares(extract_blobs(frame.image, self.fcfg), self.fcfg)
+        blobs = extract_blobs(frame.image, self.fcfg, camera=self.camera_model)
+        squares = group_squares(blobs, self.fcfg)
         if not squares:
             raise AlignError("no complete fiducial square (4 red corners) in view")
         if choose is not None:
@@ -185,7 +203,12 @@ class Aligner:
         c = np.array([self.camera_model.cx, self.camera_model.cy])
         return min(squares, key=lambda s: float(np.linalg.norm(s.corners_px.mean(axis=0) - c)))
 
-    def _plan(self, xy: np.ndarray, q: np.ndarray) -> DesiredFeatures:
+    def plan(self, xy: np.ndarray, q: np.ndarray) -> DesiredFeatures:
+        """s* for the square seen at ``xy`` (4 x 2 normalized) with the arm at ``q``.
+
+        Raises:
+            UnreachableError: no reachable camera pose above the block.
+        """
         T_c_sq = square_pose(xy, self.side)
         c = self.cfg
         # Four joints (waist + three pitch) cannot turn the camera about its optical axis
@@ -198,24 +221,7 @@ class Aligner:
         )  # fmt: skip
 
     def _same_ticks(self, a: np.ndarray, b: np.ndarray) -> bool:
-        return bool(np.all(np.abs(a - b) < 0.25 * self.tick))
-
-    def _best_ticks(self, J: np.ndarray, e: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """The joint goal on the encoder-tick grid that best cancels the error ``e``.
-
-        The continuous least-squares step lands between ticks; of the 3^n tick-grid points
-        within one tick of it, the one with the smallest predicted error
-        ``||e + J (q_c - q)||`` wins. Combinations of joints turning opposite ways reach
-        image motions much finer than one joint's tick, which the search finds.
-        """
-        dq = -dls_pinv(J, self.cfg.fine_damping) @ e
-        target = np.clip(q + dq, self.model.lower, self.model.upper)
-        centre = np.round(target / self.tick) * self.tick
-        n = len(q)
-        offsets = np.array(np.meshgrid(*[(-1, 0, 1)] * n, indexing="ij")).reshape(n, -1).T
-        corners = np.clip(centre + offsets * self.tick, self.model.lower, self.model.upper)
-        pred = e[None, :] + (corners - q) @ J.T
-        return corners[int(np.argmin(np.sum(pred**2, axis=1)))]
+        return same_ticks(a, b, self.tick)
 
     def taught(self, pixels_px: np.ndarray) -> DesiredFeatures:
         """s* taught by showing (``picker servo teach``): the pixels as they were seen."""
@@ -224,6 +230,48 @@ class Aligner:
         return DesiredFeatures(
             np.asarray(pixels_px, float), xy, Z, np.full(self.model.nq, np.nan), np.eye(4)
         )
+
+    def _result(self, outcome: AlignOutcome, reason: str) -> AlignResult:
+        lp = self._loop
+        assert lp is not None
+        return AlignResult(
+            outcome,
+            reason,
+            lp.desired.pixels_px,
+            lp.steps,
+            lp.t0,
+            self.clock.now(),
+            lp.square.corners_px,
+        )
+
+    def start(
+        self,
+        frame: Frame,
+        choose: Callable[[list[Corners]], Corners] | None = None,
+        desired_px: np.ndarray | None = None,
+    ) -> AlignResult | None:
+        """Acquire a block in ``frame`` and plan s*; a result only if that already fails.
+
+        Raises:
+            AlignError: no complete fiducial square in view.
+        """
+        t0 = self.clock.now()
+        square = self.acquire(frame, choose)
+        q = self.arm.read_positions()
+        xy0 = normalized_from_pixels(self.camera_model, square.corners_px)
+        unreachable = None
+        try:
+            desired = self.plan(xy0, q) if desired_px is None else self.taught(desired_px)
+        except UnreachableError as e:
+            unreachable = f"no reachable desired pose above this block: {e}"
+            nan = np.full((4, 2), np.nan)
+            desired = DesiredFeatures(nan, nan, np.full(4, np.nan), q, np.eye(4))
+        tracker = CornerTracker(self.fcfg, square.corners_px, square.area_px)
+        # a taught s* is final
+        self._loop = _Loop(t0, square, tracker, desired, desired_px is not None, q.copy(), q)
+        if unreachable is not None:
+            return self._result(AlignOutcome.UNREACHABLE, unreachable)
+        return None
 
     def run(
         self,
@@ -237,117 +285,135 @@ class Aligner:
                 nearest the image centre).
             desired_px: a taught s* (4 x 2, :func:`picker.fiducials.order_corners` order);
                 default: planned from the block's estimated pose and kept up to date.
+
+        Raises:
+            AlignError: no complete fiducial square in view at the start.
         """
-        cfg = self.cfg
-        t0 = self.clock.now()
         frame = self._read()
-        square = self.acquire(frame, choose)
-        tracker = CornerTracker(self.fcfg, square.corners_px, square.area_px)
-        q_meas = self.arm.read_positions()
-        xy0 = normalized_from_pixels(self.camera_model, square.corners_px)
-        try:
-            desired = self._plan(xy0, q_meas) if desired_px is None else self.taught(desired_px)
-        except UnreachableError as e:
-            raise AlignError(f"no reachable desired pose above this block: {e}") from None
-        replanned = desired_px is not None  # a taught s* is final
-        q_cmd = q_meas.copy()
-        steps: list[AlignStep] = []
-        lost_run = held = 0
-        fine = False  # fine phase: the arm holds still, errors are averaged, tick steps
-        rotation_matched = False
-        rest: list[np.ndarray] = []  # measurements since the arm last stood still
-        q_prev = q_meas.copy()
-        n = len(q_meas)
-
-        def result(ok: bool, reason: str) -> AlignResult:
-            return AlignResult(
-                ok, reason, desired.pixels_px, steps, t0, self.clock.now(), square.corners_px
-            )
-
-        while self.clock.now() - t0 <= cfg.timeout_s:
-            if steps:  # the acquisition frame is the first measurement
+        early = self.start(frame, choose, desired_px)
+        if early is not None:
+            return early
+        assert self._loop is not None
+        first = True
+        while self.clock.now() - self._loop.t0 <= self.cfg.timeout_s:
+            if not first:  # the acquisition frame is the first measurement
                 frame = self._read()
-            t_cycle = time.perf_counter()  # compute time per cycle, for `picker bench loop`
-            pred = tracker.predicted_px
-            m = cfg.roi_margin_px
-            roi = (*(pred.min(axis=0) - m), *(pred.max(axis=0) + m))
-            track = tracker.update(extract_blobs(frame.image, self.fcfg, roi))
-            q_meas = self.arm.read_positions()
-            if not track.ok:
-                lost_run += 1
-                held = 0
-                steps.append(
-                    AlignStep(self.clock.now(), track.corners_px, math.inf, q_meas, np.zeros(n))
+            first = False
+            done = self.step(frame)
+            if done is not None:
+                return done
+            if not self.camera.paced:  # a paced camera's read() waits for the next frame
+                self.clock.sleep(self.cfg.dt)
+        return self._result(AlignOutcome.TIMEOUT, f"not aligned within {self.cfg.timeout_s} s")
+
+    def step(self, frame: Frame) -> AlignResult | None:
+        """One control cycle on ``frame``: measure, update s*, command the arm.
+
+        Returns:
+            the result when the alignment has ended (aligned, lost, left the image), else
+            None.
+        """
+        lp = self._loop
+        if lp is None:
+            raise RuntimeError("Aligner.step() before start()")
+        cfg = self.cfg
+        n = len(lp.q_cmd)
+        pred = lp.tracker.predicted_px
+        m = cfg.roi_margin_px
+        roi = (*(pred.min(axis=0) - m), *(pred.max(axis=0) + m))
+        track = lp.tracker.update(extract_blobs(frame.image, self.fcfg, roi, self.camera_model))
+        q_meas = self.arm.read_positions()
+        if not track.ok:
+            lp.lost_run += 1
+            lp.held = 0
+            lp.steps.append(
+                AlignStep(self.clock.now(), track.corners_px, math.inf, q_meas, np.zeros(n))
+            )
+            if lp.lost_run > cfg.lost_frames_max:
+                return self._result(
+                    AlignOutcome.LOST, f"corners {track.lost} missing for {lp.lost_run} frames"
                 )
-                if lost_run > cfg.lost_frames_max:
-                    return result(
-                        False, f"block lost: corners {track.lost} missing for {lost_run} frames"
-                    )
-                self.clock.sleep(cfg.dt)  # hold the last command and look again
-                continue
-            lost_run = 0
-            meas = track.corners_px
-            if cfg.pixel_noise_px > 0:
-                meas = meas + self.rng.normal(0.0, cfg.pixel_noise_px, meas.shape)
-            # While the arm stands still the scene is static, so frames are repeated
-            # measurements of the same features: their running mean is the estimate.
-            still = self._same_ticks(q_meas, q_prev) and self._same_ticks(q_meas, q_cmd)
-            rest = rest + [meas] if (fine and still) else [meas]
-            meas = np.mean(rest, axis=0)
-            try:
-                xy = normalized_from_pixels(self.camera_model, meas)
-            except ValueError:
-                return result(False, "a corner left the camera model's domain")
-            err_px = _rms(meas, desired.pixels_px)
-            if not replanned and err_px < cfg.replan_px:
-                with contextlib.suppress(UnreachableError):  # else keep the first plan
-                    desired = self._plan(xy, q_meas)
-                if desired.yaw_free:
-                    desired = with_rotation_of(desired, self.camera_model, meas)
-                replanned = True
-                err_px = _rms(meas, desired.pixels_px)
-            held = held + 1 if (replanned and err_px <= cfg.tol_px) else 0
-            if held >= cfg.hold_frames:
-                steps.append(AlignStep(self.clock.now(), meas, err_px, q_meas, np.zeros(n)))
-                return result(True, f"RMS error <= {cfg.tol_px} px for {held} frames")
-            # One depth for all four corners: the square's per-corner depths differ by its
-            # tilt, which noise in 20-px-apart corners makes unreliable, and a wrong depth
-            # gradient sends the law along the arm's weakly observable tilt/shift direction.
-            Z = np.full(4, float(np.mean(square_depths(xy, self.side))))
-            L = estimate_interaction(cfg.interaction, xy, Z, desired.xy, desired.Z)
-            e = stack(xy) - stack(desired.xy)
-            eJe = self.model.jacobian(q_meas, "camera", "local")
-            q_dot = np.zeros(n)
-            if fine and err_px > cfg.fine_exit_px:
-                fine = False  # knocked off: servo again from where the arm is
-                q_cmd = q_meas.copy()
-            elif not fine and replanned and err_px <= cfg.fine_enter_px:
-                fine = True
-                rotation_matched = False
-                q_cmd = q_meas.copy()
-                self.arm.command_positions(q_cmd)  # stop here
-            if fine:
-                if still and len(rest) >= cfg.fine_average and len(rest) % cfg.fine_average == 0:
-                    if desired.yaw_free and not rotation_matched:
-                        # at rest next to s*, the averaged image shows the final rotation best
-                        desired = with_rotation_of(desired, self.camera_model, meas)
-                        rotation_matched = True
-                        e = stack(xy) - stack(desired.xy)
-                    # e is from the averaged features already
-                    q_next = self._best_ticks(L @ eJe, e, q_meas)
-                    if not self._same_ticks(q_next, q_meas):
-                        q_cmd = q_next
-                        self.arm.command_positions(q_cmd)
-            else:
-                q_dot = joint_ibvs(
-                    L, e, eJe, np.eye(6), cfg.gain, q=q_cmd, dt=cfg.dt, lower=self.model.lower,
-                    upper=self.model.upper, qdot_max=self.qdot_max, damping=cfg.damping,
+            return None  # hold the last command and look again
+        lp.lost_run = 0
+        meas = track.corners_px if self.measure is None else self.measure(track.corners_px)
+        # While the arm stands still the scene is static, so frames are repeated
+        # measurements of the same features: their running mean is the estimate.
+        still = self._same_ticks(q_meas, lp.q_prev) and self._same_ticks(q_meas, lp.q_cmd)
+        lp.rest = lp.rest + [meas] if (lp.fine and still) else [meas]
+        meas = np.mean(lp.rest, axis=0)
+        try:
+            xy = normalized_from_pixels(self.camera_model, meas)
+        except ValueError:
+            return self._result(AlignOutcome.LEFT_IMAGE, "a corner left the camera model's domain")
+        err_px = _rms(meas, lp.desired.pixels_px)
+        if not lp.replanned and err_px < cfg.replan_px:
+            with contextlib.suppress(UnreachableError):  # else keep the first plan
+                lp.desired = self.plan(xy, q_meas)
+            if lp.desired.yaw_free:
+                lp.desired = with_rotation_of(lp.desired, self.camera_model, meas)
+            lp.replanned = True
+            err_px = _rms(meas, lp.desired.pixels_px)
+        lp.held = lp.held + 1 if (lp.replanned and err_px <= cfg.tol_px) else 0
+        if lp.held >= cfg.hold_frames:
+            lp.steps.append(AlignStep(self.clock.now(), meas, err_px, q_meas, np.zeros(n)))
+            return self._result(
+                AlignOutcome.ALIGNED, f"RMS error <= {cfg.tol_px} px for {lp.held} frames"
+            )
+        q_dot = self._command(lp, xy, meas, err_px, q_meas, still)
+        lp.q_prev = q_meas
+        lp.steps.append(AlignStep(self.clock.now(), meas, err_px, q_meas, q_dot))
+        return None
+
+    def _command(
+        self,
+        lp: _Loop,
+        xy: np.ndarray,
+        meas: np.ndarray,
+        err_px: float,
+        q_meas: np.ndarray,
+        still: bool,
+    ) -> np.ndarray:
+        """The phase logic and the arm command of one cycle; returns the servo's q_dot."""
+        cfg = self.cfg
+        # One depth for all four corners: the square's per-corner depths differ by its
+        # tilt, which noise in 20-px-apart corners makes unreliable, and a wrong depth
+        # gradient sends the law along the arm's weakly observable tilt/shift direction.
+        Z = np.full(4, float(np.mean(square_depths(xy, self.side))))
+        L = estimate_interaction(cfg.interaction, xy, Z, lp.desired.xy, lp.desired.Z)
+        e = stack(xy) - stack(lp.desired.xy)
+        eJe = self.model.jacobian(q_meas, "camera", "local")
+        q_dot = np.zeros(len(q_meas))
+        if lp.fine and err_px > cfg.fine_exit_px:
+            lp.fine = False  # knocked off: servo again from where the arm is
+            lp.q_cmd = q_meas.copy()
+        elif not lp.fine and lp.replanned and err_px <= cfg.fine_enter_px:
+            lp.fine = True
+            lp.rotation_matched = False
+            lp.q_cmd = q_meas.copy()
+            self.arm.command_positions(lp.q_cmd)  # stop here
+        if lp.fine:
+            if still and len(lp.rest) >= cfg.fine_average and len(lp.rest) % cfg.fine_average == 0:
+                if lp.desired.yaw_free and not lp.rotation_matched:
+                    # at rest next to s*, the averaged image shows the final rotation best
+                    lp.desired = with_rotation_of(lp.desired, self.camera_model, meas)
+                    lp.rotation_matched = True
+                    e = stack(xy) - stack(lp.desired.xy)
+                # e is from the averaged features already
+                q_next = best_tick_goal(
+                    L @ eJe, e, q_meas, self.tick, self.model.lower, self.model.upper,
+                    cfg.fine_damping,
                 )  # fmt: skip
-                q_cmd = np.clip(q_cmd + q_dot * cfg.dt, q_meas - cfg.leash, q_meas + cfg.leash)
-                q_cmd = np.clip(q_cmd, self.model.lower, self.model.upper)
-                self.arm.command_positions(q_cmd)
-            q_prev = q_meas
-            self.cycle_s.append(time.perf_counter() - t_cycle)
-            steps.append(AlignStep(self.clock.now(), meas, err_px, q_meas, q_dot))
-            self.clock.sleep(cfg.dt)
-        return result(False, f"not aligned within {cfg.timeout_s} s")
+                if not self._same_ticks(q_next, q_meas):
+                    lp.q_cmd = q_next
+                    self.arm.command_positions(lp.q_cmd)
+            return q_dot
+        if cfg.law == "pbvs":
+            e, L = pbvs_error(xy, lp.desired.xy, self.side)
+        q_dot = joint_ibvs(
+            L, e, eJe, np.eye(6), cfg.gain, q=lp.q_cmd, dt=cfg.dt, lower=self.model.lower,
+            upper=self.model.upper, qdot_max=self.qdot_max, damping=cfg.damping,
+        )  # fmt: skip
+        q_cmd = np.clip(lp.q_cmd + q_dot * cfg.dt, q_meas - cfg.leash, q_meas + cfg.leash)
+        lp.q_cmd = np.clip(q_cmd, self.model.lower, self.model.upper)
+        self.arm.command_positions(lp.q_cmd)
+        return q_dot

@@ -10,7 +10,7 @@ import numpy as np
 from picker.errors import ConfigError
 from picker.fiducials import FiducialConfig, extract
 from picker.fileio import atomic_write_text
-from picker.interfaces import Camera
+from picker.interfaces import Camera, Rig
 
 
 def teach(camera: Camera, cfg: FiducialConfig) -> np.ndarray:
@@ -21,10 +21,33 @@ def teach(camera: Camera, cfg: FiducialConfig) -> np.ndarray:
     """
     from picker.visual_servo.align import AlignError
 
-    square = extract(camera.read().image, cfg)
+    square = extract(camera.read().image, cfg, camera=camera.model)
     if square is None:
         raise AlignError("teach: no complete fiducial square (4 red corners) in view")
     return square.corners_px
+
+
+def teach_at_planned_pose(rig: Rig, settle_s: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Move to the planned desired pose above the block nearest the image centre, then
+    teach what the camera sees there.
+
+    Returns:
+        the taught s* (4 x 2 px) and the joint angles it was taught at [rad].
+
+    Raises:
+        AlignError: no complete fiducial square in view (before or after the move).
+        UnreachableError: no reachable desired pose above the block.
+    """
+    from picker.visual_servo.align import Aligner
+    from picker.visual_servo.features import normalized_from_pixels
+
+    aligner = Aligner.from_rig(rig)
+    square = aligner.acquire(rig.camera.read())
+    xy = normalized_from_pixels(rig.camera_model, square.corners_px)
+    plan = aligner.plan(xy, rig.arm.read_positions())
+    rig.arm.move_to(plan.q, timeout=10.0)
+    rig.clock.sleep(settle_s)
+    return teach(rig.camera, aligner.fcfg), rig.arm.read_positions()
 
 
 def save_taught(path: str | Path, pixels_px: np.ndarray, **meta: object) -> None:

@@ -8,7 +8,10 @@ import cv2
 import numpy as np
 
 from picker.errors import PickerError
+from picker.interfaces import Frame
+from picker.rigs.sim import SimRig
 from picker.sim.render import FrameTruth
+from picker.visual_servo.align_result import AlignResult
 
 _LABEL_BGR = {
     "cat": (200, 120, 30),
@@ -127,3 +130,34 @@ class RerunLog:
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+
+
+def log_rig(rec: RerunLog, rig: SimRig, image: np.ndarray, truth: FrameTruth) -> None:
+    """Log the simulated arm's frames, the blocks and the camera image."""
+    rec.set_time(rig.clock.now())
+    q = rig.arm.q_true
+    for name, T in rig.true_model.joint_poses(q).items():
+        rec.log_pose(f"world/arm/{name}", rig.world.T_world_base @ T)
+    rec.log_pose("world/arm/tool", rig.arm.T_world_frame("tool"))
+    rec.log_blocks(truth, rig.scene.block_side)
+    cam = rig.camera.model
+    rec.log_camera(truth.T_world_camera, cam.K, (cam.width, cam.height), image)
+
+
+def log_sim_frame(rec: RerunLog, frame: Frame, rig: SimRig, every: int = 3) -> None:
+    """Log every ``every``-th frame of a simulated run with the camera pose it was seen from."""
+    rec.set_time(frame.t, frame.index)
+    if frame.index % every == 0 and rig.camera.last_truth is not None:
+        cam = rig.camera.model
+        T = rig.camera.last_truth.T_world_camera
+        rec.log_camera(T, cam.K, (cam.width, cam.height), frame.image)
+
+
+def log_alignment(rec: RerunLog, result: AlignResult) -> None:
+    """Log an alignment's error curve, measured features and s*."""
+    for s in result.steps:
+        rec.set_time(s.t)
+        rec.log_scalar("align/error_rms_px", s.error_rms_px if np.isfinite(s.error_rms_px) else 0.0)
+        if np.isfinite(s.features_px).all():
+            rec.log_image_points("world/camera/image/features", s.features_px)
+    rec.log_image_points("world/camera/image/s_star", result.s_star_px, color=(255, 0, 255))

@@ -1,0 +1,116 @@
+"""What the alignment loop is given (:class:`AlignConfig`) and what it returns
+(:class:`AlignResult` with a typed :class:`AlignOutcome`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from picker.visual_servo.gains import AdaptiveGain, Gain
+
+#: Servo-phase control laws the loop can run (the fine phase is the same for both).
+LAWS: tuple[str, ...] = ("ibvs", "pbvs")
+
+
+def fiducial_square_side(block_side: float, fiducial_side: float, inset: float) -> float:
+    """Distance between adjacent fiducial centres on a block's top face [m].
+
+    Example:
+        >>> round(fiducial_square_side(0.030, 0.006, 0.0015), 4)
+        0.021
+    """
+    return 2.0 * (block_side / 2 - inset - fiducial_side / 2)
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    """Parameters of the alignment loop (SI units; pixels where named ``_px``).
+
+    ``law`` picks the servo phase's law: ``"ibvs"`` (joint-space IBVS on the four points) or
+    ``"pbvs"`` (joint-space PBVS on ``(c*t_c, theta u)`` from the square's estimated pose).
+    ``square_side`` is the block's fiducial square (default: the default scene's 30 mm
+    blocks with 6 mm fiducials 1.5 mm in from the edges).
+    """
+
+    height: float = 0.20  # camera above the block's top face at s* [m]
+    min_height: float = 0.12  # ... or as high as reachable down to this
+    yaw_free_height: float = 0.24  # start height for 4-joint arms (no wrist roll)
+    dt: float = 1.0 / 30.0  # control period = camera frame period [s]
+    gain: Gain = field(
+        default_factory=lambda: AdaptiveGain(lambda0=4.0, lambda_inf=1.2, slope0=40.0)
+    )
+    law: str = "ibvs"
+    interaction: str = "mean"
+    square_side: float = fiducial_square_side(0.030, 0.006, 0.0015)
+    tol_px: float = 0.5  # RMS feature error that counts as aligned
+    hold_frames: int = 5  # ... for this many consecutive frames
+    timeout_s: float = 10.0
+    lost_frames_max: int = 5  # consecutive frames with a corner missing before giving up
+    replan_px: float = 4.0
+    qdot_fraction: float = 0.5  # of each joint's max velocity
+    damping: float = 1e-3
+    leash: float = 0.05  # max |q_cmd - q_measured| [rad]
+    roi_margin_px: float = 30.0
+    fine_enter_px: float = 1.5  # below this (after the replan) the fine phase starts
+    fine_exit_px: float = 3.0  # above this the fine phase gives way to servoing again
+    fine_average: int = 4  # frames at rest averaged before each tick step
+    fine_damping: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise ValueError(f"unknown alignment law {self.law!r}; expected one of {LAWS}")
+
+
+class AlignOutcome(Enum):
+    """How an alignment ended."""
+
+    ALIGNED = "aligned"  #: RMS error within tol_px for hold_frames frames
+    LOST = "lost"  #: a corner stayed missing for more than lost_frames_max frames
+    TIMEOUT = "timeout"  #: not aligned within timeout_s
+    UNREACHABLE = "unreachable"  #: no reachable camera pose shows the block as s* needs
+    LEFT_IMAGE = "left_image"  #: a corner left the camera model's domain
+
+
+@dataclass
+class AlignStep:
+    t: float
+    features_px: np.ndarray  # 4 x 2 measured (nan rows where lost)
+    error_rms_px: float
+    q: np.ndarray
+    q_dot: np.ndarray
+
+
+@dataclass
+class AlignResult:
+    """One alignment: its outcome, the details, and every step.
+
+    Attributes:
+        outcome: how it ended.
+        reason: the details, for people (``"corners [2] missing for 6 frames"``).
+        s_star_px: 4 x 2 desired pixels at the end (nan when nothing was planned).
+        steps: one per control cycle.
+        corner_identity: the acquisition corners (4 x 2), for bookkeeping.
+    """
+
+    outcome: AlignOutcome
+    reason: str
+    s_star_px: np.ndarray
+    steps: list[AlignStep]
+    t_start: float
+    t_end: float
+    corner_identity: np.ndarray | None = None
+
+    @property
+    def converged(self) -> bool:
+        return self.outcome is AlignOutcome.ALIGNED
+
+    @property
+    def duration_s(self) -> float:
+        return self.t_end - self.t_start
+
+    @property
+    def final_error_px(self) -> float:
+        return self.steps[-1].error_rms_px if self.steps else math.inf
