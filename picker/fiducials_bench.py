@@ -145,11 +145,12 @@ def bench_fiducials(
     times, errs = [], []
     n_true = unmatched = 0
     views = list(sample_views(rig, frames, rng))
+    camera = rig.camera.model
     for image, _ in views[:warmup]:
-        extract_blobs(image, cfg)
+        extract_blobs(image, cfg, camera=camera)
     for image, truth in views:
         t0 = time.perf_counter()
-        blobs = extract_blobs(image, cfg)
+        blobs = extract_blobs(image, cfg, camera=camera)
         times.append(time.perf_counter() - t0)
         true_px = eligible_fiducials(truth, rig.world, rig.camera.model)
         errs.append(match_errors(blobs, true_px))

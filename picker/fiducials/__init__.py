@@ -3,16 +3,20 @@
 Each block carries four red squares at its top-face corners (seed 003, section 3.3). One
 control cycle runs::
 
-    blobs = extract_blobs(image_bgr, cfg, roi)      # red blobs with sub-pixel centroids
+    blobs = extract_blobs(image_bgr, cfg, roi, camera)  # red blobs, sub-pixel centroids
     cands = group_squares(blobs, cfg, roi)          # 4-blob near-squares, best first
     tracker = CornerTracker(cfg, cands[0].corners_px)   # once, when a block is picked
-    result = tracker.update(extract_blobs(next_image, cfg, roi))   # every frame after
+    result = tracker.update(extract_blobs(next_image, cfg, roi, camera))  # every frame after
+
+Pass the camera model wherever there is one: centroids are then corrected for the lens
+distortion (a distorted square's pixel centroid is not the image of its centre).
 
 Conventions: pixel coordinates are OpenCV's (pixel centres at integers, x right, y down);
 points are rows (``N x 2``); a region of interest is ``(x0, y0, x1, y1)`` in pixels.
 
 Modules, one concept each: :mod:`~picker.fiducials.config` (thresholds and their file),
-:mod:`~picker.fiducials.blobs` (threshold, components, shape filters, centroids),
+:mod:`~picker.fiducials.blobs` (threshold, components, shape filters),
+:mod:`~picker.fiducials.centroids` (redness weights, the lens-distortion correction),
 :mod:`~picker.fiducials.corners` (corner order, grouping into squares) and
 :mod:`~picker.fiducials.tracking` (identities from frame to frame). Import from here.
 """

@@ -3,15 +3,9 @@
 :func:`extract_blobs` keeps the components of :func:`red_mask` whose area, equivalent
 ellipse and solidity fit a fiducial square, each with a sub-pixel centroid.
 
-Centroids: the default is a redness-weighted centroid (``blob.centroid = "weighted"``),
-chosen by measurement on the sim's frames (anti-aliased squares, bilinear lens remap,
-blur, noise; ``picker bench fiducials``, 200 frames, seeds 0 and 1): 0.078 px RMS against
-ground truth, against 0.12 px for plain moments of the binary mask; within 150 px of the
-image centre 0.04 px against 0.10 px. The weight is linear in how much of a pixel the tape
-covers, so edge pixels count for what they cover instead of all or nothing. On a real
-camera with gamma that linearity is only approximate; ``"binary"`` is kept as the
-alternative. Neither corrects lens distortion: a distorted square's centroid is not the
-image of its centre, which costs up to ~0.7 px in the sim camera's corners (r > 250 px).
+Centroids (:mod:`~picker.fiducials.centroids`): redness-weighted by default; with the
+camera model, corrected for lens distortion so that a centroid is the image of the
+fiducial's centre everywhere in the image, not only near the principal point.
 """
 
 from __future__ import annotations
@@ -22,6 +16,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from picker.camera import CameraModel
+from picker.fiducials.centroids import _kernel, undistort_centroids, weighted_moments
 from picker.fiducials.config import FiducialConfig
 
 __all__ = ["Blob", "Roi", "extract_blobs", "red_mask"]
@@ -35,7 +31,9 @@ class Blob:
     """One red blob that passed the area, axis-ratio and solidity filters.
 
     Attributes:
-        centroid_px: (2,) sub-pixel centre (x, y) in full-image pixels.
+        centroid_px: (2,) sub-pixel centre (x, y) in full-image pixels: the pixel centroid,
+            or, when extracted with a camera model, the image of the undistorted blob's
+            centroid (the image of the fiducial's centre).
         area_px: pixel count of the cleaned mask.
         axis_ratio: minor/major axis of the equivalent ellipse (1 for a square or disc).
         solidity: area / convex-hull area, both counted in pixels.
@@ -62,10 +60,6 @@ def _clip_roi(roi: Roi | None, width: int, height: int) -> tuple[int, int, int, 
     )
 
 
-def _kernel(side: int) -> np.ndarray | None:
-    return None if side <= 1 else np.ones((side, side), np.uint8)
-
-
 def red_mask(image_bgr: np.ndarray, cfg: FiducialConfig) -> np.ndarray:
     """Thresholded red (both hue bands), opened then closed: uint8 0/255, H x W.
 
@@ -89,7 +83,12 @@ def red_mask(image_bgr: np.ndarray, cfg: FiducialConfig) -> np.ndarray:
     return mask
 
 
-def extract_blobs(image_bgr: np.ndarray, cfg: FiducialConfig, roi: Roi | None = None) -> list[Blob]:
+def extract_blobs(
+    image_bgr: np.ndarray,
+    cfg: FiducialConfig,
+    roi: Roi | None = None,
+    camera: CameraModel | None = None,
+) -> list[Blob]:
     """Red blobs of plausible fiducial shape, with sub-pixel centroids.
 
     Blobs touching the image or ``roi`` border are dropped: a cut square's centroid is not
@@ -99,6 +98,11 @@ def extract_blobs(image_bgr: np.ndarray, cfg: FiducialConfig, roi: Roi | None = 
         image_bgr: H x W x 3 uint8.
         cfg: thresholds (:func:`load_config`).
         roi: (x0, y0, x1, y1) pixels to search, e.g. a detection box with a margin.
+        camera: the model of the camera that took the image. Given, each centroid is
+            corrected for its lens distortion (:func:`~picker.fiducials.centroids.
+            undistort_centroids`): the image of the undistorted blob's centre, where the
+            plain pixel centroid is off by up to ~0.7 px near the sim camera's corners.
+            None keeps the pixel centroid (for an image without distortion, or unknown).
 
     Returns:
         Blobs in label (raster) order; the order carries no meaning.
@@ -138,7 +142,9 @@ def extract_blobs(image_bgr: np.ndarray, cfg: FiducialConfig, roi: Roi | None = 
         & (x + w < w_c)
         & (y + h < h_c)
     )
-    blobs = []
+    centres: list[tuple[float, float]] = []
+    moments: list[tuple[float, float, float, float]] = []  # mu20, mu11, mu02, m00
+    stats_kept: list[tuple[float, float, float, tuple[int, int, int, int]]] = []
     pad = cfg.pad_px
     for i in np.flatnonzero(keep) + 1:
         bx, by, bw, bh, a = (int(v) for v in stats[i])
@@ -163,45 +169,22 @@ def extract_blobs(image_bgr: np.ndarray, cfg: FiducialConfig, roi: Roi | None = 
         if solidity < cfg.solidity_min:
             continue
         if cfg.centroid == "weighted":
-            c = _weighted_centroid(crop[py0:py1, px0:px1], lab, i, pad, m)
-        else:
-            c = (m["m10"] / m["m00"], m["m01"] / m["m00"])
-        blobs.append(
-            Blob(
-                centroid_px=np.array([c[0] + px0 + cx0, c[1] + py0 + cy0]),
-                area_px=float(a),
-                axis_ratio=axis_ratio,
-                solidity=solidity,
-                bbox=(bx + cx0, by + cy0, bx + bw + cx0, by + bh + cy0),
-            )
+            mw = weighted_moments(crop[py0:py1, px0:px1], lab, i, pad)
+            m = mw if mw is not None else m
+        c = (m["m10"] / m["m00"], m["m01"] / m["m00"])
+        centres.append((c[0] + px0 + cx0, c[1] + py0 + cy0))
+        moments.append((m["mu20"], m["mu11"], m["mu02"], m["m00"]))
+        stats_kept.append(
+            (float(a), axis_ratio, solidity, (bx + cx0, by + cy0, bx + bw + cx0, by + bh + cy0))
         )
-    return blobs
-
-
-def _weighted_centroid(
-    patch_bgr: np.ndarray, lab: np.ndarray, i: int, pad: int, m_bin: dict[str, float]
-) -> tuple[float, float]:
-    """Centroid of the blob and a ``pad`` px ring, weighted by background-subtracted redness.
-
-    Redness R - G is a linear function of the pixel colour, so under linear mixing (the
-    anti-aliased edge, lens resampling, blur) a pixel's redness is linear in the fraction
-    of it the tape covers; normalised between the background level (the ring's mean) and
-    the tape level (the mask's mean) it is that coverage. Pixels of other blobs are left
-    out. Falls back to the binary moments if the contrast is too small to normalise.
-    """
-    red = cv2.subtract(patch_bgr[..., 2], patch_bgr[..., 1], dtype=cv2.CV_32F)
-    own = (lab == i).view(np.uint8)
-    # Only pixels within pad px of the mask: the box's far corners (for a turned square) are
-    # wood whose grain, clipped at 0, would add weight unevenly.
-    ring = (lab == 0).view(np.uint8)
-    ring = cv2.dilate(own, _kernel(2 * pad + 1)) & ring if pad > 0 else ring & 0
-    # Means, not medians: 3x cheaper, and the few edge pixels in the mask only lower the
-    # tape level, which grows the weight by the same factor all round (no shift).
-    fg = cv2.mean(red, own)[0]
-    bg = cv2.mean(red, ring)[0] if ring.any() else 0.0
-    if fg - bg < 20.0:
-        return m_bin["m10"] / m_bin["m00"], m_bin["m01"] / m_bin["m00"]
-    w = cv2.max(cv2.min((red - np.float32(bg)) * np.float32(1.0 / (fg - bg)), 1.0), 0.0)
-    w *= own | ring  # other blobs' pixels weigh nothing
-    m = cv2.moments(w)
-    return m["m10"] / m["m00"], m["m01"] / m["m00"]
+    if not centres:
+        return []
+    P = np.array(centres, float)
+    if camera is not None:
+        mu20, mu11, mu02, m00 = np.array(moments).T
+        cov = np.stack([mu20, mu11, mu11, mu02], axis=-1).reshape(-1, 2, 2) / m00[:, None, None]
+        P = undistort_centroids(P, cov, camera)
+    return [
+        Blob(centroid_px=p.copy(), area_px=a, axis_ratio=r, solidity=sol, bbox=box)
+        for p, (a, r, sol, box) in zip(P, stats_kept, strict=True)
+    ]

@@ -15,6 +15,7 @@ from itertools import combinations
 
 import numpy as np
 
+from picker.camera import CameraModel
 from picker.fiducials.blobs import Blob, Roi, extract_blobs
 from picker.fiducials.config import FiducialConfig
 
@@ -222,8 +223,16 @@ def group_squares(
     return out
 
 
-def extract(image_bgr: np.ndarray, cfg: FiducialConfig, roi: Roi | None = None) -> Corners | None:
+def extract(
+    image_bgr: np.ndarray,
+    cfg: FiducialConfig,
+    roi: Roi | None = None,
+    camera: CameraModel | None = None,
+) -> Corners | None:
     """The best-scoring block square in ``roi`` (or the image), or None.
+
+    ``camera``: the image's camera model, for distortion-corrected centroids (see
+    :func:`~picker.fiducials.blobs.extract_blobs`); None keeps the pixel centroids.
 
     Example:
         >>> from picker.fiducials import load_config
@@ -233,5 +242,5 @@ def extract(image_bgr: np.ndarray, cfg: FiducialConfig, roi: Roi | None = None) 
         >>> extract(img, load_config(), roi=(20, 20, 180, 180)).side_px
         80.0
     """
-    cands = group_squares(extract_blobs(image_bgr, cfg, roi), cfg, roi)
+    cands = group_squares(extract_blobs(image_bgr, cfg, roi, camera), cfg, roi)
     return cands[0] if cands else None
