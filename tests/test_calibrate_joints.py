@@ -19,7 +19,7 @@ from picker.calibration.joints import (
     write_calibration,
 )
 from picker.dynamixel.servo_map import load_servo_map
-from picker.hardware.dynamixel import DynamixelArm
+from picker.hardware.arm import DynamixelArm
 from picker.paths import data_path
 from picker.sim.servo_bus import ServoBusEmulator
 

@@ -15,14 +15,8 @@ import numpy as np
 import pytest
 
 from picker.dynamixel.servo_map import load_servo_map
-from picker.errors import ConfigError
-from picker.hardware.dynamixel import (
-    DynamixelArm,
-    DynamixelBus,
-    ServoAlarm,
-    ServoBusError,
-    ServoSetupError,
-)
+from picker.errors import ConfigError, ServoAlarm
+from picker.hardware import DynamixelArm, DynamixelBus, ServoBusError, ServoSetupError
 from picker.hardware.ports import PortNotFoundError
 from picker.paths import data_path
 from picker.sim.servo_bus import STEP_PERIOD_S, EmulatedServo, ServoBusEmulator

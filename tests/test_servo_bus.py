@@ -323,7 +323,7 @@ def test_random_and_truncated_streams_over_the_pty(
     deadline = time.monotonic() + 0.5
     while expected not in got and time.monotonic() < deadline:
         got += ser.read(64)
-    assert bus._thread is not None and bus._thread.is_alive()
+    assert bus.serving
     assert bus.stats["internal_errors"] == 0
     # What the servo must have seen: the valid READ, unless noise formed a checksum-valid
     # packet overlapping it (then the servo rightly took that one).

@@ -19,7 +19,7 @@ import numpy as np
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import PickerError
-from picker.hardware.dynamixel import DynamixelArm
+from picker.hardware.arm import DynamixelArm
 from picker.hardware.ports import SDK_LATENCY_MS
 
 

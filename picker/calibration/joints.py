@@ -19,7 +19,7 @@ from pathlib import Path
 
 from picker.dynamixel.servo_map import ServoMap, save_servo_map
 from picker.errors import PickerError
-from picker.hardware.dynamixel import DynamixelArm
+from picker.hardware.arm import DynamixelArm
 
 #: Called with an instruction; returns when the user has done it (``input`` at a terminal).
 Prompt = Callable[[str], object]

@@ -1,7 +1,7 @@
 """``picker hw ...``: tools for the real arm (scan, status, jog, torque) and ``bench bus``.
 
 Thin: parse, call :mod:`picker.hardware`, print. Every tool that touches the arm goes through
-:class:`picker.hardware.dynamixel.DynamixelArm`, so it gets the same safe start, checks and
+:class:`picker.hardware.arm.DynamixelArm`, so it gets the same safe start, checks and
 stop behaviour as the application.
 """
 
@@ -42,7 +42,7 @@ def add_arm_args(p: argparse.ArgumentParser) -> None:
 
 def open_arm(args: argparse.Namespace):
     """A :class:`DynamixelArm` for the parsed ``add_arm_args`` options, opened (pinged)."""
-    from picker.hardware.dynamixel import DynamixelArm
+    from picker.hardware.arm import DynamixelArm
 
     servo_map = load_servo_map(resolve(args.servo_map, "hardware"))
     arm = DynamixelArm(servo_map, port=args.port, retries=args.retries, latency_ms=args.latency_ms)
@@ -64,7 +64,7 @@ def _parse_ids(text: str) -> list[int]:
 
 
 def cmd_scan(args: argparse.Namespace) -> int:
-    from picker.hardware.dynamixel import scan_bus
+    from picker.hardware.scan import scan_bus
 
     found = scan_bus(
         args.port,
@@ -104,7 +104,7 @@ def format_status(status: ArmStatus) -> str:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from picker.hardware.dynamixel import ServoBusError
+    from picker.hardware.bus import ServoBusError
 
     clock = WallClock()
     with open_arm(args) as arm:

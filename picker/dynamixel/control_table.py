@@ -109,12 +109,21 @@ class Register:
 
 @dataclass(frozen=True)
 class ControlTable:
-    """The control table of one model."""
+    """The control table of one model.
+
+    Attributes:
+        model: the model's name (``"MX-28"``).
+        model_number: what PING and the ``model_number`` register return.
+        protocol: the firmware's protocol, 1.0 or 2.0.
+        registers: by name.
+        resolution: encoder ticks per turn.
+    """
 
     model: str
     model_number: int
     protocol: float
     registers: dict[str, Register]
+    resolution: int = 4096
     _by_addr: dict[int, Register] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -155,7 +164,7 @@ class ControlTable:
         return min(r.addr for r in self.registers.values() if r.area == "RAM")
 
 
-def _load_file(fname: str) -> tuple[float, dict[str, int], dict[str, Register]]:
+def _load_file(fname: str) -> tuple[float, int, dict[str, int], dict[str, Register]]:
     text = resources.files("picker.dynamixel").joinpath("tables", fname).read_text()
     doc = json.loads(text)
     regs = {
@@ -180,21 +189,22 @@ def _load_file(fname: str) -> tuple[float, dict[str, int], dict[str, Register]]:
             raise PickerError(
                 f"picker/dynamixel/tables/{fname}: register {r.name!r} is malformed: {r}"
             )
-    return float(doc["protocol"]), {k: int(v) for k, v in doc["models"].items()}, regs
+    models = {k: int(v) for k, v in doc["models"].items()}
+    return float(doc["protocol"]), int(doc["resolution"]), models, regs
 
 
 @cache
 def _all_tables() -> dict[str, ControlTable]:
     tables: dict[str, ControlTable] = {}
     for fname in _TABLE_FILES:
-        protocol, models, regs = _load_file(fname)
+        protocol, resolution, models, regs = _load_file(fname)
         for model, number in models.items():
             mn = regs["model_number"]
             # One file may serve several models: each gets its own model number as init.
             own = dict(
                 regs, model_number=Register(mn.name, mn.addr, mn.size, mn.access, mn.area, number)
             )
-            tables[model] = ControlTable(model, number, protocol, own)
+            tables[model] = ControlTable(model, number, protocol, own, resolution=resolution)
     return tables
 
 

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from picker.dynamixel.control_table import control_table, models
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
 from picker.tomlfile import read_toml
@@ -54,16 +55,27 @@ class ServoModel:
     resolution: int  # ticks per turn
 
 
-#: Models the project knows. Control tables per model live in ``picker.hardware``.
-KNOWN_MODELS: dict[str, ServoModel] = {
-    m.name: m
-    for m in (
-        ServoModel("MX-28", 29, (1.0,), 4096),
-        ServoModel("MX-28(2.0)", 30, (2.0,), 4096),
-        ServoModel("XM430-W350", 1020, (2.0,), 4096),
-        ServoModel("XM430-W210", 1030, (2.0,), 4096),
-    )
-}
+def _known_models() -> dict[str, ServoModel]:
+    # Model numbers and encoders come from the control tables: one source for each fact.
+    out = {}
+    for name in models():
+        t = control_table(name)
+        out[name] = ServoModel(name, t.model_number, (t.protocol,), t.resolution)
+    return out
+
+
+#: Models the project knows: every model with a control table (``picker/dynamixel/tables``).
+KNOWN_MODELS: dict[str, ServoModel] = _known_models()
+
+
+def tick_rad(model: str) -> float:
+    """One encoder tick of ``model`` [rad].
+
+    >>> round(tick_rad("MX-28"), 6)
+    0.001534
+    """
+    return 2 * math.pi / KNOWN_MODELS[model].resolution
+
 
 _BAUDS = (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000)
 
@@ -85,17 +97,37 @@ class JointServo:
 
     @property
     def resolution(self) -> int:
+        """Encoder ticks per turn."""
         return KNOWN_MODELS[self.model].resolution
 
+    @property
+    def tick_rad(self) -> float:
+        """One encoder tick [rad]."""
+        return tick_rad(self.model)
+
     def ticks_to_rad(self, ticks: float) -> float:
-        return (
-            self.direction * (float(ticks) - self.zero_offset_ticks) * 2 * math.pi / self.resolution
-        )
+        """Joint angle [rad] of a position in ticks."""
+        return self.direction * (float(ticks) - self.zero_offset_ticks) * self.tick_rad
 
     def rad_to_ticks(self, q: float) -> int:
-        return int(
-            round(self.zero_offset_ticks + self.direction * q * self.resolution / (2 * math.pi))
+        """The tick nearest to joint angle ``q`` [rad] (not clamped)."""
+        return int(round(self.zero_offset_ticks + self.direction * q / self.tick_rad))
+
+    def limit_ticks(self) -> tuple[int, int]:
+        """The lowest and highest tick whose angle lies within ``limits_rad`` (inclusive).
+
+        Rounding a limit to its nearest tick may cross it by half a tick; these do not.
+        """
+        a, b = (
+            self.zero_offset_ticks + self.direction * q / self.tick_rad for q in self.limits_rad
         )
+        lo, hi = min(a, b), max(a, b)
+        return math.ceil(lo - 1e-9), math.floor(hi + 1e-9)
+
+    def goal_ticks(self, q: float) -> int:
+        """The goal tick for joint angle ``q`` [rad]: nearest, kept within the limits."""
+        lo, hi = self.limit_ticks()
+        return min(max(self.rad_to_ticks(q), lo), hi)
 
 
 @dataclass(frozen=True)

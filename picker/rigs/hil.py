@@ -22,7 +22,7 @@ import numpy as np
 from picker.camera import CameraModel
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import ServoMap
-from picker.hardware.dynamixel import DynamixelArm
+from picker.hardware.arm import DynamixelArm
 from picker.kinematics import ArmModel
 from picker.poses import survey_configuration
 from picker.rigs.sim import load_rig_parts

@@ -1,0 +1,420 @@
+"""One Dynamixel bus on the official SDK: retries, fault counts and errors that name the servo.
+
+:class:`DynamixelBus` is one serial bus speaking one protocol, in the style of LeRobot's
+motor bus. It wraps the SDK's PortHandler and Protocol1/2PacketHandler, checks every
+communication result and every status error byte, retries timeouts and corrupt packets
+(``retries``, default 3), counts every fault in :class:`BusStats`, and raises
+:class:`ServoBusError` naming the servo, the instruction, the SDK's result text and the
+retries made when the budget runs out.
+
+Reading back: Protocol 2.0 uses Sync Read (Bulk Read when the servos' register layouts
+differ); Protocol 1.0 has no Sync Read, so Bulk Read. The SDK's group readers drop each
+status packet's error byte, which is where Protocol 1.0 reports alarms, so the bus sends
+the group's instruction and then receives each servo's status packet with the packet
+handler's ``readRx``, which returns it. (dynamixel-sdk 4.1.0's ``GroupBulkRead.txPacket``
+also passes an argument Protocol 1.0's ``bulkReadTx`` does not take; the bus builds the
+parameters with ``GroupBulkRead`` and calls ``bulkReadTx`` itself.)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from dynamixel_sdk import (
+    COMM_PORT_BUSY,
+    COMM_RX_CORRUPT,
+    COMM_RX_TIMEOUT,
+    COMM_SUCCESS,
+    COMM_TX_FAIL,
+    GroupBulkRead,
+    GroupSyncRead,
+    GroupSyncWrite,
+    PacketHandler,
+)
+
+from picker.clock import WallClock
+from picker.dynamixel.control_table import Register, decode_errors, decode_status_error_p2
+from picker.errors import PickerError
+from picker.hardware.errors import ServoBusError, ServoSetupError
+from picker.hardware.ports import SDK_LATENCY_MS, LatencyPortHandler, open_port
+
+__all__ = ["BusStats", "DynamixelBus", "Reply", "ServoBusError", "ServoSetupError"]
+
+#: Communication results worth sending the instruction again for.
+_RETRYABLE = frozenset({COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_TX_FAIL, COMM_PORT_BUSY})
+
+
+class _PacketHandler(Protocol):
+    """The parts of the SDK's Protocol1/2PacketHandler the driver uses."""
+
+    def getProtocolVersion(self) -> float: ...  # noqa: N802 (SDK names)
+    def getTxRxResult(self, result: int) -> str: ...  # noqa: N802
+    def getRxPacketError(self, error: int) -> str: ...  # noqa: N802
+    def ping(self, port: Any, dxl_id: int) -> tuple[int, int, int]: ...
+    def readTxRx(  # noqa: N802
+        self, port: Any, dxl_id: int, address: int, length: int
+    ) -> tuple[list[int], int, int]: ...
+    def readRx(self, port: Any, dxl_id: int, length: int) -> tuple[list[int], int, int]: ...  # noqa: N802
+    def writeTxRx(  # noqa: N802
+        self, port: Any, dxl_id: int, address: int, length: int, data: list[int]
+    ) -> tuple[int, int]: ...
+    def bulkReadTx(self, port: Any, *args: Any) -> int: ...  # noqa: N802
+
+
+@dataclass
+class BusStats:
+    """Counts of what happened on the bus since it was opened.
+
+    ``retries`` counts instructions sent again; the fault counters count each failed
+    attempt by its cause; ``failures`` counts operations that ran out of retries.
+    """
+
+    transactions: int = 0
+    retries: int = 0
+    timeouts: int = 0
+    corrupt: int = 0
+    tx_failures: int = 0
+    lost_writes: int = 0
+    rejected: int = 0
+    failures: int = 0
+
+    @property
+    def faults(self) -> int:
+        """Every detected fault: timeouts, corrupt packets, failed sends and lost writes."""
+        return self.timeouts + self.corrupt + self.tx_failures + self.lost_writes
+
+    def as_dict(self) -> dict[str, int]:
+        return {
+            "transactions": self.transactions,
+            "retries": self.retries,
+            "timeouts": self.timeouts,
+            "corrupt": self.corrupt,
+            "tx_failures": self.tx_failures,
+            "lost_writes": self.lost_writes,
+            "rejected": self.rejected,
+            "failures": self.failures,
+        }
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One servo's status packet from a group read: its data bytes and its error byte."""
+
+    data: bytes
+    error: int
+
+
+class DynamixelBus:
+    """One serial bus, one protocol: the SDK with retries, fault counts and named errors.
+
+    Args:
+        port: serial device (``/dev/ttyUSB0``, a pseudo-terminal).
+        baud: bits per second.
+        protocol: 1.0 or 2.0.
+        retries: how many times a timed-out or corrupt transaction is sent again.
+        latency_ms: USB latency allowance in the status timeout (the SDK's is 16 ms).
+        names: servo ID -> name, for messages.
+    """
+
+    def __init__(
+        self,
+        port: str,
+        baud: int,
+        protocol: float,
+        *,
+        retries: int = 3,
+        latency_ms: float = SDK_LATENCY_MS,
+        names: Mapping[int, str] | None = None,
+    ) -> None:
+        if protocol not in (1.0, 2.0):
+            raise ValueError(f"protocol must be 1.0 or 2.0, got {protocol}")
+        if retries < 0:
+            raise ValueError(f"retries must be >= 0, got {retries}")
+        self.port_name = port
+        self.baud = int(baud)
+        self.protocol = float(protocol)
+        self.retries = int(retries)
+        self.latency_ms = float(latency_ms)
+        self.names = dict(names or {})
+        self.stats = BusStats()
+        #: The last status error byte each servo sent (alarms on P1, alert bit on P2).
+        self.last_error: dict[int, int] = {}
+        self.ph: _PacketHandler = PacketHandler(self.protocol)
+        self.port: LatencyPortHandler | None = None
+        self._clock = WallClock()
+
+    # -- port --------------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Open the port (see :func:`picker.hardware.ports.open_port` for the errors)."""
+        if self.port is None:
+            self.port = open_port(self.port_name, self.baud, latency_ms=self.latency_ms)
+
+    @property
+    def is_open(self) -> bool:
+        return self.port is not None
+
+    def close(self) -> None:
+        if self.port is not None:
+            try:
+                self.port.closePort()
+            finally:
+                self.port = None
+
+    def _port(self) -> LatencyPortHandler:
+        if self.port is None:
+            raise PickerError(f"servo bus {self.port_name}: port is not open")
+        return self.port
+
+    def recover(self) -> None:
+        """Make the port usable after a failed or interrupted transaction.
+
+        The SDK marks the port busy between sending and receiving; an exception or Ctrl-C in
+        between leaves it marked. Replies to the failed instruction may still be arriving
+        (the rest of a group read, say), so wait until the line has been quiet for 2 ms
+        (at most 50 ms) and discard what came, so a retry never takes a stale status packet
+        for its answer.
+        """
+        port = self._port()
+        port.is_using = False
+        ser = port.ser
+        t0 = last = self._clock.now()
+        while True:
+            now = self._clock.now()
+            if ser.in_waiting:
+                ser.reset_input_buffer()
+                last = now
+            elif now - last >= 0.002 or now - t0 >= 0.05:
+                break
+            self._clock.sleep(0.0005)
+
+    # -- status error byte -------------------------------------------------------------------
+
+    def _status_problem(self, error: int) -> tuple[str, str] | None:
+        """Classify a status error byte: None (fine, or an alarm), or (kind, text).
+
+        kind is ``"corrupt"`` (the servo saw our packet corrupted: retry) or ``"rejected"``
+        (the servo refused the instruction: a bug or a bad value, not retried). Alarms are
+        left to the caller, who reads them from :attr:`last_error`.
+        """
+        if self.protocol < 2:
+            names = set(decode_errors(1.0, error))
+            if "checksum" in names:
+                return "corrupt", self.ph.getRxPacketError(error & 0x10)
+            if names & {"range", "instruction"}:
+                return "rejected", self.ph.getRxPacketError(error & 0x48)
+            return None
+        code = decode_status_error_p2(error & 0x7F)
+        if not code:
+            return None
+        text = self.ph.getRxPacketError(error & 0x7F)
+        return ("corrupt", text) if code == ("crc",) else ("rejected", text)
+
+    def _count(self, result: int) -> None:
+        if result == COMM_RX_TIMEOUT:
+            self.stats.timeouts += 1
+        elif result == COMM_RX_CORRUPT:
+            self.stats.corrupt += 1
+        else:
+            self.stats.tx_failures += 1
+
+    # -- single-servo transactions -----------------------------------------------------------
+
+    def _transact(
+        self, servo_id: int, instruction: str, send: Callable[[], tuple[Any, int, int]]
+    ) -> Any:
+        """Run ``send`` (returns payload, result, error) with retries; return the payload."""
+        self._port()
+        text = ""
+        attempt = 0
+        while True:
+            self.stats.transactions += 1
+            payload, result, error = send()
+            if result == COMM_SUCCESS:
+                self.last_error[servo_id] = error
+                problem = self._status_problem(error)
+                if problem is None:
+                    return payload
+                kind, text = problem
+                if kind == "rejected":
+                    self.stats.rejected += 1
+                    self.stats.failures += 1
+                    raise ServoBusError((servo_id,), instruction, text, attempt, self.names)
+                self.stats.corrupt += 1
+            else:
+                self._count(result)
+                text = self.ph.getTxRxResult(result)
+                if result not in _RETRYABLE:
+                    break
+            if attempt >= self.retries:
+                break
+            attempt += 1
+            self.stats.retries += 1
+            self.recover()
+        self.stats.failures += 1
+        raise ServoBusError((servo_id,), instruction, text, attempt, self.names)
+
+    def ping(self, servo_id: int, *, retries: int | None = None) -> int:
+        """PING a servo; returns its model number.
+
+        Args:
+            retries: override the bus's retry budget (a scan uses 0).
+
+        Raises:
+            ServoBusError: no (valid) answer.
+        """
+        saved = self.retries
+        if retries is not None:
+            self.retries = retries
+        try:
+            return int(
+                self._transact(servo_id, "PING", lambda: self.ph.ping(self._port(), servo_id))
+            )
+        finally:
+            self.retries = saved
+
+    def read(self, servo_id: int, reg: Register) -> int:
+        """READ one register; returns its value (signed where the table says so)."""
+
+        def send() -> tuple[Any, int, int]:
+            return self.ph.readTxRx(self._port(), servo_id, reg.addr, reg.size)
+
+        data = self._transact(servo_id, f"READ {reg.name}", send)
+        return reg.decode(bytes(data))
+
+    def write(self, servo_id: int, reg: Register, value: int) -> None:
+        """WRITE one register and wait for the servo's status packet."""
+        if not reg.writable:
+            raise ValueError(f"register {reg.name} is read-only")
+        data = list(reg.encode(value))
+
+        def send() -> tuple[Any, int, int]:
+            result, error = self.ph.writeTxRx(self._port(), servo_id, reg.addr, reg.size, data)
+            return None, result, error
+
+        self._transact(servo_id, f"WRITE {reg.name}={int(value)}", send)
+
+    # -- group transactions ------------------------------------------------------------------
+
+    def sync_write(self, reg: Register, values: Mapping[int, int]) -> None:
+        """One SYNC_WRITE of ``reg`` to every servo in ``values`` (no status packets).
+
+        Only a failed send can be detected here; see :class:`picker.hardware.arm.DynamixelArm` for
+        how lost broadcast writes are caught by reading the goal back.
+        """
+        port = self._port()
+        group = GroupSyncWrite(port, self.ph, reg.addr, reg.size)
+        for sid, v in values.items():
+            if not group.addParam(sid, list(reg.encode(v))):
+                raise ValueError(f"SYNC_WRITE {reg.name}: SDK refused servo {sid}'s data")
+        attempt = 0
+        while True:
+            self.stats.transactions += 1
+            result = group.txPacket()
+            if result == COMM_SUCCESS:
+                return
+            self._count(result)
+            if result not in _RETRYABLE or attempt >= self.retries:
+                self.stats.failures += 1
+                raise ServoBusError(
+                    tuple(values),
+                    f"SYNC_WRITE {reg.name}",
+                    self.ph.getTxRxResult(result),
+                    attempt,
+                    self.names,
+                )
+            attempt += 1
+            self.stats.retries += 1
+            self.recover()
+
+    def read_spans(self, spans: Mapping[int, tuple[int, int]]) -> dict[int, Reply]:
+        """Read ``(start, length)`` bytes from each servo in one group instruction.
+
+        Sync Read when every servo's span is the same (Protocol 2.0), else Bulk Read. Servos
+        whose status packet timed out or came corrupt are read again, in a new group of just
+        them, up to ``retries`` times.
+
+        Returns:
+            servo ID -> :class:`Reply` for every servo in ``spans``.
+
+        Raises:
+            ServoBusError: naming the servos still unread when the retries ran out.
+        """
+        port = self._port()
+        pending = list(spans)
+        out: dict[int, Reply] = {}
+        attempt = 0
+        while True:
+            failed, text, retryable = self._read_group_once(port, pending, spans, out)
+            if failed is None:
+                return out
+            # Retry the failed servo last, so the servos after it (whose packets may have been
+            # swallowed while waiting for it) are read before it can time out again.
+            pending = [sid for sid in pending if sid not in out and sid != failed] + [failed]
+            if not retryable or attempt >= self.retries:
+                self.stats.failures += 1
+                raise ServoBusError([failed], self._group_name(spans), text, attempt, self.names)
+            attempt += 1
+            self.stats.retries += 1
+            self.recover()
+
+    def _group_name(self, spans: Mapping[int, tuple[int, int]]) -> str:
+        uniform = len(set(spans.values())) == 1
+        return "SYNC_READ" if self.protocol >= 2 and uniform else "BULK_READ"
+
+    def _read_group_once(
+        self,
+        port: LatencyPortHandler,
+        ids: list[int],
+        spans: Mapping[int, tuple[int, int]],
+        out: dict[int, Reply],
+    ) -> tuple[int | None, str, bool]:
+        """One group read of ``ids``; fills ``out``; returns (first failed ID, text, retry?)."""
+        self.stats.transactions += 1
+        sub = {sid: spans[sid] for sid in ids}
+        if self._group_name(sub) == "SYNC_READ":
+            start, length = next(iter(sub.values()))
+            sync = GroupSyncRead(port, self.ph, start, length)
+            for sid in ids:
+                if not sync.addParam(sid):
+                    raise ValueError(f"SYNC_READ: SDK refused servo {sid} (listed twice?)")
+            result = sync.txPacket()
+        else:
+            bulk = GroupBulkRead(port, self.ph)
+            for sid, (start, length) in sub.items():
+                if not bulk.addParam(sid, start, length):
+                    raise ValueError(f"BULK_READ: SDK refused servo {sid} (listed twice?)")
+            bulk.makeParam()
+            if self.protocol < 2:
+                # GroupBulkRead.txPacket passes P2's extra fast_option to P1's bulkReadTx.
+                result = self.ph.bulkReadTx(port, bulk.param, len(bulk.param))
+            else:
+                result = bulk.txPacket()
+        if result != COMM_SUCCESS:
+            port.is_using = False
+            self._count(result)
+            return ids[0], self.ph.getTxRxResult(result), result in _RETRYABLE
+        for sid in ids:
+            length = sub[sid][1]
+            data, result, error = self.ph.readRx(port, sid, length)
+            if result != COMM_SUCCESS:
+                # The servos after this one share the timeout and may have had their packets
+                # consumed while waiting; they are retried rather than counted as faults.
+                self._count(result)
+                return sid, self.ph.getTxRxResult(result), result in _RETRYABLE
+            self.last_error[sid] = error
+            problem = self._status_problem(error)
+            if problem is not None:
+                kind, text = problem
+                if kind == "rejected":
+                    self.stats.rejected += 1
+                    return sid, text, False
+                self.stats.corrupt += 1
+                return sid, text, True
+            if len(data) != length:
+                self.stats.corrupt += 1
+                return sid, f"status packet carried {len(data)} of {length} bytes", True
+            out[sid] = Reply(bytes(data), error)
+        return None, "", True

@@ -1,0 +1,77 @@
+"""An emulated Dynamixel bus on a pseudo-terminal, for hardware-in-the-loop runs and tests.
+
+:class:`ServoBusEmulator` opens a pty (``os.openpty``) and answers on it as the servos of a
+servo map would: each :class:`EmulatedServo` holds its model's control table as bytes
+(:mod:`picker.dynamixel.control_table`), follows its goal position at the profile velocity
+(P2) / moving speed (P1), and reports present position, velocity, load, temperature and the
+moving flag. The real driver (or the official SDK) opens :attr:`ServoBusEmulator.port` as it
+would ``/dev/ttyUSB0``::
+
+    with emulator_from_servo_map("hardware/arm4.toml") as bus:
+        port = dynamixel_sdk.PortHandler(bus.port)
+
+The package, one concept per module: :mod:`~picker.sim.servo_bus.servo` (one servo's
+control table and firmware rules), :mod:`~picker.sim.servo_bus.motion` (its motion, load
+and temperature), :mod:`~picker.sim.servo_bus.dispatch` (the instruction table),
+:mod:`~picker.sim.servo_bus.emulator` (the bus: servos, fault injection, the clock),
+:mod:`~picker.sim.servo_bus.link` (the pty and its thread) and
+:mod:`~picker.sim.servo_bus.local` (an in-process ``emu://`` port for deterministic tests).
+
+Faults: ``drop`` / ``corrupt`` probabilities per status packet, :attr:`EmulatedServo.silent`
+(a disconnected servo), :meth:`EmulatedServo.inject_alarm` and
+:meth:`ServoBusEmulator.schedule_alarm` (an alarm after N seconds on the emulator's clock).
+Obstacles: :meth:`ServoBusEmulator.set_obstacle` stalls a servo where something blocks it
+(fingers on a block), its present load rising towards its torque limit.
+
+Where the e-Manual leaves behaviour open, the emulator's choices are:
+
+- Packets with a wrong checksum / CRC get no answer (the ID byte itself may be the corrupt
+  one); the host times out and retries.
+- Protocol 1.0 has no access-error code: writing a read-only or undefined address answers
+  the Range Error bit (0x08); Protocol 2.0 answers Access Error (0x07).
+- Protocol 1.0 accepts writes to part of a multi-byte register; Protocol 2.0 answers Data
+  Length Error (0x05), as its e-Manual describes.
+- Torque Enable turns on without touching Goal Position, so a host that does not write the
+  present position as the goal first sees the joint jump, as on the real arm.
+- After a shutdown alarm, Torque Enable writes are ignored until REBOOT (P2) or until the
+  alarm clears (P1); the status packets carry the alarm meanwhile.
+- A WRITE is answered under the state it leaves: the write that sets Status Return Level to
+  0 or 1 gets no status, and one that changes the ID answers from the new ID.
+- Indirect addresses, wheel / velocity / multi-turn operating modes, profile acceleration
+  and the Lock register are not modelled (the goal is followed at constant speed).
+- A stalled servo's Moving flag clears once its profile has run to the goal (the horn is
+  held back, the profile is done); P2's Moving Status then reads not in position.
+"""
+
+from picker.sim.servo_bus.dispatch import Answer, dispatch
+from picker.sim.servo_bus.emulator import ServoBusEmulator, emulator_from_servo_map
+from picker.sim.servo_bus.link import PACKET_IDLE_S, PtyLink
+from picker.sim.servo_bus.local import LocalLink
+from picker.sim.servo_bus.motion import (
+    AMBIENT_C,
+    NO_LOAD_RPM,
+    STEP_PERIOD_S,
+    THERMAL_RISE_C,
+    THERMAL_TAU_S,
+    Obstacle,
+)
+from picker.sim.servo_bus.servo import DEFAULT_FIRMWARE, EmulatedServo, ServoBusEmulatorError
+
+__all__ = [
+    "AMBIENT_C",
+    "DEFAULT_FIRMWARE",
+    "NO_LOAD_RPM",
+    "PACKET_IDLE_S",
+    "STEP_PERIOD_S",
+    "THERMAL_RISE_C",
+    "THERMAL_TAU_S",
+    "Answer",
+    "EmulatedServo",
+    "LocalLink",
+    "Obstacle",
+    "PtyLink",
+    "ServoBusEmulator",
+    "ServoBusEmulatorError",
+    "dispatch",
+    "emulator_from_servo_map",
+]

@@ -1,0 +1,295 @@
+"""The emulated bus: servos on one line, packets in and status packets out, fault injection.
+
+:class:`ServoBusEmulator` is transport-free at its core: :meth:`ServoBusEmulator.process`
+takes the bytes a host sent and returns the status packets to send back, and the servos'
+motion advances on the emulator's clock (:meth:`ServoBusEmulator.advance`). A link carries
+the bytes: a pseudo-terminal served by a thread (:mod:`picker.sim.servo_bus.link`, what the
+real driver and the SDK open as they open ``/dev/ttyUSB0``) or an in-process pyserial port
+(:mod:`picker.sim.servo_bus.local`, for deterministic tests).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+from picker.clock import WallClock
+from picker.dynamixel import packets as pk
+from picker.dynamixel.servo_map import ServoMap, load_servo_map
+from picker.interfaces import Clock
+from picker.sim.servo_bus.dispatch import dispatch
+from picker.sim.servo_bus.motion import STEP_PERIOD_S, Obstacle
+from picker.sim.servo_bus.servo import EmulatedServo, ServoBusEmulatorError
+
+if TYPE_CHECKING:
+    from picker.sim.servo_bus.link import PtyLink
+    from picker.sim.servo_bus.local import LocalLink
+
+#: Steps taken one by one when the emulator catches up with its clock; a longer gap is
+#: first crossed in one step (the motion model is exact for constant-speed motion).
+_MAX_SUBSTEPS = 400
+
+
+class ServoBusEmulator:
+    """Servos answering on a link (a pseudo-terminal by default), with fault injection.
+
+    Args:
+        servos: a servo map (one servo per joint and the gripper, each at its zero offset,
+            i.e. the arm at q = 0) or the servos themselves.
+        drop: probability that a status packet is not sent.
+        corrupt: probability that one byte of a status packet is flipped.
+        seed: seed of the fault-injection random generator.
+        link: also make a symlink at this path to the pty (removed on :meth:`stop`).
+        clock: time base of the motion model (default: wall clock). A stepped clock
+            (:class:`~picker.clock.SimClock`) makes the motion deterministic: the servos
+            move only as that clock's time passes, and the emulator advances with it.
+        initial_ticks: initial present positions by ID, overriding the zero offsets.
+        registers: initial register values for every servo made from a servo map.
+        transport: ``"pty"`` (a pseudo-terminal served by a thread) or ``"local"`` (an
+            in-process pyserial port, ``emu://N``: no thread, no timing but the clock's).
+
+    Attributes:
+        port: what to open: the pty's slave device path, or the ``emu://`` URL.
+        stats: counters: ``packets_in`` (valid packets parsed), ``answered``, ``dropped``,
+            ``corrupted``, ``bad_checksum``, ``garbage_bytes``, ``ignored`` (valid but for
+            no servo here, or for a silent one), ``errors`` (status packets with an error
+            set), ``tx_overflow`` (status bytes the reader never took), ``internal_errors``
+            (exceptions the serving thread survived: emulator bugs, see ``last_error``).
+        on_step: called with ``{id: present position ticks}`` after every motion step, so
+            the simulated arm can follow the emulated joints.
+    """
+
+    def __init__(
+        self,
+        servos: ServoMap | Sequence[EmulatedServo],
+        *,
+        drop: float = 0.0,
+        corrupt: float = 0.0,
+        seed: int = 0,
+        link: str | Path | None = None,
+        clock: Clock | None = None,
+        initial_ticks: dict[int, int] | None = None,
+        registers: dict[str, int] | None = None,
+        transport: Literal["pty", "local"] = "pty",
+    ) -> None:
+        if isinstance(servos, ServoMap):
+            ticks = dict(initial_ticks or {})
+            servos = [
+                EmulatedServo(
+                    s.id,
+                    s.model,
+                    present_ticks=ticks.get(s.id, s.zero_offset_ticks),
+                    registers=registers,
+                )
+                for s in servos.servos
+            ]
+        elif initial_ticks:
+            for s in servos:
+                if s.id in initial_ticks:
+                    s.write("present_position", initial_ticks[s.id])
+                    s.write("goal_position", initial_ticks[s.id])
+        servos = list(servos)
+        if not servos:
+            raise ServoBusEmulatorError("no servos to emulate")
+        protocols = {s.protocol for s in servos}
+        if len(protocols) != 1:
+            raise ServoBusEmulatorError(
+                f"one bus speaks one protocol; servos use {sorted(protocols)}: "
+                + ", ".join(f"ID {s.id} {s.model}" for s in servos)
+            )
+        ids = [s.id for s in servos]
+        if len(set(ids)) != len(ids):
+            raise ServoBusEmulatorError(f"duplicate servo IDs in {ids}")
+        for name, p in (("drop", drop), ("corrupt", corrupt)):
+            if not 0.0 <= p <= 1.0:
+                raise ServoBusEmulatorError(f"{name} probability must be in [0, 1], got {p}")
+        if transport not in ("pty", "local"):
+            raise ServoBusEmulatorError(f"transport must be 'pty' or 'local', got {transport!r}")
+        self.protocol: float = protocols.pop()
+        self._servos = servos
+        self.lock = threading.RLock()
+        for s in servos:
+            s.lock = self.lock
+        self.drop = drop
+        self.corrupt = corrupt
+        self._rng = random.Random(seed)
+        self.clock: Clock = clock or WallClock()
+        self._t_model = self.clock.now()
+        self.on_step: Callable[[dict[int, int]], None] | None = None
+        self.stats: dict[str, int] = dict.fromkeys(
+            (
+                "packets_in",
+                "answered",
+                "dropped",
+                "corrupted",
+                "bad_checksum",
+                "garbage_bytes",
+                "ignored",
+                "errors",
+                "tx_overflow",
+                "internal_errors",
+            ),
+            0,
+        )
+        #: The last exception the serving thread survived (a bug; counted in stats too).
+        self.last_error: BaseException | None = None
+        self._parser = pk.PacketParser(self.protocol)
+        self._alarm_schedule: list[tuple[float, int, str]] = []
+        self.transport = transport
+        if transport == "pty":
+            from picker.sim.servo_bus.link import PtyLink
+
+            self._link: PtyLink | LocalLink = PtyLink(self, symlink=link)
+        else:
+            from picker.sim.servo_bus.local import LocalLink
+
+            self._link = LocalLink(self)
+        self.port: str = self._link.port
+        subscribe = getattr(self.clock, "subscribe", None)
+        if subscribe is not None:
+            subscribe(self.advance)  # a stepped clock: move as its time passes
+
+    # ----------------------------------------------------------------- servos
+
+    @property
+    def servos(self) -> dict[int, EmulatedServo]:
+        """Servos by their current ID (an ID written over the bus moves the entry)."""
+        return {s.id: s for s in self._servos}
+
+    def set_obstacle(self, servo_id: int, obstacle: Obstacle | None) -> None:
+        """Put something in a servo's way (None takes it away).
+
+        ``obstacle(servo_id, ticks)`` is asked, each motion step, where the horn would
+        move to (``ticks``, float); it returns where it is blocked instead, or None. A
+        blocked servo stalls there and pushes with the torque its position error calls
+        for, up to its torque limit, as a stalled MX-28 reports in present_load.
+        """
+        if servo_id not in self.servos:
+            raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
+        with self.lock:
+            self.servos[servo_id].obstacle = obstacle
+
+    def schedule_alarm(self, servo_id: int, name: str, after_s: float) -> None:
+        """Raise alarm ``name`` on servo ``servo_id`` once ``after_s`` seconds have passed
+        on the emulator's clock."""
+        if servo_id not in self.servos:
+            raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
+        names = self.servos[servo_id].alarm_names
+        if name not in names:
+            raise ServoBusEmulatorError(
+                f"servo {servo_id}: no alarm {name!r} on protocol {self.protocol}; "
+                f"known: {', '.join(names)}"
+            )
+        with self.lock:
+            self._alarm_schedule.append((self.clock.now() + after_s, servo_id, name))
+
+    def advance(self) -> None:
+        """Step the motion up to the clock's present, in :data:`STEP_PERIOD_S` steps."""
+        with self.lock:
+            now = self.clock.now()
+            n = math.floor((now - self._t_model) / STEP_PERIOD_S + 1e-9)
+            if n <= 0:
+                self._t_model = min(self._t_model, now)
+                return
+            k = n
+            if k > _MAX_SUBSTEPS:
+                self.step((k - _MAX_SUBSTEPS) * STEP_PERIOD_S)
+                k = _MAX_SUBSTEPS
+            for _ in range(k):
+                self.step(STEP_PERIOD_S)
+            self._t_model += n * STEP_PERIOD_S
+
+    def step(self, dt: float) -> None:
+        """Advance every servo's motion by ``dt`` seconds (:meth:`advance` does this as the
+        clock runs) and fire the alarms that are due."""
+        now = self.clock.now()
+        with self.lock:
+            due = [a for a in self._alarm_schedule if a[0] <= now]
+            self._alarm_schedule = [a for a in self._alarm_schedule if a[0] > now]
+            for _, sid, name in due:
+                if sid in self.servos:
+                    self.servos[sid].inject_alarm(name)
+            for s in self._servos:
+                s.step(dt)
+            positions = {s.id: s.read("present_position") for s in self._servos}
+            if self.on_step is not None:
+                self.on_step(positions)
+
+    # ----------------------------------------------------------------- packet handling
+
+    def process(self, data: bytes) -> list[tuple[float, bytes]]:
+        """Handle bytes from the line; return ``(delay_s, status_packet)`` to send in order.
+
+        Pure with respect to the link, so it is testable without one; fault injection and
+        stats apply here. The servos first catch up with the clock, so the answers say
+        where they are now.
+        """
+        self.advance()
+        with self.lock:
+            return self._handle_all(self._parser.feed(data))
+
+    @property
+    def pending(self) -> bool:
+        """Part of a packet has arrived and waits for the rest."""
+        return bool(self._parser.pending)
+
+    def expire(self) -> list[tuple[float, bytes]]:
+        """The line went idle mid-packet: abandon it, and answer what its bytes held."""
+        with self.lock:
+            return self._handle_all(self._parser.expire())
+
+    def reset_parser(self) -> None:
+        """Forget a half-parsed packet (after an internal error)."""
+        self._parser = pk.PacketParser(self.protocol)
+
+    def _handle_all(self, pkts: list[pk.Packet]) -> list[tuple[float, bytes]]:
+        out: list[tuple[float, bytes]] = []
+        for p in pkts:
+            self.stats["packets_in"] += 1
+            for delay, sid, error, data in dispatch(p, self.protocol, self._servos, self.stats):
+                raw = pk.status_packet(self.protocol, sid, error, data)
+                if error:
+                    self.stats["errors"] += 1
+                if self.drop and self._rng.random() < self.drop:
+                    self.stats["dropped"] += 1
+                    continue
+                if self.corrupt and self._rng.random() < self.corrupt:
+                    flipped = bytearray(raw)
+                    flipped[self._rng.randrange(len(raw))] ^= 1 << self._rng.randrange(8)
+                    raw = bytes(flipped)
+                    self.stats["corrupted"] += 1
+                out.append((delay, raw))
+        self.stats["bad_checksum"] = self._parser.bad_checksum
+        self.stats["garbage_bytes"] = self._parser.garbage
+        return out
+
+    # ----------------------------------------------------------------- lifecycle
+
+    def start(self) -> ServoBusEmulator:
+        """Start serving the link (the pty's thread); returns self."""
+        self._link.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving, close the link and remove the symlink. Idempotent."""
+        self._link.stop()
+
+    @property
+    def serving(self) -> bool:
+        """The link is up (the pty's thread is alive)."""
+        return self._link.serving
+
+    def __enter__(self) -> ServoBusEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def emulator_from_servo_map(path: str | Path, **kwargs: object) -> ServoBusEmulator:
+    """An emulator for the servos of a servo map file (see :class:`ServoBusEmulator`)."""
+    return ServoBusEmulator(load_servo_map(path), **kwargs)  # type: ignore[arg-type]
