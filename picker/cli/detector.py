@@ -1,0 +1,177 @@
+"""``picker detector ...``: synthetic data, training, evaluation, prediction; and
+``picker bench detector``. Thin: parse, call :mod:`picker.detection`, print."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from picker.cli import group
+
+
+def _positive_int(s: str) -> int:
+    v = int(s)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s}")
+    return v
+
+
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    g = group(commands, "detector")
+
+    p = g.add_parser(
+        "dataset",
+        help="render labelled synthetic images (COCO JSON) with domain randomisation",
+        description=(
+            "Render N labelled images of the simulated table into OUT/images/ with "
+            "OUT/annotations.json (COCO). The randomisation ranges are the scene's [detector] "
+            "table. With --merge, instead merge existing COCO / Pascal VOC datasets into OUT."
+        ),
+    )
+    p.add_argument("--scene", default="sim/default.toml", help="scene file (%(default)s)")
+    p.add_argument("--n", type=_positive_int, default=3000, help="images (%(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed (%(default)s)")
+    p.add_argument("--out", required=True, help="dataset folder")
+    p.add_argument("--workers", type=_positive_int, default=1, help="processes (%(default)s)")
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="DATA",
+        help="merge these COCO/VOC datasets into OUT/annotations.json instead of rendering",
+    )
+    p.set_defaults(func=cmd_dataset)
+
+    t = g.add_parser(
+        "train",
+        help="train the detector (CPU by default, a GPU when present)",
+        description="Train on one or more datasets (COCO JSON or Pascal VOC folders, merged).",
+    )
+    t.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
+    t.add_argument("--out", required=True, help="model folder, e.g. models/NAME")
+    t.add_argument("--epochs", type=_positive_int, default=10)
+    t.add_argument("--batch-size", type=_positive_int, default=4)
+    t.add_argument("--lr", type=float, default=2e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--val-fraction", type=float, default=0.05)
+    t.add_argument("--eval-every", type=_positive_int, default=250, help="steps")
+    t.add_argument("--threads", type=_positive_int, default=2, help="CPU threads")
+    t.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
+    t.add_argument("--max-steps", type=_positive_int, default=None)
+    t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    t.set_defaults(func=cmd_train)
+
+    e = g.add_parser(
+        "eval",
+        help="COCO mAP, per-class AP and class confusion of weights on a dataset",
+    )
+    e.add_argument("--weights", required=True, help="model folder (models/NAME)")
+    e.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--out", default=None, help="write the worst images here")
+    e.add_argument("--threads", type=_positive_int, default=2)
+    e.add_argument(
+        "--record",
+        action="store_true",
+        help="add the figures to the model card (models/NAME/model.json, README.md)",
+    )
+    e.set_defaults(func=cmd_eval)
+
+    r = g.add_parser("predict", help="detect blocks in images and draw the boxes")
+    r.add_argument("images", nargs="+", help="image files")
+    r.add_argument("--weights", default="models/blocks", help="model folder (%(default)s)")
+    r.add_argument("--out", required=True, help="folder for the drawn images")
+    r.add_argument("--score", type=float, default=0.5, help="score threshold (%(default)s)")
+    r.set_defaults(func=cmd_predict)
+
+    b = bench.add_parser(
+        "detector",
+        help="detector CPU latency per 640x480 frame vs torchvision's stock model",
+        description=(
+            "Time our detector and, on the same frames in the same run, torchvision's stock "
+            "fasterrcnn_mobilenet_v3_large_320_fpn (random weights) on the CPU. JSON: "
+            "latency_ms_median, latency_ms_p95, baseline_ms_median, baseline_ms_p95, "
+            "latency_ratio (ours / baseline)."
+        ),
+    )
+    b.add_argument("--weights", default="models/blocks")
+    b.add_argument("--frames", type=_positive_int, default=40)
+    b.add_argument("--threads", type=_positive_int, default=1)
+    b.add_argument("--seed", type=int, default=0)
+    b.set_defaults(func=cmd_bench_detector)
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    if args.merge:
+        from picker.detection.coco import write_coco
+        from picker.detection.data import load_datasets
+
+        data = load_datasets(args.merge)
+        from pathlib import Path
+
+        write_coco(Path(args.out) / "annotations.json", data, {"merged": args.merge})
+        print(f"merged {len(data)} images, classes {list(data.classes)} -> {args.out}")
+        return 0
+    from picker.detection.make_dataset import render_dataset
+
+    data = render_dataset(args.scene, args.n, args.seed, args.out, args.workers)
+    boxes = sum(len(im.annotations) for im in data.images)
+    print(f"wrote {len(data)} images, {boxes} boxes, classes {list(data.classes)} -> {args.out}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from picker.detection.train import TrainOptions, train
+
+    opts = TrainOptions(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        val_fraction=args.val_fraction,
+        eval_every=args.eval_every,
+        threads=args.threads,
+        device=args.device,
+        max_steps=args.max_steps,
+    )
+    card = train(args.data, args.out, opts, resume=args.resume)
+    print(json.dumps({"out": args.out, "validation": card.get("validation")}))
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    import torch
+
+    from picker.detection.detector import evaluate_weights
+
+    torch.set_num_threads(args.threads)
+    res = evaluate_weights(args.weights, args.data, out=args.out, record=args.record)
+    if args.json:
+        print(json.dumps(res))
+        return 0
+    print(f"images {res['images']}, boxes {res['boxes']}")
+    print(f"mAP@0.5       {res['map50']}")
+    print(f"mAP@[.5:.95]  {res['map50_95']}")
+    for c, ap in res["per_class_ap"].items():
+        print(f"AP@0.5 {c:<10} {ap}")
+    print(f"class accuracy of matched boxes {res['class_accuracy']}")
+    classes = list(res["confusion"])
+    print("confusion (rows true, columns predicted): " + " ".join(classes))
+    for c in classes:
+        print(f"  {c:<10} " + " ".join(f"{res['confusion'][c][q]:>5}" for q in classes))
+    return 0
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    from picker.detection.detector import predict_files
+
+    for path, dets in predict_files(args.weights, args.images, args.out, args.score):
+        print(f"{path}: " + ", ".join(f"{d.label} {d.score:.2f}" for d in dets), file=sys.stdout)
+    return 0
+
+
+def cmd_bench_detector(args: argparse.Namespace) -> int:
+    from picker.bench.detector import bench_detector
+
+    print(json.dumps(bench_detector(args.weights, args.frames, args.threads, args.seed)))
+    return 0

@@ -1,0 +1,147 @@
+"""The model card beside the weights: ``NAME/model.json`` (machine-readable) and
+``NAME/README.md`` (the same for people), and the weights file ``NAME/model.pt``.
+
+The weights file also carries the model config; :func:`check_card` refuses weights whose
+classes or input size differ from their card's.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from picker.detection.errors import ModelCardError
+from picker.detection.model import ModelConfig
+from picker.fileio import atomic_write_bytes, atomic_write_text
+
+CARD = "model.json"
+WEIGHTS = "model.pt"
+README = "README.md"
+
+
+def save_weights(folder: str | Path, model: torch.nn.Module, cfg: ModelConfig) -> Path:
+    """Write the float32 state dict with its config (atomic)."""
+    buf = io.BytesIO()
+    torch.save({"config": cfg.as_dict(), "state_dict": model.state_dict()}, buf)
+    path = Path(folder) / WEIGHTS
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def load_weights(folder: str | Path) -> tuple[ModelConfig, dict[str, torch.Tensor]]:
+    """(config, state dict) of a weights file.
+
+    Raises:
+        ModelCardError: missing or unreadable.
+    """
+    path = Path(folder) / WEIGHTS if Path(folder).is_dir() else Path(folder)
+    if not path.is_file():
+        raise ModelCardError(path, "no weights file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        return ModelConfig.from_dict(blob["config"]), blob["state_dict"]
+    except (KeyError, RuntimeError, ValueError, TypeError) as e:
+        raise ModelCardError(path, f"not a picker detector weights file: {e}") from None
+
+
+def write_card(folder: str | Path, card: dict[str, Any]) -> None:
+    """Write ``model.json`` and ``README.md`` (atomic)."""
+    folder = Path(folder)
+    atomic_write_text(folder / CARD, json.dumps(card, indent=2) + "\n")
+    atomic_write_text(folder / README, render_readme(card))
+
+
+def read_card(folder: str | Path) -> dict[str, Any]:
+    """The ``model.json`` of a model folder.
+
+    Raises:
+        ModelCardError: missing, not JSON, or without ``classes`` / ``input_size``.
+    """
+    path = Path(folder) / CARD
+    try:
+        card = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ModelCardError(path, "no model card beside the weights") from None
+    except json.JSONDecodeError as e:
+        raise ModelCardError(path, f"not valid JSON: {e}") from None
+    for key in ("classes", "input_size"):
+        if key not in card:
+            raise ModelCardError(path, "missing", key=key)
+    return card
+
+
+def check_card(folder: str | Path, cfg: ModelConfig, card: dict[str, Any]) -> None:
+    """Refuse weights whose classes or input size are not their card's.
+
+    Raises:
+        ModelCardError: naming the card, the field, and both values.
+    """
+    path = Path(folder) / CARD
+    if list(card["classes"]) != list(cfg.classes):
+        raise ModelCardError(
+            path,
+            f"card says classes {list(card['classes'])} but the weights have {list(cfg.classes)}",
+            key="classes",
+        )
+    if [int(v) for v in card["input_size"]] != list(cfg.input_size):
+        raise ModelCardError(
+            path,
+            f"card says input size {card['input_size']} but the weights take "
+            f"{list(cfg.input_size)}",
+            key="input_size",
+        )
+
+
+def render_readme(card: dict[str, Any]) -> str:
+    """The human-readable card."""
+    ev = card.get("evaluation") or {}
+    tr = card.get("training", {})
+    lines = [
+        f"# {card.get('name', 'detector')}: picker block detector",
+        "",
+        "Faster R-CNN (torchvision) on a MobileNetV3-small FPN, trained from scratch "
+        "(no pretrained weights) by `picker detector train`.",
+        "",
+        f"- classes: {', '.join(card['classes'])}",
+        f"- input size: {card['input_size'][0]}x{card['input_size'][1]} px "
+        "(frames are resized to it; boxes come back in frame pixels)",
+        f"- weights: `{WEIGHTS}` ({card.get('weights_bytes', '?')} bytes, "
+        f"{card.get('parameters', '?')} parameters)",
+        "",
+        "## How it was made",
+        "",
+    ]
+    for d in card.get("data", []):
+        if d.get("command"):
+            lines.append(f"- data (seed {d.get('seed')}, {d.get('n')} images): `{d['command']}`")
+        else:
+            lines.append(f"- data: {d.get('path')}")
+    if tr:
+        lines += [
+            f"- weights: `{tr.get('command')}` (seed {tr.get('seed')})",
+            f"- training: {tr.get('steps')} steps, {tr.get('epochs_done')} epochs, "
+            f"{tr.get('images_seen')} images, {tr.get('seconds', 0) / 60:.1f} min on "
+            f"{tr.get('hardware')}",
+        ]
+    lines += ["", "## Evaluation", ""]
+    if ev:
+        lines.append(f"On `{ev.get('data')}` ({ev.get('images')} images, {ev.get('boxes')} boxes):")
+        lines.append("")
+        lines.append(f"- mAP@0.5: {ev.get('map50')}")
+        lines.append(f"- mAP@[.5:.95]: {ev.get('map50_95')}")
+        lines.append(f"- class accuracy of matched boxes: {ev.get('class_accuracy')}")
+        for c, ap in (ev.get("per_class_ap") or {}).items():
+            lines.append(f"- AP@0.5 {c}: {ap}")
+    else:
+        lines.append("(not evaluated yet)")
+    for extra in card.get("evaluations", []):
+        lines.append("")
+        lines.append(
+            f"Also on `{extra.get('data')}`: mAP@0.5 {extra.get('map50')}, "
+            f"mAP@[.5:.95] {extra.get('map50_95')}, class accuracy {extra.get('class_accuracy')}"
+        )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,66 @@
+"""Images and labels as the network takes them: resized to the model's input size, RGB
+float tensors in [0, 1] (3 x H x W), boxes scaled with the image."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+
+from picker.detection.data import ImageRecord
+from picker.detection.errors import DatasetError
+
+
+def read_image(path) -> np.ndarray:
+    """BGR uint8 H x W x 3 of an image file.
+
+    Raises:
+        DatasetError: the file is missing or not an image.
+    """
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(path, "missing or not an image")
+    return img
+
+
+def to_tensor(
+    image_bgr: np.ndarray, input_size: tuple[int, int]
+) -> tuple[torch.Tensor, float, float]:
+    """Resize a BGR frame to ``input_size`` (w, h) and make the network's input.
+
+    Returns:
+        (3 x h x w float tensor RGB in [0, 1], sx, sy) where input px = frame px * (sx, sy).
+    """
+    h0, w0 = image_bgr.shape[:2]
+    w, h = input_size
+    if (w0, h0) != (w, h):
+        interp = cv2.INTER_AREA if w < w0 else cv2.INTER_LINEAR
+        image_bgr = cv2.resize(image_bgr, (w, h), interpolation=interp)
+    rgb = np.ascontiguousarray(image_bgr[:, :, ::-1])
+    t = torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0)
+    return t, w / w0, h / h0
+
+
+def record_tensors(
+    rec: ImageRecord, classes: tuple[str, ...], input_size: tuple[int, int], flip: bool = False
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Network input and training target of one labelled image (``ignore`` boxes dropped).
+
+    Target: ``boxes`` N x 4 float (input px), ``labels`` (N,) int64, 1-based into classes.
+    """
+    img = read_image(rec.path)
+    t, sx, sy = to_tensor(img, input_size)
+    index = {c: i + 1 for i, c in enumerate(classes)}
+    boxes, labels = [], []
+    for a in rec.annotations:
+        if a.ignore:
+            continue
+        x0, y0, x1, y1 = a.box
+        boxes.append([x0 * sx, y0 * sy, x1 * sx, y1 * sy])
+        labels.append(index[a.label])
+    b = torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4)
+    if flip:
+        t = t.flip(-1)
+        w = float(input_size[0])
+        b = torch.stack([w - b[:, 2], b[:, 1], w - b[:, 0], b[:, 3]], dim=1)
+    return t, {"boxes": b, "labels": torch.tensor(labels, dtype=torch.int64)}

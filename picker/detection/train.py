@@ -1,0 +1,259 @@
+"""Training the block detector: AdamW with warm-up and cosine decay, periodic validation,
+checkpoints for ``--resume``, and the weights with their model card.
+
+Deterministic on the CPU for a given seed, thread count and data: the model's init comes
+from ``torch.manual_seed(seed)``, the image order and flips of epoch e from (seed, e), and a
+resumed run continues the same sequence (optimizer, schedule and RNG state are in the
+checkpoint). Files in the output folder: ``checkpoint.pt`` (everything, for resuming; not
+for shipping), ``model.pt`` + ``model.json`` + ``README.md`` (the latest validated weights).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import platform
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from picker.detection.card import WEIGHTS, read_card, save_weights, write_card
+from picker.detection.data import LabelledSet, check_classes, load_datasets
+from picker.detection.evaluate import evaluate, predict_records
+from picker.detection.model import ModelConfig, build_model, count_parameters
+from picker.detection.progress import Progress
+from picker.detection.tensors import record_tensors
+from picker.fileio import atomic_write_bytes
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class TrainOptions:
+    """Hyper-parameters and bookkeeping of one training run."""
+
+    epochs: int = 10
+    batch_size: int = 4
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    seed: int = 0
+    val_fraction: float = 0.05
+    val_max: int = 100  # at most this many validation images per evaluation
+    eval_every: int = 250  # steps
+    checkpoint_minutes: float = 3.0
+    threads: int = 2
+    device: str | None = None  # None: CUDA when present, else CPU
+    max_steps: int | None = None  # stop early (smoke tests, time boxes)
+    input_size: tuple[int, int] | None = None  # default: the dataset's image size
+    progress: bool = True
+
+
+def _hardware(device: torch.device) -> str:
+    if device.type == "cuda":
+        return torch.cuda.get_device_name(device)
+    return f"CPU ({platform.processor() or platform.machine()}), {torch.get_num_threads()} threads"
+
+
+def _lr_factor(step: int, total: int, warmup: int) -> float:
+    if step < warmup:
+        return 0.1 + 0.9 * step / warmup
+    t = (step - warmup) / max(total - warmup, 1)
+    return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+
+
+def _order(n: int, seed: int, epoch: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng([seed, epoch])
+    return rng.permutation(n), rng.random(n) < 0.5
+
+
+def _classes_and_size(data: LabelledSet, opts: TrainOptions) -> tuple[tuple[str, ...], tuple]:
+    size = opts.input_size
+    if size is None:
+        sizes = {(im.width, im.height) for im in data.images}
+        size = max(sizes) if len(sizes) == 1 else (320, 240)
+        info = [s.get("image_size") for s in data.sources if s.get("image_size")]
+        if info:
+            size = tuple(info[0])
+    return data.classes, (int(size[0]), int(size[1]))
+
+
+def train(
+    data_paths: list[str | Path],
+    out: str | Path,
+    opts: TrainOptions,
+    resume: bool = False,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Train on the merged datasets, write the weights, the card and checkpoints to ``out``.
+
+    Returns:
+        The model card (dict), with the last validation figures.
+
+    Raises:
+        DatasetError: unreadable data, or (resuming) data with classes the model lacks.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(opts.threads)
+    device = torch.device(opts.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    data = load_datasets(data_paths)
+    ckpt_path = out / CHECKPOINT
+    ckpt = None
+    if resume and ckpt_path.is_file():
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        cfg = ModelConfig.from_dict(ckpt["config"])
+        check_classes(data, cfg.classes, data_paths[0])
+    else:
+        classes, size = _classes_and_size(data, opts)
+        cfg = ModelConfig(classes=classes, input_size=size)
+    train_set, val_set = data.split(opts.val_fraction)
+    if opts.val_max and len(val_set) > opts.val_max:
+        val_set.images = val_set.images[: opts.val_max]
+    torch.manual_seed(opts.seed)
+    model = build_model(cfg).to(device)
+    params = [p for p in model.parameters() if p.requires_grad]
+    optim = torch.optim.AdamW(params, lr=opts.lr, weight_decay=opts.weight_decay)
+    per_epoch = max(len(train_set) // opts.batch_size, 1)
+    total = opts.epochs * per_epoch
+    step, seconds, last_eval = 0, 0.0, None
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        optim.load_state_dict(ckpt["optim"])
+        step, seconds, last_eval = ckpt["step"], ckpt["seconds"], ckpt.get("last_eval")
+        torch.set_rng_state(ckpt["torch_rng"])
+    stop = total if opts.max_steps is None else min(total, opts.max_steps)
+    command = command or shlex.join(["picker", *sys.argv[1:]])
+    card = _card(cfg, data, opts, command, model, out)
+    if ckpt is not None and (out / "model.json").is_file():
+        # a resumed run keeps the command that started it and lists the resumes
+        before = read_card(out).get("training", {})
+        card["training"]["command"] = before.get("command", command)
+        card["training"]["resumed_with"] = [*before.get("resumed_with", []), command]
+    bar = Progress(stop, "train", unit="step", start=step) if opts.progress else None
+    ema = None
+    losses: list[float] = []
+    t_last_ckpt = time.perf_counter()
+    t_run = time.perf_counter()
+    seconds_at_start = seconds
+    model.train()
+    while step < stop:
+        epoch, pos = divmod(step, per_epoch)
+        order, flips = _order(len(train_set), opts.seed, epoch)
+        idx = order[pos * opts.batch_size : (pos + 1) * opts.batch_size]
+        images, targets = [], []
+        for i in idx:
+            t, tg = record_tensors(train_set.images[i], cfg.classes, cfg.input_size, bool(flips[i]))
+            images.append(t.to(device))
+            targets.append({k: v.to(device) for k, v in tg.items()})
+        for g in optim.param_groups:
+            g["lr"] = opts.lr * _lr_factor(step, total, opts.warmup_steps)
+        loss_dict = model(images, targets)
+        loss = sum(loss_dict.values())
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 10.0)
+        optim.step()
+        step += 1
+        value = float(loss.detach())
+        losses.append(value)
+        ema = value if ema is None else 0.95 * ema + 0.05 * value
+        seconds = seconds_at_start + time.perf_counter() - t_run
+        if bar:
+            ips = bar.rate * opts.batch_size
+            bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{opts.epochs}")
+        due_eval = step % opts.eval_every == 0 or step == stop
+        if due_eval and len(val_set):
+            last_eval = _validate(model, val_set, cfg, device)
+            if bar:
+                bar.stream.write(
+                    f"\nstep {step}: val mAP@0.5 {last_eval['map50']} mAP@[.5:.95] "
+                    f"{last_eval['map50_95']} class accuracy {last_eval['class_accuracy']}\n"
+                )
+        if due_eval:
+            card = _finish_card(card, step, per_epoch, opts, seconds, device, last_eval)
+            save_weights(out, model.to("cpu"), cfg)
+            model.to(device)
+            card["weights_bytes"] = (out / WEIGHTS).stat().st_size
+            write_card(out, card)
+        if due_eval or time.perf_counter() - t_last_ckpt > 60 * opts.checkpoint_minutes:
+            _checkpoint(ckpt_path, model, optim, cfg, step, seconds, last_eval)
+            t_last_ckpt = time.perf_counter()
+    if bar:
+        bar.close(f"loss {ema if ema is not None else float('nan'):.3f}")
+    card = read_card(out) if (out / "model.json").is_file() else card
+    card["loss_history"] = {"first": losses[:20], "last": losses[-20:]}
+    return card
+
+
+def _validate(model, val_set: LabelledSet, cfg: ModelConfig, device) -> dict:
+    model.to("cpu") if device.type != "cpu" else None
+    preds = predict_records(model, val_set.images, cfg.classes, cfg.input_size)
+    model.to(device)
+    res = evaluate(val_set, preds, cfg.classes)
+    res["data"] = "validation split"
+    return res
+
+
+def _checkpoint(path: Path, model, optim, cfg: ModelConfig, step, seconds, last_eval) -> None:
+    buf = io.BytesIO()
+    torch.save(
+        {
+            "config": cfg.as_dict(),
+            "model": model.state_dict(),
+            "optim": optim.state_dict(),
+            "step": step,
+            "seconds": seconds,
+            "last_eval": last_eval,
+            "torch_rng": torch.get_rng_state(),
+        },
+        buf,
+    )
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _card(cfg: ModelConfig, data: LabelledSet, opts: TrainOptions, command, model, out) -> dict:
+    return {
+        "name": Path(out).name,
+        "classes": list(cfg.classes),
+        "input_size": list(cfg.input_size),
+        "architecture": "torchvision FasterRCNN, MobileNetV3-small + FPN, from scratch",
+        "config": cfg.as_dict(),
+        "parameters": count_parameters(model),
+        "data": [
+            {k: s.get(k) for k in ("command", "seed", "n", "scene", "path") if k in s}
+            for s in data.sources
+        ],
+        "training": {
+            "command": command,
+            "seed": opts.seed,
+            "epochs": opts.epochs,
+            "batch_size": opts.batch_size,
+            "lr": opts.lr,
+            "threads": opts.threads,
+            "torch": torch.__version__,
+        },
+        "evaluation": None,
+    }
+
+
+def _finish_card(card, step, per_epoch, opts, seconds, device, last_eval) -> dict:
+    card = dict(card)
+    tr = dict(card["training"])
+    tr.update(
+        steps=step,
+        epochs_done=round(step / per_epoch, 2),
+        images_seen=step * opts.batch_size,
+        seconds=round(seconds, 1),
+        hardware=_hardware(device),
+    )
+    card["training"] = tr
+    if last_eval is not None:
+        card["validation"] = last_eval
+    return card
