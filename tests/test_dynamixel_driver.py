@@ -14,10 +14,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from picker.clock import SimClock
 from picker.dynamixel.servo_map import load_servo_map
-from picker.errors import ConfigError, ServoAlarm
+from picker.errors import ArmNotEnabledError, ConfigError, MotionTimeoutError, ServoAlarm
 from picker.hardware import DynamixelArm, DynamixelBus, ServoBusError, ServoSetupError
 from picker.hardware.ports import PortNotFoundError
+from picker.interfaces import Arm
 from picker.paths import data_path
 from picker.sim.servo_bus import STEP_PERIOD_S, EmulatedServo, ServoBusEmulator
 
@@ -157,23 +159,28 @@ def test_gripper_goes_with_the_sync_write(servo_map) -> None:
 
 @MAPS
 def test_commands_are_clamped_to_the_limits(servo_map) -> None:
+    """A command beyond a limit goes out as the last tick within it (the nearest tick to
+    the limit may lie half a tick past it)."""
     far = np.array([10.0, -10.0, 10.0, -10.0, 10.0][: len(servo_map.joints)])
     limit = np.where(far > 0, servo_map.upper, servo_map.lower)
-    limit_ticks = {j.id: j.rad_to_ticks(v) for j, v in zip(servo_map.joints, limit, strict=True)}
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    inside = {}
+    for j, f in zip(servo_map.joints, far, strict=True):
+        lo, hi = j.limit_ticks()
+        inside[j.id] = hi if (f > 0) == (j.direction > 0) else lo
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         arm.enable()
-        lo_t = {j.id: min(j.rad_to_ticks(v) for v in j.limits_rad) for j in servo_map.joints}
-        hi_t = {j.id: max(j.rad_to_ticks(v) for v in j.limits_rad) for j in servo_map.joints}
-        t0 = arm.clock.now()
-        while arm.clock.now() - t0 < 3.0:
-            arm.command_positions(far)
-            goals = ticks(emu, "goal_position")
-            assert all(lo_t[i] <= goals[i] <= hi_t[i] for i in lo_t), goals
-            if np.allclose(arm.positions, limit, atol=0.005):
-                break
-            arm.clock.sleep(0.01)
-        np.testing.assert_allclose(arm.positions, limit, atol=0.005)
-        assert {i: ticks(emu, "goal_position")[i] for i in limit_ticks} == limit_ticks
+        arm.command_positions(far)
+        assert {i: ticks(emu, "goal_position")[i] for i in inside} == inside
+        reached = arm.move_to(far, tol=TICK)
+        assert {i: ticks(emu, "goal_position")[i] for i in inside} == inside
+        assert ticks(emu) == {**ticks(emu), **inside}
+        np.testing.assert_allclose(reached, limit, atol=TICK)
+        assert np.all(reached <= servo_map.upper + 1e-12)
+        assert np.all(reached >= servo_map.lower - 1e-12)
 
 
 @MAPS
@@ -414,3 +421,110 @@ def test_rejected_write_is_not_retried() -> None:
     assert ei.value.instruction == "WRITE return_delay_time=0"
     assert "Writing or Reading is not available" in ei.value.result
     assert bus.stats.rejected == 1 and bus.stats.retries == 0
+
+
+# -- the Arm contract (picker.interfaces.Arm) -------------------------------------------------
+
+
+@MAPS
+def test_contract_errors_are_the_typed_ones(servo_map) -> None:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
+        assert isinstance(arm, Arm)
+        with pytest.raises(ArmNotEnabledError, match="call enable"):
+            arm.command_positions(arm.commanded)
+        with pytest.raises(ArmNotEnabledError):
+            arm.set_gripper(0.0)
+        arm.enable()
+        far = q_target(servo_map, (1.5, -1.2, 1.5, 1.2, 1.5))
+        with pytest.raises(MotionTimeoutError) as ei:
+            arm.move_to(far, timeout=0.1)
+        e = ei.value
+        # 1.5 rad at 2 rad/s: the waist is still on its way after 0.1 s of the sim clock
+        assert e.joint == "waist" and e.target == pytest.approx(1.5) and e.timeout == 0.1
+        assert 0.1 < e.position < 0.35
+        assert arm.faulted is None  # a timeout is not a fault: the arm holds and obeys
+        arm.disable()
+        assert all(s.read("torque_enable") == 0 for s in emu.servos.values())
+        with pytest.raises(ArmNotEnabledError):
+            arm.move_to(far)
+
+
+@MAPS
+def test_is_moving_follows_the_servos_moving_flag(servo_map) -> None:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
+        arm.enable()
+        assert not arm.is_moving()
+        q = q_target(servo_map)
+        arm.command_positions(q)
+        clock.sleep(0.02)
+        assert arm.is_moving() and emu.servos[1].read("moving") == 1
+        reached = arm.move_to(q, tol=TICK)
+        np.testing.assert_allclose(reached, q, atol=TICK)
+        assert not arm.is_moving()
+        assert all(s.read("moving") == 0 for s in emu.servos.values())
+
+
+@MAPS
+def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
+    """Measured opening and squeeze: an empty close runs to closed with no load; a block in
+    the way stops the fingers at its width and the load rises to the torque limit."""
+    g = servo_map.gripper
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
+        arm.enable()
+        arm.set_gripper(g.max_opening)
+        clock.sleep(0.5)
+        s = arm.read_gripper()
+        assert s.opening == pytest.approx(g.max_opening) and s.goal == pytest.approx(g.max_opening)
+        assert abs(s.load) < 0.01 and not s.moving
+        arm.set_gripper(0.0)
+        clock.sleep(0.05)
+        s = arm.read_gripper()
+        assert s.moving and 0.0 < s.opening < g.max_opening and s.goal == 0.0
+        clock.sleep(0.5)
+        s = arm.read_gripper()
+        assert s.opening == 0.0 and abs(s.load) < 0.01 and not s.moving
+        # A 30 mm block between the fingers: they stop on it and squeeze.
+        arm.set_gripper(g.max_opening)
+        clock.sleep(0.5)
+        block = g.opening_to_ticks(0.03)
+        closing = np.sign(g.closed_ticks - g.open_ticks)
+
+        def obstacle(servo_id: int, ticks: float) -> float | None:
+            return block if (ticks - block) * closing > 0 else None
+
+        emu.set_obstacle(g.id, obstacle)
+        arm.set_gripper(0.0)
+        clock.sleep(0.5)
+        s = arm.read_gripper()
+        assert s.opening == pytest.approx(0.03, abs=1e-4) and s.goal == 0.0
+        assert s.load == pytest.approx(1.0, abs=0.01)  # the torque limit: 1023 of 1023
+        assert not s.moving  # stalled: its profile has run out
+        st = {x.servo_id: x for x in arm.status().servos}
+        assert st[g.id].load == pytest.approx(closing * g.direction, abs=0.01)  # horn turns CW
+        # Opening again: the fingers leave the block, the squeeze falls away.
+        arm.set_gripper(g.max_opening)
+        clock.sleep(0.5)
+        s = arm.read_gripper()
+        assert s.opening == pytest.approx(g.max_opening) and abs(s.load) < 0.01
+
+
+@MAPS
+def test_status_reads_torque_per_servo(servo_map) -> None:
+    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+        assert {s.torque_enabled for s in arm.status().servos} == {False}
+        arm.enable()
+        emu.servos[3].write("torque_enable", 0)  # e.g. its own shutdown
+        by_id = {s.servo_id: s.torque_enabled for s in arm.status().servos}
+        assert by_id == {s.id: s.id != 3 for s in servo_map.servos}

@@ -13,16 +13,13 @@ Lost broadcast writes: a Sync Write has no status packet, so a dropped or corrup
 invisible on the wire. The read-back span includes ``goal_position``; when a servo's goal
 differs from the one just sent the write is counted as lost and sent again.
 
-Never jumping: at enable, before torque, each servo's own motion profile is set from the
-servo map: velocity limit (``profile_velocity``; ``moving_speed`` on Protocol 1.0) from the
-joint's ``max_velocity`` and acceleration (``profile_acceleration``; ``goal_acceleration``)
-from its ``max_acceleration``, the registers found in the model's control table. Any goal is
-then approached at most that fast, in firmware, even if the host stalls or dies mid-move; and
-one ``command_positions(q)`` moves the arm all the way to ``q``, as the simulated arm's does,
-so the task code behaves the same on both. Every command is clamped to the joint limits. A
-host-side step limit is available as well (``max_step_dt``: each command at most
-``max_velocity * min(dt, max_step_dt)`` from the previous one, ``dt`` the clock time since
-it); with it the caller must command every cycle to get anywhere, so it is off by default.
+Never jumping: at enable, before torque, each servo's own velocity and acceleration limits
+are set from the servo map (:func:`picker.hardware.setup.write_motion_profile`), so any goal
+is approached at most that fast, in firmware, even if the host stalls mid-move; and one
+``command_positions(q)`` moves the arm all the way to ``q``, as the simulated arm's does.
+Every command is clamped to the joint limits (goal ticks never past them). A host-side step
+limit is available as well (``max_step_dt``); with it the caller must command every cycle
+to get anywhere, so it is off by default.
 """
 
 from __future__ import annotations
@@ -32,17 +29,26 @@ from numpy.typing import NDArray
 
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import ServoMap
-from picker.errors import PickerError, ServoAlarm
+from picker.errors import ArmNotEnabledError, MotionTimeoutError, PickerError, ServoAlarm
 from picker.hardware.bus import BusStats, DynamixelBus, ServoBusError
 from picker.hardware.ports import SDK_LATENCY_MS
-from picker.hardware.readback import Readback, ServoLayout, decode_readback
+from picker.hardware.readback import (
+    STATUS_REGISTERS,
+    Readback,
+    ServoLayout,
+    decode_readback,
+    gripper_state,
+    servo_statuses,
+)
 from picker.hardware.setup import (
     bus_settings,
     check_servos,
     set_return_delay_zero,
+    torque_off_all,
+    write_each,
     write_motion_profile,
 )
-from picker.interfaces import ArmStatus, Clock, ServoStatus
+from picker.interfaces import ArmStatus, Clock, GripperState
 
 
 class DynamixelArm:
@@ -92,6 +98,7 @@ class DynamixelArm:
 
         servos = servo_map.servos
         self._servos: dict[int, ServoLayout] = {s.id: ServoLayout.of(s) for s in servos}
+        self._status_servos = {s.id: ServoLayout.of(s, STATUS_REGISTERS) for s in servos}
         self.protocol, baud, self._goal_reg = bus_settings(servo_map, self._servos)
         self._names = {s.id: s.name for s in servos}
         self._joints = servo_map.joints
@@ -211,19 +218,10 @@ class DynamixelArm:
     def disable(self) -> None:
         """Torque off on every servo (the arm goes limp)."""
         self.open()
-        errors = self._torque_off_all()
+        errors = torque_off_all(self.bus, self._servos)
         self._torque = self._armed = False
         if errors:
             raise errors[0]
-
-    def _torque_off_all(self) -> list[PickerError]:
-        errors: list[PickerError] = []
-        for sid, s in self._servos.items():
-            try:
-                self.bus.write(sid, s.table["torque_enable"], 0)
-            except PickerError as e:
-                errors.append(e)
-        return errors
 
     def _hold_all(self) -> list[PickerError]:
         """Goal = present on every servo, torque left on (acknowledged writes)."""
@@ -233,14 +231,7 @@ class DynamixelArm:
         except PickerError as e:
             errors.append(e)
             rb = self._last
-        for sid in self._servos:
-            if sid not in rb.ticks:
-                continue
-            try:
-                self.bus.write(sid, self._goal_reg, rb.ticks[sid])
-            except PickerError as e:
-                errors.append(e)
-        return errors
+        return errors + write_each(self.bus, self._goal_reg, rb.ticks)
 
     def stop(self) -> list[PickerError]:
         """Stop as the servo map's ``on_stop`` says: hold position, or disable torque.
@@ -253,7 +244,7 @@ class DynamixelArm:
             return []
         self.bus.recover()  # the stop may follow an interrupted transaction
         if self.servo_map.on_stop == "disable":
-            errors = self._torque_off_all()
+            errors = torque_off_all(self.bus, self._servos)
             self._torque = self._armed = False
             return errors
         return self._hold_all()
@@ -276,10 +267,13 @@ class DynamixelArm:
 
     # -- cycles ------------------------------------------------------------------------------
 
-    def _read_back(self, *, raise_alarms: bool = True) -> Readback:
+    def _read_back(
+        self, *, raise_alarms: bool = True, layouts: dict[int, ServoLayout] | None = None
+    ) -> Readback:
         """One group read of every servo's read-back span; decodes alarms by name."""
-        replies = self.bus.read_spans({sid: s.span for sid, s in self._servos.items()})
-        rb = decode_readback(self._servos, replies)
+        layouts = layouts or self._servos
+        replies = self.bus.read_spans({sid: s.span for sid, s in layouts.items()})
+        rb = decode_readback(layouts, replies)
         self._last = rb
         alarms = rb.alarms()
         if alarms:
@@ -305,24 +299,16 @@ class DynamixelArm:
             lost = [sid for sid, g in goals.items() if rb.goal[sid] != g]
             if not lost:
                 return rb
-            self.bus.stats.lost_writes += 1
-            if attempt >= self.bus.retries:
-                self.bus.stats.failures += 1
-                raise ServoBusError(
-                    lost,
-                    f"SYNC_WRITE {self._goal_reg.name}",
-                    "goal position reads back different from the one sent (write lost)",
-                    attempt,
-                    self._names,
-                )
+            self.bus.count_lost_write(lost, self._goal_reg, attempt)
             attempt += 1
-            self.bus.stats.retries += 1
 
     def _run_cycle(self, goals: dict[int, int]) -> Readback:
         if self._fault is not None:
             raise self._fault
         if not self._armed:
-            raise PickerError("arm is not enabled: call enable() first")
+            raise ArmNotEnabledError(
+                f"arm {self.servo_map.name} is not enabled (torque off): call enable() first"
+            )
         try:
             return self._cycle(goals)
         except ServoAlarm:
@@ -332,7 +318,8 @@ class DynamixelArm:
             raise
 
     def _goals(self) -> dict[int, int]:
-        goals = {j.id: j.rad_to_ticks(q) for j, q in zip(self._joints, self._q_cmd, strict=True)}
+        # The tick nearest each command, but never one past a limit (rounding may cross it).
+        goals = {j.id: j.goal_ticks(q) for j, q in zip(self._joints, self._q_cmd, strict=True)}
         goals[self.servo_map.gripper.id] = self._gripper_ticks
         return goals
 
@@ -376,10 +363,28 @@ class DynamixelArm:
     def set_gripper(self, opening: float) -> None:
         """Set the gripper's opening [m] (clamped to its range) and run one cycle."""
         g = self.servo_map.gripper
-        ticks = g.opening_to_ticks(opening)
-        lo, hi = sorted(g.rad_to_ticks(v) for v in g.limits_rad)
-        self._gripper_ticks = int(min(max(ticks, lo), hi))
+        lo, hi = g.limit_ticks()
+        self._gripper_ticks = min(max(g.opening_to_ticks(opening), lo), hi)
         self._run_cycle(self._goals())
+
+    def read_gripper(self) -> GripperState:
+        """The gripper read now: measured opening [m], squeeze (> 0 pressing closed, as a
+        fraction of the servo's maximum torque), commanded opening [m], still moving.
+
+        Raises:
+            ServoAlarm: a servo reports an alarm (the arm is stopped) and none was known.
+        """
+        self.open()
+        rb = self._read_back(raise_alarms=self._fault is None)
+        return gripper_state(self.servo_map.gripper, rb, self._gripper_ticks)
+
+    def is_moving(self) -> bool:
+        """Whether any servo, read now, is still running its profile towards its goal
+        (the ``moving`` register; present vs goal by more than a tick where a model lacks
+        it). A servo stalled on an obstacle has finished: it is not moving."""
+        self.open()
+        rb = self._read_back(raise_alarms=self._fault is None)
+        return any(rb.moving.values())
 
     def read_positions(self) -> NDArray[np.float64]:
         """Joint angles [rad] read now, shape (n_joints,).
@@ -408,58 +413,46 @@ class DynamixelArm:
         return dict(self._read_back(raise_alarms=False).ticks)
 
     def status(self) -> ArmStatus:
-        """Read every servo now: position, temperature, load, decoded errors.
+        """Read every servo now: position, temperature, load, torque, decoded errors.
 
         A servo alarm stops the arm (as ``on_stop`` says) but is reported, not raised.
         """
         self.open()
-        rb = self._read_back(raise_alarms=False)
-        return self._status_from(rb)
-
-    def _status_from(self, rb: Readback) -> ArmStatus:
-        out = []
-        for sid, s in self._servos.items():
-            out.append(
-                ServoStatus(
-                    servo_id=sid,
-                    name=s.cfg.name,
-                    position=s.cfg.ticks_to_rad(rb.ticks[sid]),
-                    temperature_c=rb.temperature[sid],
-                    load=rb.load[sid],
-                    errors=rb.errors[sid],
-                )
-            )
-        return ArmStatus(servos=out, torque_enabled=self._torque)
+        rb = self._read_back(raise_alarms=False, layouts=self._status_servos)
+        return servo_statuses(self._servos, rb, self._torque)
 
     def move_to(
         self,
         q: NDArray[np.float64],
         *,
-        tol: float = 0.01,
         timeout: float = 10.0,
+        tol: float = 0.01,
         period: float = 0.01,
     ) -> NDArray[np.float64]:
-        """Command ``q`` cycle after cycle until every joint is within ``tol`` [rad].
+        """Command ``q`` cycle after cycle (every ``period`` s) until every joint is within
+        ``tol`` [rad] of it and the servos have stopped (their moving flags, read in the
+        same cycle), so the arm is at rest when it returns.
 
         ``q`` is clamped to the limits first, so a target beyond them ends at the limit.
 
         Returns:
-            the joint angles read on the last cycle.
+            the joint angles read on the last cycle [rad].
 
         Raises:
-            PickerError: not reached within ``timeout`` seconds.
+            MotionTimeoutError: not there within ``timeout`` seconds (the arm holds its
+                last command), naming the joint furthest from its target.
+            ArmNotEnabledError, ServoAlarm, ServoBusError: as :meth:`command_positions`.
         """
         target = np.clip(np.asarray(q, dtype=float), self._lower, self._upper)
         t0 = self.clock.now()
         while True:
             self.command_positions(target)
             pos = self.positions
-            if np.all(np.abs(pos - target) <= tol):
+            if np.all(np.abs(pos - target) <= tol) and not any(self._last.moving.values()):
                 return pos
             if self.clock.now() - t0 > timeout:
                 worst = int(np.argmax(np.abs(pos - target)))
-                raise PickerError(
-                    f"joint {self.joint_names[worst]} at {pos[worst]:.3f} rad did not reach "
-                    f"{target[worst]:.3f} rad within {timeout} s"
+                raise MotionTimeoutError(
+                    self.joint_names[worst], float(pos[worst]), float(target[worst]), timeout
                 )
             self.clock.sleep(period)

@@ -18,7 +18,7 @@ parameters with ``GroupBulkRead`` and calls ``bulkReadTx`` itself.)
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -328,6 +328,25 @@ class DynamixelBus:
             attempt += 1
             self.stats.retries += 1
             self.recover()
+
+    def count_lost_write(self, servo_ids: Sequence[int], reg: Register, attempt: int) -> None:
+        """Count a Sync Write that reading back showed lost; raise once ``attempt`` has used
+        up the retries (the caller sends it again otherwise).
+
+        Raises:
+            ServoBusError: naming the servos whose goal reads back different.
+        """
+        self.stats.lost_writes += 1
+        if attempt >= self.retries:
+            self.stats.failures += 1
+            raise ServoBusError(
+                servo_ids,
+                f"SYNC_WRITE {reg.name}",
+                f"{reg.name} reads back different from the one sent (write lost)",
+                attempt,
+                self.names,
+            )
+        self.stats.retries += 1
 
     def read_spans(self, spans: Mapping[int, tuple[int, int]]) -> dict[int, Reply]:
         """Read ``(start, length)`` bytes from each servo in one group instruction.

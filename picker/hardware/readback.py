@@ -1,7 +1,9 @@
-"""What the driver reads from every servo each cycle, and how it decodes it.
+"""What the driver reads from every servo each cycle, how it decodes it, what it reports.
 
 One group read per cycle fetches, from each servo, the span of its control table from the
-lowest to the highest register in :data:`READBACK_REGISTERS` (those the model has). The
+lowest to the highest register in :data:`READBACK_REGISTERS` (those the model has; on the
+MX-28 the span grows by the 3 bytes up to ``moving`` on Protocol 1.0 and not at all on
+2.0); ``status()`` reads :data:`STATUS_REGISTERS`, the same plus ``torque_enable``. The
 span is decoded by register name from the model's control table, so no model is special
 here; loads become signed fractions through :mod:`picker.dynamixel.units`.
 """
@@ -17,9 +19,10 @@ from picker.dynamixel.control_table import (
     control_table,
     decode_errors,
 )
-from picker.dynamixel.servo_map import JointServo
+from picker.dynamixel.servo_map import GripperServo, JointServo
 from picker.dynamixel.units import load_fraction
 from picker.hardware.bus import Reply
+from picker.interfaces import ArmStatus, GripperState, ServoStatus
 
 #: Alarm names that stop the arm (hardware faults, as opposed to rejected instructions).
 ALARMS = frozenset(
@@ -33,7 +36,10 @@ READBACK_REGISTERS = (
     "present_load",
     "present_temperature",
     "hardware_error_status",
+    "moving",
 )
+#: Registers ``status()`` reads: the cycle's and whether torque is on.
+STATUS_REGISTERS = (*READBACK_REGISTERS, "torque_enable")
 
 
 @dataclass
@@ -51,6 +57,13 @@ class ServoLayout:
         regs = [table[n] for n in registers if table.has(n)]
         start = min(r.addr for r in regs)
         return cls(cfg, table, (start, max(r.end for r in regs) - start))
+
+    def span_has(self, name: str) -> bool:
+        """Whether register ``name`` lies within the span read."""
+        if not self.table.has(name):
+            return False
+        reg = self.table[name]
+        return self.span[0] <= reg.addr and reg.end <= self.span[0] + self.span[1]
 
     def field(self, data: bytes, name: str) -> int | None:
         """Register ``name`` decoded from a reply to the span; None if the model lacks it."""
@@ -70,6 +83,8 @@ class Readback:
     load: dict[int, float] = field(default_factory=dict)
     temperature: dict[int, float] = field(default_factory=dict)
     errors: dict[int, tuple[str, ...]] = field(default_factory=dict)
+    moving: dict[int, bool] = field(default_factory=dict)
+    torque: dict[int, bool] = field(default_factory=dict)  # where the span holds it
 
     def alarms(self) -> dict[int, tuple[str, ...]]:
         """Servo ID -> the alarms among its errors, for the servos that have any."""
@@ -88,6 +103,12 @@ def decode_readback(servos: Mapping[int, ServoLayout], replies: Mapping[int, Rep
         r = replies[sid]
         rb.ticks[sid] = s.field(r.data, "present_position") or 0
         rb.goal[sid] = s.field(r.data, "goal_position") or 0
+        moving = s.field(r.data, "moving")
+        # Without the register: still on its way while more than a tick from the goal.
+        rb.moving[sid] = abs(rb.ticks[sid] - rb.goal[sid]) > 1 if moving is None else moving == 1
+        torque = s.field(r.data, "torque_enable") if s.span_has("torque_enable") else None
+        if torque is not None:
+            rb.torque[sid] = torque == 1
         temp = s.field(r.data, "present_temperature")
         rb.temperature[sid] = float("nan") if temp is None else float(temp)
         raw_load = s.field(r.data, "present_load")
@@ -105,3 +126,39 @@ def decode_readback(servos: Mapping[int, ServoLayout], replies: Mapping[int, Rep
             names = ("alert",)
         rb.errors[sid] = names
     return rb
+
+
+def servo_statuses(
+    servos: Mapping[int, ServoLayout], rb: Readback, torque_enabled: bool
+) -> ArmStatus:
+    """The :class:`ArmStatus` of one read-back (torque per servo where it was read)."""
+    out = [
+        ServoStatus(
+            servo_id=sid,
+            name=s.cfg.name,
+            position=s.cfg.ticks_to_rad(rb.ticks[sid]),
+            temperature_c=rb.temperature[sid],
+            load=rb.load[sid],
+            errors=rb.errors[sid],
+            torque_enabled=rb.torque.get(sid),
+        )
+        for sid, s in servos.items()
+    ]
+    return ArmStatus(servos=out, torque_enabled=torque_enabled)
+
+
+def gripper_state(g: GripperServo, rb: Readback, goal_ticks: int) -> GripperState:
+    """The gripper as its servo reads: opening [m], squeeze, commanded opening, moving.
+
+    The load is signed so that > 0 means the fingers press closed, whichever way the
+    servo turns to close (``closed_ticks`` below or above ``open_ticks``).
+    """
+    closing = 1.0 if g.closed_ticks > g.open_ticks else -1.0
+    # rb.load is in the joint's sense (direction applied); undo it for the horn's.
+    horn_load = rb.load[g.id] * g.direction
+    return GripperState(
+        opening=g.ticks_to_opening(rb.ticks[g.id]),
+        load=closing * horn_load,
+        goal=g.ticks_to_opening(goal_ticks),
+        moving=rb.moving[g.id],
+    )

@@ -6,6 +6,11 @@
   table's; every missing or wrong servo is listed at once.
 * :func:`set_return_delay_zero` and :func:`write_motion_profile`: the EEPROM / RAM settings
   the driver relies on, in each model's own registers and units.
+
+The motion profile: velocity limit (``profile_velocity``; ``moving_speed`` on Protocol 1.0)
+from each joint's ``max_velocity`` and acceleration (``profile_acceleration``;
+``goal_acceleration``) from its ``max_acceleration``, the registers found in the model's
+control table, rounded down so the servo never exceeds the servo map's limits.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ from collections.abc import Mapping
 from picker.dynamixel.control_table import Register
 from picker.dynamixel.servo_map import ServoMap
 from picker.dynamixel.units import limit_counts
-from picker.errors import ConfigError, servo_label
+from picker.errors import ConfigError, PickerError, servo_label
 from picker.hardware.bus import DynamixelBus, ServoBusError, ServoSetupError
 from picker.hardware.readback import ServoLayout
 
@@ -119,3 +124,23 @@ def write_motion_profile(
             reg = s.table[name]
             bus.write(sid, reg, limit_counts(reg, value))
     return notes
+
+
+def write_each(bus: DynamixelBus, reg: Register, values: Mapping[int, int]) -> list[PickerError]:
+    """An acknowledged WRITE of ``reg`` to every servo in ``values``; best effort: every
+    servo is tried, the errors met are returned."""
+    errors: list[PickerError] = []
+    for sid, value in values.items():
+        try:
+            bus.write(sid, reg, value)
+        except PickerError as e:
+            errors.append(e)
+    return errors
+
+
+def torque_off_all(bus: DynamixelBus, servos: Mapping[int, ServoLayout]) -> list[PickerError]:
+    """Torque off on every servo, best effort (the errors met are returned)."""
+    errors: list[PickerError] = []
+    for sid, s in servos.items():
+        errors += write_each(bus, s.table["torque_enable"], {sid: 0})
+    return errors
