@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from _calib_helpers import CHARUCO, CHESSBOARD, rendered_set, write_set
+from _calib_helpers import CHARUCO, CHESSBOARD, cached_sim_capture, rendered_set, write_set
 
 from picker.calibration.intrinsics import (
     TooFewViewsError,
@@ -24,6 +24,7 @@ from picker.calibration.intrinsics import (
 )
 from picker.calibration.report import format_intrinsics
 from picker.camera import load_camera, sim_camera
+from picker.cli import _calibration_sources as sources
 from picker.cli import main
 
 SIZE = (640, 480)
@@ -46,8 +47,9 @@ def rel_err(cam, truth) -> dict[str, float]:
     }
 
 
-def test_cli_sim_recovers_the_true_camera(capsys) -> None:
+def test_cli_sim_recovers_the_true_camera(capsys, monkeypatch: pytest.MonkeyPatch) -> None:
     """The issue's target: within 0.3 % with RMS below 0.15 px (default board and views)."""
+    monkeypatch.setattr(sources, "sim_capture", cached_sim_capture)
     assert main(["calibrate", "camera", "--sim", "--json", "--quiet"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("rms_px", "fx", "fy", "cx", "cy", "dist", "used", "rejected", "std"):
@@ -135,7 +137,7 @@ def test_files_read_back_by_filestorage_and_yaml(tmp_path: Path) -> None:
 
 
 def test_cli_images_folder_report_and_files(tmp_path: Path, capsys) -> None:
-    write_set(rendered_set("chessboard"), tmp_path / "imgs")
+    write_set(rendered_set("chessboard"), tmp_path / "imgs", limit=10)
     cv2.imwrite(str(tmp_path / "imgs" / "zz_blank.png"), np.full((480, 640, 3), 128, np.uint8))
     out = tmp_path / "calibration" / "usb.yaml"
     args = ["calibrate", "camera", "--images", str(tmp_path / "imgs"), "--size", "9x6"]
@@ -146,6 +148,6 @@ def test_cli_images_folder_report_and_files(tmp_path: Path, capsys) -> None:
     assert "overall RMS reprojection error" in text
     assert yaml.safe_load(out.read_text())["camera_name"] == "camera"
     assert math.isfinite(load_camera(out).fx)
-    assert len(list_images(tmp_path / "imgs")) == len(rendered_set("chessboard").views) + 1
+    assert len(list_images(tmp_path / "imgs")) == 11
     recs, size = detect_views(read_images(list_images(tmp_path / "imgs")), CHESSBOARD)
     assert size == SIZE and sum(r.detection is not None for r in recs) == len(recs) - 1
