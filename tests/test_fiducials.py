@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
+from picker.bench.fiducials import eligible_fiducials, match_errors
 from picker.camera import sim_camera
 from picker.cli import main
 from picker.errors import ConfigError
@@ -23,7 +24,6 @@ from picker.fiducials import (
     load_config,
     order_corners,
 )
-from picker.fiducials_bench import eligible_fiducials, match_errors
 from picker.paths import data_path
 from picker.poses import camera_down
 from picker.rigs.sim import make_rig
@@ -132,7 +132,7 @@ def views_over_heights(seed: int, heights: tuple[float, ...]):
     """Frames from a camera above each height (m above the top face), with scene lighting."""
     rig = make_rig(None, seed)
     rng = np.random.default_rng(seed)
-    renderer = rig.camera._renderer
+    renderer = rig.camera.renderer
     for h in heights:
         b = rig.world.blocks[int(rng.integers(len(rig.world.blocks)))]
         x, y, z = b.T_world_block[:3, 3]

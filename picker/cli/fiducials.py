@@ -1,6 +1,6 @@
 """``picker bench fiducials``: red-fiducial extraction time and centroid accuracy (JSON).
 
-Thin: the benchmark is :func:`picker.fiducials_bench.bench_fiducials`. Time it on one core
+Thin: the benchmark is :func:`picker.bench.fiducials.bench_fiducials`. Time it on one core
 (``taskset -c 0 picker bench fiducials``): the speed target is per frame on one core.
 """
 
@@ -24,9 +24,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         description=(
             "Render frames from the simulated rig (half near the survey pose, half 0.08-0.22 m "
             "above a block, with the scene's lighting, noise and blur), run the red-blob "
-            "extraction on each full frame and print JSON: frames, extract_ms_median, "
-            "extract_ms_p95, centroid_rms_px, centroid_max_px, detected_fraction, fiducials, "
-            "unmatched_blobs, centroid. Run under `taskset -c 0` for the one-core figure."
+            "extraction (with the camera model: distortion-corrected centroids) on each full "
+            "frame and print JSON: frames, extract_ms_median, extract_ms_p95, "
+            "centroid_rms_px, centroid_max_px, detected_fraction, fiducials, "
+            "unmatched_blobs, centroid, centroid_rms_px_centre, centroid_rms_px_border "
+            "(true centre in the image's outer fifth), baseline_ms_median (full-frame HSV "
+            "threshold + connected components on the same frames), extract_ratio, baseline, "
+            "undistort. Run under `taskset -c 0` for the one-core figure."
         ),
     )
     b.add_argument(
@@ -41,8 +45,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 
 def cmd_bench_fiducials(args: argparse.Namespace) -> int:
+    from picker.bench.fiducials import bench_fiducials
     from picker.fiducials import load_config
-    from picker.fiducials_bench import bench_fiducials
 
     cfg = load_config(args.config)
     print(json.dumps(bench_fiducials(args.frames, args.seed, args.scene, cfg)))

@@ -49,6 +49,11 @@ class SimCamera:
         self._fixed = Lighting.sample(world.scene.lighting, np.random.default_rng(seed))
         self.last_truth: FrameTruth | None = None
 
+    @property
+    def renderer(self) -> Renderer:
+        """The renderer behind the frames, for rendering chosen views (benchmarks, tests)."""
+        return self._renderer
+
     def read(self) -> Frame:
         frame, _ = self.read_with_truth()
         return frame

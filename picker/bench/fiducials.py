@@ -3,6 +3,11 @@
 Frames come from the simulated rig with the scene's lighting, noise and blur: half from
 jittered survey poses (many blocks, fiducials ~17-20 px), half from a camera 0.08-0.22 m
 above a random block, turned by a random yaw (the servoing range, fiducials up to ~50 px).
+Extraction is given the camera model, as the alignment loop gives it, so centroids are
+corrected for lens distortion; accuracy is reported over the whole image and separately
+for its outer fifth (:func:`in_border`), where distortion is strongest. Beside the time,
+one full-frame HSV threshold + connected components on the same frame is timed
+(:func:`picker.bench.baseline.hsv_components`), and their ratio travels between machines.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from picker.bench.baseline import hsv_components
 from picker.camera import CameraModel
 from picker.fiducials import Blob, FiducialConfig, extract_blobs, load_config
 from picker.poses import camera_down
@@ -23,6 +29,8 @@ from picker.sim.world import World
 
 #: A detected centroid further than this from a true centre is not that fiducial.
 MATCH_RADIUS_PX = 2.0
+#: The border region: this fraction of the image's width (height) on each side.
+BORDER_FRACTION = 0.2
 
 
 def sample_views(
@@ -36,8 +44,10 @@ def sample_views(
     Example:
         >>> rig = make_rig(None, 0)
         >>> image, truth = next(sample_views(rig, 1, np.random.default_rng(0)))
+        >>> image.shape
+        (480, 640, 3)
     """
-    renderer = rig.camera._renderer
+    renderer = rig.camera.renderer
     for i in range(frames):
         lighting = Lighting.sample(rig.scene.lighting, rng)
         if i % 2 == 0:
@@ -59,8 +69,7 @@ def eligible_fiducials(truth: FrameTruth, world: World, camera: CameraModel) -> 
     Truth marks a fiducial visible by its centre; a square whose edge the image border
     cuts has no full-square centroid to compare with, so those near the border are left out.
 
-    Example:
-        >>> true_px = eligible_fiducials(truth, rig.world, rig.camera.model)  # N x 2
+    Example: see :func:`match_errors`.
     """
     out = []
     for bt, blk in zip(truth.blocks, world.blocks, strict=True):
@@ -78,9 +87,7 @@ def eligible_fiducials(truth: FrameTruth, world: World, camera: CameraModel) -> 
 def all_fiducials(truth: FrameTruth) -> np.ndarray:
     """Every block's projected fiducial centres that exist (N x 2), visible or not.
 
-    Example:
-        >>> all_fiducials(truth).shape[1]
-        2
+    Example: see :func:`match_errors`.
     """
     f = np.vstack([b.fiducials_px for b in truth.blocks]).reshape(-1, 2)
     return f[np.isfinite(f).all(axis=1)]
@@ -91,8 +98,15 @@ def match_errors(blobs: Sequence[Blob], truth_px: np.ndarray) -> np.ndarray:
     centres that have a blob within :data:`MATCH_RADIUS_PX`.
 
     Example:
-        >>> e = match_errors(extract_blobs(image, cfg), true_px)
-        >>> rms_px = float(np.sqrt((e**2).sum(axis=1).mean()))
+        >>> rig = make_rig(None, 0)
+        >>> image, truth = next(sample_views(rig, 1, np.random.default_rng(0)))
+        >>> true_px = eligible_fiducials(truth, rig.world, rig.camera.model)  # N x 2
+        >>> blobs = extract_blobs(image, load_config(), camera=rig.camera.model)
+        >>> e = match_errors(blobs, true_px)
+        >>> len(e) == len(true_px), float(np.sqrt((e**2).sum(axis=1).mean())) < 0.1
+        (True, True)
+        >>> count_unmatched(blobs, all_fiducials(truth))
+        0
     """
     if not len(blobs) or not len(truth_px):
         return np.zeros((0, 2))
@@ -106,9 +120,7 @@ def match_errors(blobs: Sequence[Blob], truth_px: np.ndarray) -> np.ndarray:
 def count_unmatched(blobs: Sequence[Blob], truth_px: np.ndarray) -> int:
     """Blobs further than :data:`MATCH_RADIUS_PX` from every true centre in ``truth_px``.
 
-    Example:
-        >>> count_unmatched(blobs, all_fiducials(truth))
-        0
+    Example: see :func:`match_errors`.
     """
     if not len(blobs):
         return 0
@@ -119,54 +131,106 @@ def count_unmatched(blobs: Sequence[Blob], truth_px: np.ndarray) -> int:
     return int((d.min(axis=0) > MATCH_RADIUS_PX).sum())
 
 
+def in_border(px: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Whether pixels lie in the image's outer fifth on any side (N bool).
+
+    ``u < 0.2 W or u > 0.8 W or v < 0.2 H or v > 0.8 H`` (:data:`BORDER_FRACTION`): where
+    the sim camera's distortion bends a fiducial most; the rest is the centre region.
+
+    Example:
+        >>> in_border(np.array([[320.0, 240.0], [100.0, 240.0], [320.0, 390.0]]), 640, 480)
+        array([False,  True,  True])
+    """
+    u, v = px[:, 0], px[:, 1]
+    f = BORDER_FRACTION
+    return (u < f * width) | (u > (1 - f) * width) | (v < f * height) | (v > (1 - f) * height)
+
+
+def _rms(e: np.ndarray) -> float | None:
+    """RMS length of M x 2 errors [px], rounded for the JSON; None for none."""
+    return round(float(np.sqrt((e**2).sum(axis=1).mean())), 4) if len(e) else None
+
+
 def bench_fiducials(
     frames: int = 200,
     seed: int = 0,
     scene: str | Path | None = None,
     cfg: FiducialConfig | None = None,
     warmup: int = 5,
+    undistort: bool = True,
 ) -> dict:
     """Time :func:`extract_blobs` on full 640x480 frames and score its centroids.
+
+    Args:
+        frames: views to render (:func:`sample_views`).
+        seed: the world and the views.
+        scene: scene file (None: ``sim/default.toml``).
+        cfg: fiducial thresholds (None: ``calibration/fiducials.toml``).
+        warmup: frames extracted first, untimed.
+        undistort: give extraction the camera model (the distortion-corrected centroids,
+            as the alignment loop uses them); False measures the plain pixel centroids.
 
     Returns:
         JSON-ready dict: ``frames``, ``extract_ms_median``, ``extract_ms_p95``,
         ``centroid_rms_px`` (over detected fiducials), ``centroid_max_px``,
         ``detected_fraction`` (of fully visible fiducials), ``fiducials`` (their count),
-        ``unmatched_blobs`` (blobs at no block's fiducial: false positives) and
-        ``centroid`` (the method in the config).
+        ``unmatched_blobs`` (blobs at no block's fiducial: false positives), ``centroid``
+        (the method in the config), ``centroid_rms_px_centre`` and
+        ``centroid_rms_px_border`` (true centres inside / in the outer fifth,
+        :func:`in_border`), ``baseline_ms_median`` (one full-frame HSV threshold +
+        connected components on the same frames, timed right after each extraction),
+        ``extract_ratio`` (``extract_ms_median / baseline_ms_median``), ``baseline`` (what
+        the baseline is) and ``undistort``.
 
     Example:
-        >>> bench_fiducials(frames=20)["centroid_rms_px"] < 0.3
-        True
+        >>> out = bench_fiducials(frames=4)
+        >>> out["centroid_rms_px"] < 0.1, out["extract_ratio"] > 1
+        (True, True)
     """
     cfg = cfg or load_config()
     rig = make_rig(scene, seed)
     rng = np.random.default_rng(seed)
-    times, errs = [], []
+    camera = rig.camera.model
+    model = camera if undistort else None
+    times, base, errs, errs_centre, errs_border = [], [], [], [], []
     n_true = unmatched = 0
     views = list(sample_views(rig, frames, rng))
-    camera = rig.camera.model
     for image, _ in views[:warmup]:
-        extract_blobs(image, cfg, camera=camera)
+        extract_blobs(image, cfg, camera=model)
+        hsv_components(image)
     for image, truth in views:
         t0 = time.perf_counter()
-        blobs = extract_blobs(image, cfg, camera=camera)
-        times.append(time.perf_counter() - t0)
-        true_px = eligible_fiducials(truth, rig.world, rig.camera.model)
+        blobs = extract_blobs(image, cfg, camera=model)
+        t1 = time.perf_counter()
+        hsv_components(image)
+        t2 = time.perf_counter()
+        times.append(t1 - t0)
+        base.append(t2 - t1)
+        true_px = eligible_fiducials(truth, rig.world, camera)
+        border = in_border(true_px, camera.width, camera.height)
         errs.append(match_errors(blobs, true_px))
+        errs_centre.append(match_errors(blobs, true_px[~border]))
+        errs_border.append(match_errors(blobs, true_px[border]))
         n_true += len(true_px)
         unmatched += count_unmatched(blobs, all_fiducials(truth))
     ms = np.array(times) * 1e3
+    base_ms = float(np.median(base)) * 1e3
     e = np.vstack(errs)
     r = np.linalg.norm(e, axis=1)
     return {
         "frames": frames,
         "extract_ms_median": round(float(np.median(ms)), 3),
         "extract_ms_p95": round(float(np.percentile(ms, 95)), 3),
-        "centroid_rms_px": round(float(np.sqrt((r**2).mean())), 4) if len(r) else None,
+        "centroid_rms_px": _rms(e),
         "centroid_max_px": round(float(r.max()), 4) if len(r) else None,
         "detected_fraction": round(len(e) / n_true, 4) if n_true else None,
         "fiducials": n_true,
         "unmatched_blobs": unmatched,
         "centroid": cfg.centroid,
+        "centroid_rms_px_centre": _rms(np.vstack(errs_centre)),
+        "centroid_rms_px_border": _rms(np.vstack(errs_border)),
+        "baseline_ms_median": round(base_ms, 3),
+        "extract_ratio": round(float(np.median(ms)) / base_ms, 3),
+        "baseline": "full-frame HSV threshold + connected components, same frames",
+        "undistort": undistort,
     }
