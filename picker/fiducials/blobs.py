@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.fiducials.centroids import _kernel, undistort_centroids, weighted_moments
+from picker.fiducials.centroids import undistort_centroids, weighted_moments
 from picker.fiducials.config import FiducialConfig
 
 __all__ = ["Blob", "Roi", "extract_blobs", "red_mask"]
@@ -58,6 +58,11 @@ def _clip_roi(roi: Roi | None, width: int, height: int) -> tuple[int, int, int, 
         min(width, math.ceil(x1) + 1),
         min(height, math.ceil(y1) + 1),
     )
+
+
+def _kernel(side: int) -> np.ndarray | None:
+    """A square morphology kernel of ``side`` px, or None for 1 (no-op)."""
+    return None if side <= 1 else np.ones((side, side), np.uint8)
 
 
 def red_mask(image_bgr: np.ndarray, cfg: FiducialConfig) -> np.ndarray:
@@ -169,7 +174,7 @@ def extract_blobs(
         if solidity < cfg.solidity_min:
             continue
         if cfg.centroid == "weighted":
-            mw = weighted_moments(crop[py0:py1, px0:px1], lab, i, pad)
+            mw = weighted_moments(crop[py0:py1, px0:px1], lab, int(i), pad)
             m = mw if mw is not None else m
         c = (m["m10"] / m["m00"], m["m01"] / m["m00"])
         centres.append((c[0] + px0 + cx0, c[1] + py0 + cy0))

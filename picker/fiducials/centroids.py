@@ -36,11 +36,6 @@ _STENCIL = np.array(
 )
 
 
-def _kernel(side: int) -> np.ndarray | None:
-    """A square morphology kernel of ``side`` px, or None for 1 (no-op)."""
-    return None if side <= 1 else np.ones((side, side), np.uint8)
-
-
 def weighted_moments(
     patch_bgr: np.ndarray, lab: np.ndarray, i: int, pad: int
 ) -> dict[str, float] | None:
@@ -75,7 +70,7 @@ def weighted_moments(
     # Only pixels within pad px of the mask: the box's far corners (for a turned square) are
     # wood whose grain, clipped at 0, would add weight unevenly.
     ring = (lab == 0).view(np.uint8)
-    ring = cv2.dilate(own, _kernel(2 * pad + 1)) & ring if pad > 0 else ring & 0
+    ring = cv2.dilate(own, np.ones((2 * pad + 1,) * 2, np.uint8)) & ring if pad > 0 else ring & 0
     # Means, not medians: 3x cheaper, and the few edge pixels in the mask only lower the
     # tape level, which grows the weight by the same factor all round (no shift).
     fg = cv2.mean(red, own)[0]
@@ -103,12 +98,15 @@ def undistort_centroids(
 
     with ``J``, ``H`` the first and second derivatives of ``d`` and ``S`` the blob's pixel
     covariance; so the image of the centre is ``d(c) = u0 - (the two terms)``. Third-order
-    terms vanish for a centrally symmetric blob. The area term matters as much as the
-    curvature term: without it the sim's error in the image's outer fifth only halves.
+    terms vanish for a centrally symmetric blob; against the definition (every pixel
+    mapped through ``normalize``, weighted by its area there) it agrees to 0.004 px for a
+    30 px square at r = 300 px, 0.03 px for a 50 px one (the fourth-order terms). The
+    area term matters as much as the curvature term: without it the outer fifth's RMS on
+    the sim's frames goes from 0.108 to 0.076 px only, not to 0.036 px.
 
     The derivatives are central differences of ``d`` over a 1 px stencil about
     ``x0 = normalize(u0)``, found by Newton's method from the pinhole guess on the same
-    stencil (2-3 steps to 1e-9 px): what :meth:`CameraModel.normalize` gives, but since the
+    stencil (2-3 steps, to below 1e-6 px): what :meth:`CameraModel.normalize` gives, but since the
     stencil is needed anyway, 0.20 ms for 15 blobs against 0.34 ms for ``normalize``
     followed by the stencil (one core). Never the blob's pixels or the image.
 
