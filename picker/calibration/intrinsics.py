@@ -307,6 +307,8 @@ def _check_count(
 ) -> None:
     if len(cand) >= min_views:
         return
+    for r in cand:
+        r.reason = "usable, but too few usable views to calibrate"
     found = sum(r.detection is not None for r in records)
     hint = ""
     if found == 0 and records:

@@ -129,8 +129,6 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_hand_eye(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from picker.calibration import hand_eye as he
     from picker.calibration import intrinsics as cal
     from picker.calibration.mount import CameraMount, save_mount
@@ -188,11 +186,22 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
             dets.append(rec.detection)
             T_flange.append(he.load_pose_file(pose_dir / pose_name))
         parent = args.parent or "flange"
-    T_board, rms = [], []
-    for d in dets:
+    T_board, rms, keep = [], [], []
+    for i, d in enumerate(dets):
         T, r = he.board_pose(d, camera)
+        if r > args.max_pnp_rms:
+            log(f"{names[i]}: skipped, the board pose fits with RMS {r:.2f} px (wrong --size?)")
+            continue
+        keep.append(i)
         T_board.append(T)
         rms.append(r)
+    names, T_flange = [names[i] for i in keep], [T_flange[i] for i in keep]
+    if len(keep) < 3 <= len(dets):
+        raise PickerError(
+            f"only {len(keep)} of {len(dets)} views give a board pose that fits (reprojection "
+            f"RMS <= {args.max_pnp_rms:g} px): check --size (inner corners), --square and "
+            "--calibration"
+        )
     result = he.calibrate_hand_eye(T_flange, T_board, args.method, names)
     result.pnp_rms_px = rms
     out = result.to_json()
@@ -210,7 +219,6 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
         mount = CameraMount(parent, result.T_flange_camera, "camera", info)
         bak = save_mount(mount, args.out, comment="picker calibrate hand-eye: camera mount")
         log(f"wrote {args.out}" + (f"; previous kept as {bak}" if bak else ""))
-    _ = np
     return 0
 
 
@@ -312,6 +320,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         help="solver (default park)",
     )
     p.add_argument("--parent", help="name of the flange link in the mount file")
+    p.add_argument(
+        "--max-pnp-rms", type=float, default=2.0,
+        help="skip views whose board pose reprojects worse than this [px] (default 2)",
+    )
     p.add_argument("--views", type=int, default=20, help="--sim: views to collect")
     p.add_argument("--seed", type=int, default=1, help="--sim: world and lighting seed")
     p.add_argument("--json", action="store_true", help="print one JSON object")
