@@ -92,6 +92,8 @@ class ViewSelector:
     def offer(self, image: np.ndarray, name: str, **extra: object) -> tuple[bool, str]:
         """Consider one frame. Returns ``(kept, why)``; ``extra`` is stored with a kept view."""
         self.offered += 1
+        if self.done:
+            return False, f"enough views ({len(self.kept)}/{self.wanted})"
         det = detect(self.board, image, min_corners=self.min_corners)
         if det is None:
             return False, "board not found"

@@ -111,17 +111,23 @@ def live_capture(
     """Read a live camera until the selector has ``wanted`` views (move the board around).
 
     Progress goes to ``log`` as ROS's camera_calibration shows it (X, Y, Size, Skew bars and
-    views kept / wanted), once per second.
+    views kept / wanted), once per second. A video file or image folder (a recorded session)
+    is read frame by frame to its end.
     """
     import time
 
-    from picker.hardware.opencv_camera import OpenCVCamera
+    from picker.hardware.opencv_camera import CameraEndOfStream, OpenCVCamera
 
     selector = ViewSelector(board, wanted=wanted)
-    with OpenCVCamera(device) as cam:
+    # A recorded session (video file, image folder) is read frame by frame, not in real time.
+    with OpenCVCamera(device, realtime=False) as cam:
         t0 = last = time.monotonic()
         while not selector.done:
-            frame = cam.read()
+            try:
+                frame = cam.read()
+            except CameraEndOfStream:
+                log(f"end of {device}: {len(selector.kept)} views kept of {wanted} wanted")
+                break
             kept, why = selector.offer(frame.image, f"live{frame.index:05d}")
             now = time.monotonic()
             if kept or now - last > 1.0:

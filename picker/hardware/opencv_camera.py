@@ -142,6 +142,9 @@ class OpenCVCamera:
         CameraOpenError: the source does not open or yields no first frame.
     """
 
+    #: ``read()`` waits for the next frame: the camera's frame period paces a control loop.
+    paced: bool = True
+
     def __init__(
         self,
         source: str | int | Path,
@@ -195,6 +198,11 @@ class OpenCVCamera:
             h,
         )
         self._pending = first  # returned by the first read()
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(width, height)`` of the frames [px]."""
+        return self.width, self.height
 
     # -- opening ------------------------------------------------------------------------
 
