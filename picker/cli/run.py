@@ -1,0 +1,129 @@
+"""``picker run``: sort blocks into bins (sim, HIL or the real arm), and ``--graph``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from picker.cli import group  # noqa: F401  (the group helper; run is a top-level command)
+from picker.errors import PickerError
+
+
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "run",
+        help="pick and place: find the requested blocks, align, grasp, sort into bins",
+        description=(
+            "Survey the table, detect the blocks (Faster R-CNN), plan the pick order of least "
+            "travel, then for each block: approach, align on its fiducials (IBVS), grasp and "
+            "verify, carry it to the bin of its class and release. --sim runs in-process on "
+            "the simulated arm (faster than real time), --hil drives the real Dynamixel "
+            "driver against the emulated servo bus, --port/--camera the real arm. Exit code "
+            "0: every requested feasible block placed; 1: some not (the report says why); "
+            "2: bad input; 3: FAULT (the arm was stopped); 130: interrupted."
+        ),
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true", help="simulated arm and camera (default)")
+    where.add_argument("--hil", action="store_true", help="real driver, emulated servo bus")
+    where.add_argument("--port", help="the real arm's serial port, e.g. /dev/ttyUSB0")
+    p.add_argument("--camera", default="0", help="real camera: device index, video or folder")
+    p.add_argument("--servo-map", default="hardware/arm4.toml", help="real arm's servo map")
+    p.add_argument("--intrinsics", help="real camera's calibration file (picker calibrate camera)")
+    p.add_argument("--mount", help="camera mount file from picker calibrate hand-eye")
+    p.add_argument("--scene", help="scene file: blocks and bins (default: sim/default.toml)")
+    p.add_argument("--seed", type=int, default=0, help="simulated world seed (default: 0)")
+    p.add_argument("--arm", help="arm description in hardware/ (sim/HIL; default: the scene's)")
+    p.add_argument("--sort", metavar="CLASS=BIN,...", help="where each class goes")
+    p.add_argument("--only", metavar="CLASS", help="pick only blocks of this class")
+    p.add_argument("--count", type=int, help="stop after this many blocks placed")
+    p.add_argument(
+        "--detector",
+        default="blocks",
+        help="model folder in models/ (default: %(default)s); 'truth' reads the simulator's "
+        "ground truth instead, to tell detector errors from the rest",
+    )
+    p.add_argument("--figures", metavar="DIR", help="write one PNG per alignment here")
+    p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run for the rerun viewer")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no transition log on stderr")
+    p.add_argument(
+        "--graph", metavar="FILE", help="write the state diagram (.dot or .mmd) and exit"
+    )
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from picker.task import launch
+    from picker.task.config import Table
+
+    if args.graph:
+        from picker.fileio import atomic_write_text
+        from picker.task.states import graph
+
+        fmt = "dot" if args.graph.endswith(".dot") else "mermaid"
+        atomic_write_text(args.graph, graph(fmt))
+        print(f"wrote the state diagram ({fmt}) to {args.graph}")
+        return 0
+    if not args.quiet:
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    rig, scene = _open_rig(args)
+    table = Table.from_scene(scene)
+    request = launch.make_request(table, args.sort, args.only, args.count)
+    listener = None
+    if args.rerun_save:
+        from picker.viz.task_log import TaskRecorder
+
+        listener = TaskRecorder(args.rerun_save)
+    figures = Path(args.figures) if args.figures else None
+    try:
+        res = launch.run_task(
+            rig, table, request, args.detector, listener=listener, figures=figures
+        )
+    finally:
+        if listener is not None:
+            listener.close()
+    if args.json:
+        print(json.dumps(res.report.to_json()))
+    else:
+        print(res.report.table())
+    return res.exit_code
+
+
+def _open_rig(args: argparse.Namespace):
+    from picker.sim.scene import load_scene
+
+    if args.port:
+        if not args.intrinsics:
+            raise PickerError("--port needs --intrinsics FILE (the camera's calibration)")
+        from picker.hardware.opencv_camera import OpenCVCamera
+        from picker.rigs.real import make_real_rig
+
+        scene = load_scene(args.scene) if args.scene else load_scene(_default_scene())
+        camera = OpenCVCamera(int(args.camera) if args.camera.isdigit() else args.camera)
+        try:
+            rig = make_real_rig(
+                args.servo_map, camera, args.intrinsics, mount=args.mount, port=args.port
+            )
+        except BaseException:
+            camera.close()
+            raise
+        return rig, scene
+    if args.hil:
+        from picker.rigs.hil import make_hil_rig
+
+        rig = make_hil_rig(args.scene, args.seed, arm=args.arm)
+        return rig, rig.scene
+    from picker.rigs.sim import make_rig
+
+    rig = make_rig(args.scene, args.seed, arm=args.arm)
+    return rig, rig.scene
+
+
+def _default_scene() -> Path:
+    from picker.paths import data_path
+
+    return data_path("sim", "default.toml")

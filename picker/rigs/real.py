@@ -1,0 +1,111 @@
+"""The real rig: the Dynamixel arm on a serial port and a USB camera, with calibration files.
+
+Everything the controller needs is checked before anything moves: the servo map (and its
+URDF), the camera intrinsics (their image size against the camera's), the camera mount from
+hand-eye calibration (against the URDF's camera link). A missing or mismatched file is an
+error naming it; then the driver's safe start (ping and model check of every servo, present
+position as goal before torque) runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from picker.camera import CameraModel, load_camera
+from picker.clock import WallClock
+from picker.dynamixel.servo_map import ServoMap, load_servo_map
+from picker.errors import ConfigError, PickerError
+from picker.hardware.arm import DynamixelArm
+from picker.interfaces import Camera, JointVector
+from picker.kinematics import ArmModel
+from picker.paths import resolve
+from picker.poses import survey_configuration
+
+
+@dataclass
+class RealRig:
+    """A :class:`picker.interfaces.Rig` on hardware (also the HIL rig's driver half)."""
+
+    arm: DynamixelArm
+    camera: Camera
+    clock: WallClock
+    model: ArmModel
+    camera_model: CameraModel
+    servo_map: ServoMap
+    q_home: JointVector
+    files: dict[str, str] = field(default_factory=dict)
+
+    def close(self) -> None:
+        try:
+            self.arm.close()
+        finally:
+            self.camera.close()
+
+    def __enter__(self) -> RealRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def load_models(
+    servo_map: str | Path, intrinsics: str | Path, mount: str | Path | None
+) -> tuple[ServoMap, ArmModel, CameraModel]:
+    """The servo map, the arm model (with the calibrated mount) and the camera model.
+
+    Raises:
+        ConfigError: a file is missing or malformed, or the mount does not fit the URDF.
+    """
+    sm = load_servo_map(resolve(servo_map, "hardware"))
+    model = ArmModel(sm.urdf, sm.joint_names)
+    if mount is not None:
+        from picker.calibration.mount import apply_mount, load_mount
+
+        model = apply_mount(model, load_mount(resolve(mount, "calibration")))
+    cam = load_camera(resolve(intrinsics, "calibration"))
+    return sm, model, cam
+
+
+def make_real_rig(
+    servo_map: str | Path,
+    camera: Camera,
+    intrinsics: str | Path,
+    *,
+    mount: str | Path | None = None,
+    port: str | None = None,
+) -> RealRig:
+    """Open the arm and check the camera against its calibration; nothing moves yet.
+
+    Args:
+        servo_map: the arm's servo map (``hardware/arm4.toml``).
+        camera: the opened camera (``picker.hardware.opencv_camera.OpenCVCamera``).
+        intrinsics: its calibration file (OpenCV or ROS YAML).
+        mount: the hand-eye camera mount file (default: the URDF's nominal mount).
+        port: serial device (default: the servo map's).
+
+    Raises:
+        ConfigError: a file is missing, malformed or does not match the hardware.
+        PickerError: the arm does not answer as its servo map says (nothing moved).
+    """
+    sm, model, cam_model = load_models(servo_map, intrinsics, mount)
+    frame = camera.read()
+    h, w = frame.image.shape[:2]
+    if (w, h) != (cam_model.width, cam_model.height):
+        raise ConfigError(
+            intrinsics,
+            f"calibrated for {cam_model.width}x{cam_model.height} images, the camera gives {w}x{h}",
+        )
+    if not hasattr(camera, "paced"):
+        camera.paced = True  # type: ignore[misc]  # a real camera's read() waits for frames
+    arm = DynamixelArm(sm, port=port)
+    try:
+        arm.open()
+        arm.enable()
+    except PickerError:
+        arm.detach()
+        raise
+    files = {"servo_map": str(sm.path), "intrinsics": str(intrinsics), "mount": str(mount)}
+    return RealRig(
+        arm, camera, WallClock(), model, cam_model, sm, survey_configuration(model), files
+    )

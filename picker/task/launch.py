@@ -1,0 +1,82 @@
+"""Build what one ``picker run`` needs (rig, detector, request) and run the task.
+
+Three backends, one code path: ``sim`` (in-process, sim clock), ``hil`` (the real driver
+over a pseudo-terminal to the emulated servo bus, the simulated camera following the
+emulated joints; the emulator is started and stopped here) and ``real`` (the arm on a
+serial port and a USB camera, every calibration file checked before anything moves).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from picker.errors import PickerError
+from picker.interfaces import Rig
+from picker.task.config import Request, Table, TaskConfig, parse_sort
+from picker.task.machine import PickAndPlace, TaskListener
+from picker.task.report import RunReport
+
+#: Exit codes of ``picker run``.
+EXIT_OK, EXIT_INCOMPLETE, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3, 130
+
+
+@dataclass
+class RunResult:
+    report: RunReport
+    exit_code: int
+
+
+def make_request(table: Table, sort: str | None, only: str | None, count: int | None) -> Request:
+    """The user's request, checked against the table's classes and bins."""
+    bins = {b.name: b.label for b in table.bins}
+    if only is not None and only not in table.classes:
+        raise PickerError(f"--only: unknown class {only!r}; classes are {', '.join(table.classes)}")
+    if count is not None and count < 1:
+        raise PickerError(f"--count must be at least 1, got {count}")
+    return Request(parse_sort(sort, table.classes, bins), only, count, table.classes)
+
+
+def load_detector(spec: str, rig: Rig):
+    """``truth`` (the simulator's ground truth, sim rigs only) or a model folder."""
+    if spec == "truth":
+        from picker.rigs.truth_detector import TruthDetector
+
+        cam = getattr(rig.camera, "last_truth", None)
+        if not hasattr(rig.camera, "last_truth"):
+            raise PickerError("--detector truth needs a simulated camera (--sim or --hil)")
+        del cam
+        return TruthDetector(rig.camera)  # type: ignore[arg-type]
+    from picker.detection.detector import Detector
+
+    return Detector.load(spec)
+
+
+def exit_code(report: RunReport, interrupted: bool) -> int:
+    if interrupted:
+        return EXIT_INTERRUPTED
+    if report.state == "FAULT":
+        return EXIT_FAULT
+    if report.reason or any(b.outcome != "placed" for b in report.blocks):
+        return EXIT_INCOMPLETE
+    return EXIT_OK
+
+
+def run_task(
+    rig: Rig,
+    table: Table,
+    request: Request,
+    detector: str = "blocks",
+    *,
+    cfg: TaskConfig | None = None,
+    listener: TaskListener | None = None,
+    figures: Path | None = None,
+) -> RunResult:
+    """Run the pick-and-place task on an open rig; the rig is closed afterwards."""
+    with rig:
+        det = load_detector(detector, rig)
+        if figures is not None:
+            figures.mkdir(parents=True, exist_ok=True)
+        task = PickAndPlace(rig, det, table, request, cfg, listener=listener, figures=figures)
+        report = task.run()
+    return RunResult(report, exit_code(report, task.interrupted))

@@ -1,0 +1,129 @@
+"""Where the detected blocks are on the table, from one survey frame.
+
+Each detection box is paired with the complete fiducial square inside it (if one is): the
+square's pose (IPPE from its four corners) through the controller's arm model gives the
+block's position and yaw. Without a square (fiducials hidden, block cut by the image
+border) the box centre's ray is cut with the plane of the blocks' top faces, and the yaw is
+unknown. Positions are in the arm's base frame, which is the world frame of the table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from picker.camera import CameraModel
+from picker.detection.detector import Detection
+from picker.fiducials import Corners, FiducialConfig, extract_blobs, group_squares
+from picker.kinematics import ArmModel
+from picker.visual_servo.depth import square_pose
+from picker.visual_servo.features import normalized_from_pixels
+
+
+@dataclass
+class Sighting:
+    """One block seen in a survey frame.
+
+    Attributes:
+        xy: block centre on the table, base frame [m].
+        yaw: edge direction about z, modulo 90 deg, in [-45, 45) deg [rad]; None if unknown.
+        from_square: the estimate came from the block's fiducial square (else the box ray).
+    """
+
+    label: str
+    score: float
+    box_px: tuple[float, float, float, float]
+    xy: np.ndarray
+    yaw: float | None
+    from_square: bool
+
+
+def _inside(box: tuple[float, float, float, float], p: np.ndarray) -> bool:
+    return box[0] <= p[0] <= box[2] and box[1] <= p[1] <= box[3]
+
+
+def wrap_quarter(angle: float) -> float:
+    """An angle modulo 90 deg, in [-45, 45) deg [rad] (a square's edges look alike).
+
+    Example:
+        >>> round(math.degrees(wrap_quarter(math.radians(80.0))), 6)
+        -10.0
+    """
+    q = math.pi / 2
+    return (angle + q / 2) % q - q / 2
+
+
+def locate(
+    detections: list[Detection],
+    image: np.ndarray,
+    q: np.ndarray,
+    model: ArmModel,
+    camera: CameraModel,
+    fiducials: FiducialConfig,
+    square_side: float,
+    block_side: float,
+) -> list[Sighting]:
+    """Table positions of the detected blocks seen with the arm at ``q``."""
+    T_base_camera = model.fk(q, "camera")
+    squares = group_squares(extract_blobs(image, fiducials, camera=camera), fiducials)
+    used: set[int] = set()
+    out = []
+    for d in detections:
+        centre = np.array([(d.box_px[0] + d.box_px[2]) / 2, (d.box_px[1] + d.box_px[3]) / 2])
+        cands = [
+            (float(np.linalg.norm(s.corners_px.mean(axis=0) - centre)), i)
+            for i, s in enumerate(squares)
+            if i not in used and _inside(d.box_px, s.corners_px.mean(axis=0))
+        ]
+        sighting = None
+        if cands:
+            _, i = min(cands)
+            sighting = _from_square(d, squares[i], T_base_camera, camera, square_side)
+            if sighting is not None:
+                used.add(i)
+        if sighting is None:
+            sighting = _from_ray(d, centre, T_base_camera, camera, block_side)
+        if sighting is not None:
+            out.append(sighting)
+    return out
+
+
+def _from_square(
+    d: Detection, sq: Corners, T_base_camera: np.ndarray, camera: CameraModel, side: float
+) -> Sighting | None:
+    try:
+        T_c_sq = square_pose(normalized_from_pixels(camera, sq.corners_px), side)
+    except ValueError:
+        return None
+    T = T_base_camera @ T_c_sq
+    yaw = wrap_quarter(math.atan2(T[1, 0], T[0, 0]))
+    return Sighting(d.label, d.score, d.box_px, T[:2, 3].copy(), yaw, True)
+
+
+def _from_ray(
+    d: Detection, centre: np.ndarray, T_base_camera: np.ndarray, camera: CameraModel, z: float
+) -> Sighting | None:
+    try:
+        x, y = normalized_from_pixels(camera, centre[None])[0]
+    except ValueError:
+        return None
+    ray = T_base_camera[:3, :3] @ np.array([x, y, 1.0])
+    o = T_base_camera[:3, 3]
+    if ray[2] >= -1e-6:
+        return None  # looking up or along the table
+    t = (z - o[2]) / ray[2]
+    p = o + t * ray
+    return Sighting(d.label, d.score, d.box_px, p[:2].copy(), None, False)
+
+
+def merge(sightings: list[Sighting], radius: float) -> list[Sighting]:
+    """One sighting per block: sightings within ``radius`` [m] of each other are the same
+    block, whatever their labels (the square-based, highest-scoring one is kept)."""
+    ranked = sorted(sightings, key=lambda s: (not s.from_square, -s.score))
+    kept: list[Sighting] = []
+    for s in ranked:
+        if all(np.linalg.norm(s.xy - k.xy) > radius for k in kept):
+            kept.append(s)
+    return kept

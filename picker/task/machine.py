@@ -1,0 +1,480 @@
+"""The pick-and-place state machine: one code path for the sim, HIL and real rigs.
+
+It runs from the table in :mod:`picker.task.states`: each state's handler does its work and
+returns an :class:`~picker.task.states.Event`; the next state is looked up, never coded in
+the handler. Every transition is logged (a JSON line on the ``picker.task`` logger, and a
+rerun event when recording) with its reason. Any fault — a servo alarm or bus error, a
+motion timeout, a frozen camera, a command that would leave the limits or touch the table,
+Ctrl-C — sends the machine to FAULT, which stops the arm where it is.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from picker.errors import ArmError, PickerError, UnreachableError
+from picker.fiducials import Corners, load_config
+from picker.interfaces import Frame, Rig
+from picker.task.config import Request, Table, TaskConfig
+from picker.task.feasibility import check_block, grasp_yaw, tool_yaw
+from picker.task.locate import Sighting, locate, merge, wrap_quarter
+from picker.task.motion import Mover, UnsafeCommandError, tool_down
+from picker.task.order import plan_order
+from picker.task.report import BlockReport, RunReport
+from picker.task.states import TERMINAL, Event, State, next_state
+from picker.task.watchdog import FreshFrames, StaleCameraError
+from picker.visual_servo.align import AlignConfig, Aligner, AlignError, AlignOutcome, AlignResult
+from picker.visual_servo.features import normalized_from_pixels
+
+log = logging.getLogger("picker.task")
+
+E = Event
+
+
+class BlockDetector(Protocol):
+    def detect(self, frame: Frame) -> list: ...
+
+
+class TaskListener(Protocol):
+    """What a recorder (rerun) is told; every method optional in spirit."""
+
+    def transition(self, t: float, src: State, event: Event, dst: State, reason: str) -> None: ...
+    def frame(self, frame: Frame, rig: Rig) -> None: ...
+    def detections(self, frame: Frame, detections: list) -> None: ...
+    def alignment(self, block: str, result: AlignResult) -> None: ...
+
+
+class PickAndPlace:
+    """Sort the requested blocks on the table into their bins.
+
+    Args:
+        rig: the backend (sim, HIL, real): arm, camera, clock and the controller's models.
+        detector: finds and labels blocks in a frame (the Faster R-CNN).
+        table: block geometry and bins.
+        request: which classes go where, ``--only``, ``--count``.
+        cfg: motion, checks and retry limits.
+        listener: told of transitions, frames and alignments (rerun recording).
+        figures: folder for one PNG per alignment (feature trajectories, error), or None.
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        detector: BlockDetector,
+        table: Table,
+        request: Request,
+        cfg: TaskConfig | None = None,
+        *,
+        listener: TaskListener | None = None,
+        figures: Path | None = None,
+    ) -> None:
+        self.rig, self.detector, self.table, self.request = rig, detector, table, request
+        self.cfg = cfg or TaskConfig()
+        self.listener = listener
+        self.figures = figures
+        self.fiducials = load_config()
+        self.camera = FreshFrames(rig.camera, rig.clock, self.cfg.frame_timeout_s)
+        self.mover = Mover(rig, self.cfg, self._held_depth)
+        self.report = RunReport()
+        self._handlers: dict[State, Callable[[], Event]] = {
+            State.INIT: self._init, State.HOME: self._home, State.SURVEY: self._survey,
+            State.DETECT: self._detect, State.SELECT: self._select,
+            State.APPROACH: self._approach, State.ALIGN: self._align, State.GRASP: self._grasp,
+            State.LIFT: self._lift, State.TRANSPORT: self._transport, State.PLACE: self._place,
+            State.RELEASE: self._release, State.RETREAT: self._retreat, State.DONE: self._done,
+            State.FAULT: self._fault,
+        }  # fmt: skip
+        self._pose_i = 0
+        self._sightings: list[Sighting] = []
+        self._queue: list[BlockReport] = []
+        self._current: BlockReport | None = None
+        self._yaw: dict[str, float | None] = {}
+        self._aligned: AlignResult | None = None
+        self._grasp_fails: dict[str, int] = {}
+        self._holding = False
+        self._why = ""
+        self._fault_reason = ""
+        self.interrupted = False
+
+    # -- running ------------------------------------------------------------------------------
+
+    def run(self) -> RunReport:
+        """Run from INIT to DONE or FAULT; returns the report (also on a fault)."""
+        state = State.INIT
+        t_start = self.rig.clock.now()
+        while True:
+            t0 = self.rig.clock.now()
+            self._why = ""
+            try:
+                event = self._handlers[state]()
+            except KeyboardInterrupt:
+                self.interrupted = True
+                event, self._fault_reason = E.FAULT, "interrupted (Ctrl-C): arm stopped"
+            except (ArmError, StaleCameraError, UnsafeCommandError) as e:
+                event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
+            except PickerError as e:
+                event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
+            if self._current is not None:
+                self._current.phase_s[state.value] += self.rig.clock.now() - t0
+            if state is State.DONE and event is E.FAULT:
+                dst = State.FAULT  # going home failed: stop there
+            elif state in TERMINAL:
+                break
+            else:
+                dst = next_state(state, event)
+            self._log(state, event, dst, self._fault_reason if event is E.FAULT else self._why)
+            state = dst
+        self.report.state = state.value
+        self.report.sim_s = self.rig.clock.now() - t_start
+        return self.report
+
+    def _log(self, src: State, event: Event, dst: State, reason: str) -> None:
+        t = self.rig.clock.now()
+        self.report.transitions += 1
+        block = self._current.name if self._current else None
+        log.info(
+            json.dumps(
+                {"t": round(t, 3), "from": src.value, "event": event.value, "to": dst.value,
+                 "reason": reason, "block": block}
+            )
+        )  # fmt: skip
+        if self.listener is not None:
+            self.listener.transition(t, src, event, dst, reason)
+
+    def _read(self) -> Frame:
+        frame = self.camera.read()
+        if self.listener is not None:
+            self.listener.frame(frame, self.rig)
+        return frame
+
+    def _held_depth(self) -> float:
+        return self.table.block_side / 2 if self._holding else 0.0
+
+    def _q(self) -> np.ndarray:
+        return self.rig.arm.read_positions()
+
+    # -- states -------------------------------------------------------------------------------
+
+    def _init(self) -> Event:
+        self.rig.arm.enable()  # safe start: holds where it is
+        self.rig.arm.set_gripper(self.rig.servo_map.gripper.max_opening)
+        return E.OK
+
+    def _home(self) -> Event:
+        self.mover.move(self.rig.q_home, "home")
+        self._pose_i = 0
+        self._sightings = []
+        return E.OK
+
+    def _survey_pose(self, i: int) -> np.ndarray:
+        q = self.rig.q_home.copy()
+        q[0] += self.cfg.survey_yaws[i]
+        return np.clip(q, self.rig.model.lower, self.rig.model.upper)
+
+    def _survey(self) -> Event:
+        self.mover.move(self._survey_pose(self._pose_i), f"survey pose {self._pose_i + 1}")
+        return E.OK
+
+    def _detect(self) -> Event:
+        frame = self._read()
+        dets = [d for d in self.detector.detect(frame) if d.score >= self.cfg.detect_min_score]
+        if self.listener is not None:
+            self.listener.detections(frame, dets)
+        t = self.table
+        self._sightings += locate(
+            dets, frame.image, self._q(), self.rig.model, self.rig.camera_model,
+            self.fiducials, t.square_side, t.block_side,
+        )  # fmt: skip
+        self._pose_i += 1
+        if self._pose_i < len(self.cfg.survey_yaws):
+            return E.MORE
+        self._plan()
+        return E.SURVEYED
+
+    def _plan(self) -> None:
+        t, req = self.table, self.request
+        seen = [
+            s
+            for s in merge(self._sightings, t.block_side)
+            if not any(b.contains(s.xy, t.block_side / 2) for b in t.bins)  # already sorted
+        ]
+        wanted = [s for s in seen if req.wants(s.label)]
+        if req.only is not None and not wanted:
+            n = len(self.cfg.survey_yaws)
+            self.report.reason = f"no {req.only} block in view after {n} survey poses"
+        done = [b for b in self.report.blocks if b.outcome is not None]
+        fresh: list[tuple[Sighting, BlockReport]] = []
+        for s in wanted:
+            prev = next(
+                (b for b in self.report.blocks
+                 if b.outcome is None and np.hypot(*(np.array(b.xy) - s.xy)) < 0.03),
+                None,
+            )  # fmt: skip
+            if prev is None:
+                n = sum(b.label == s.label for b in self.report.blocks) + 1
+                prev = BlockReport(f"{s.label}-{n}", s.label, req.sort[s.label], tuple(s.xy))
+                self.report.blocks.append(prev)
+            prev.xy = (float(s.xy[0]), float(s.xy[1]))
+            self._yaw[prev.name] = s.yaw
+            fresh.append((s, prev))
+        # blocks not seen again (dropped out of view) keep their last position
+        q0 = self._q()
+        feasible = []
+        for s, b in fresh:
+            bin_xy = np.array(t.bin(b.bin).center)
+            f = check_block(self.mover, s.xy, s.yaw, t.block_side, bin_xy, q0)
+            if f.ok:
+                feasible.append(b)
+            else:
+                b.outcome, b.reason = "infeasible", f.reason
+        if self.request.count is not None:
+            left = max(0, self.request.count - sum(b.outcome == "placed" for b in done))
+            feasible = feasible[: max(left, 0)] if left < len(feasible) else feasible
+        if not feasible:
+            self._queue = []
+            return
+        start = self.rig.model.fk(q0, "tool")[:2, 3]
+        blocks = np.array([b.xy for b in feasible])
+        bins = np.array([t.bin(b.bin).center for b in feasible])
+        order, length = plan_order(start, blocks, bins)
+        self._queue = [feasible[i] for i in order]
+        self.report.order = [b.name for b in self._queue]
+        self.report.travel_m = length
+
+    def _select(self) -> Event:
+        self._current = None
+        self._holding = False
+        while self._queue:
+            b = self._queue.pop(0)
+            if b.outcome is None:
+                self._current = b
+                self._why = f"{b.name} at ({b.xy[0]:.3f}, {b.xy[1]:.3f}) m -> {b.bin}"
+                return E.NEXT
+        self._why = "every requested block handled"
+        return E.NONE_LEFT
+
+    def _fail(self, reason: str) -> None:
+        assert self._current is not None
+        self._current.outcome, self._current.reason = "failed", reason
+        self._why = reason
+
+    def _camera_above_block(self) -> None:
+        b = self._current
+        assert b is not None
+        h = self.table.block_side + self.cfg.approach_height
+        q = self.mover.solve_camera_above(np.array(b.xy), h, self._q())
+        self.mover.move(q, f"above {b.name}")
+
+    def _approach(self) -> Event:
+        try:
+            self._camera_above_block()
+        except UnreachableError as e:
+            self._fail(f"cannot reach above the block: {e}")
+            return E.SKIP
+        return E.OK
+
+    def _choose_near(self, xy: tuple[float, float]) -> Callable[[list[Corners]], Corners]:
+        """Pick, among the squares in view, the one nearest where the block should appear."""
+        T_c_b = np.linalg.inv(self.rig.model.fk(self._q(), "camera"))
+        p = T_c_b @ np.array([xy[0], xy[1], self.table.block_side, 1.0])
+        cam = self.rig.camera_model
+        uv = cam.project(p[:3][None])[0] if p[2] > 0 else np.array([cam.cx, cam.cy])
+        if not np.all(np.isfinite(uv)):
+            uv = np.array([cam.cx, cam.cy])
+        return lambda squares: min(
+            squares, key=lambda s: float(np.linalg.norm(s.corners_px.mean(axis=0) - uv))
+        )
+
+    def _align(self) -> Event:
+        b = self._current
+        assert b is not None
+        b.attempts += 1
+        cfg = AlignConfig(
+            square_side=self.table.square_side,
+            lost_frames_max=max(1, round(self.cfg.reacquire_s / AlignConfig().dt)),
+        )
+        aligner = Aligner(
+            self.rig.arm, self.camera, self.rig.clock, self.rig.model, self.rig.camera_model,
+            max_velocity=np.array([j.max_velocity for j in self.rig.servo_map.joints]),
+            tick_rad=np.array([2 * math.pi / j.resolution for j in self.rig.servo_map.joints]),
+            config=cfg, fiducials=self.fiducials,
+            on_frame=(lambda f: self.listener.frame(f, self.rig)) if self.listener else None,
+        )  # fmt: skip
+        try:
+            r = aligner.run(choose=self._choose_near(b.xy))
+        except AlignError as e:
+            return self._align_lost(str(e))
+        if self.listener is not None:
+            self.listener.alignment(b.name, r)
+        if self.figures is not None:
+            from picker.viz.align_plot import save_alignment_png
+
+            out = self.figures / f"align_{b.name}_{b.attempts}.png"
+            self.report.figures.append(str(save_alignment_png(r, out)))
+        if r.outcome is AlignOutcome.ALIGNED:
+            b.final_rms_px = r.final_error_px
+            self._aligned = r
+            self._why = f"RMS {r.final_error_px:.3f} px"
+            return E.OK
+        if r.outcome is AlignOutcome.LOST:
+            return self._align_lost(r.reason)
+        self._fail(f"alignment {r.outcome.value}: {r.reason}")
+        return E.FAILED
+
+    def _align_lost(self, reason: str) -> Event:
+        b = self._current
+        assert b is not None
+        if b.attempts > self.cfg.align_retries:
+            self._fail(f"fiducials lost {b.attempts} times ({reason})")
+            return E.FAILED
+        self._why = f"fiducials lost ({reason}); surveying again"
+        self.report.events.append(f"{b.name}: {self._why}")
+        self._queue.insert(0, b)
+        return E.LOST
+
+    def _grasp_pose(self) -> np.ndarray:
+        """The tool pose that grasps the aligned block: its position from the ray through
+        the square's centre (cut with the top faces' plane, so a focal-length error does
+        not move it), its yaw from the square's edges, the approach straight down."""
+        r = self._aligned
+        assert r is not None
+        step = r.steps[-1]
+        T_bc = self.rig.model.fk(step.q, "camera")
+        cam = self.rig.camera_model
+        xy = normalized_from_pixels(cam, step.features_px)
+        rays = (T_bc[:3, :3] @ np.column_stack([xy, np.ones(4)]).T).T
+        o = T_bc[:3, 3]
+        pts = o + ((self.table.block_side - o[2]) / rays[:, 2])[:, None] * rays
+        centre = pts.mean(axis=0)
+        edge = pts[1] - pts[0]
+        block_yaw = wrap_quarter(math.atan2(edge[1], edge[0]))
+        q_tool = tool_yaw(self.rig.model.fk(step.q, "tool"))
+        yaw = grasp_yaw(block_yaw, q_tool)
+        return tool_down(centre[0], centre[1], self.table.block_side / 2, yaw)
+
+    def _settle_gripper(self, timeout: float = 3.0) -> None:
+        clock, t0 = self.rig.clock, self.rig.clock.now()
+        while self.rig.arm.read_gripper().moving and clock.now() - t0 < timeout:
+            clock.sleep(0.02)
+        clock.sleep(0.05)
+
+    def _grasp(self) -> Event:
+        b = self._current
+        assert b is not None
+        side, g = self.table.block_side, self.rig.servo_map.gripper
+        T_grasp = self._grasp_pose()
+        T_pre = T_grasp.copy()
+        T_pre[2, 3] = side + self.cfg.pregrasp_clearance
+        self.rig.arm.set_gripper(g.max_opening)
+        try:
+            q_pre = self.mover.solve_tool(T_pre, self._q())
+            self.mover.move(q_pre, "pre-grasp")
+            path = self.mover.line(T_pre, T_grasp, q_pre)
+        except UnreachableError as e:
+            self._fail(f"grasp pose out of reach: {e}")
+            return E.FAILED
+        jaw = tool_yaw(self.rig.model.fk(path[-1], "tool"))
+        block_yaw = math.atan2(T_grasp[1, 0], T_grasp[0, 0])
+        off = abs(wrap_quarter(block_yaw - jaw))
+        if off > self.cfg.yaw_tolerance:
+            self._fail(f"block turned {math.degrees(off):.0f} deg from the jaws")
+            return E.FAILED
+        self.mover.follow(path, "descend to grasp")
+        self.rig.arm.set_gripper(max(0.0, side - self.cfg.squeeze))
+        self._settle_gripper()
+        s = self.rig.arm.read_gripper()
+        tol, min_load = self.cfg.grasp_opening_tol, self.cfg.grasp_min_load
+        if abs(s.opening - side) <= tol and s.load >= min_load:
+            self._holding = True
+            self._why = f"fingers at {s.opening * 1000:.1f} mm, load {s.load:.2f}"
+            return E.OK
+        # not verified: open, back up, and (once) align again
+        self.rig.arm.set_gripper(g.max_opening)
+        self._settle_gripper()
+        self.mover.follow(self.mover.line(T_grasp, T_pre, self._q()), "back off")
+        why = f"grasp not verified (fingers at {s.opening * 1000:.1f} mm, load {s.load:.2f})"
+        fails = self._grasp_fails[b.name] = self._grasp_fails.get(b.name, 0) + 1
+        if fails <= self.cfg.grasp_retries:
+            self.report.events.append(f"{b.name}: {why}; opened, aligning again")
+            self._why = why
+            self._camera_above_block()
+            return E.RETRY
+        self._fail(why)
+        return E.FAILED
+
+    def _still_held(self) -> bool:
+        s = self.rig.arm.read_gripper()
+        return s.opening >= self.table.block_side - self.cfg.grasp_opening_tol
+
+    def _dropped(self, where: str) -> Event:
+        b = self._current
+        assert b is not None
+        self._holding = False
+        self._why = f"{b.name} dropped {where} (the fingers closed past the block)"
+        self.report.events.append(self._why)
+        b.attempts = 0
+        self._queue.insert(0, b)
+        self.rig.arm.set_gripper(self.rig.servo_map.gripper.max_opening)
+        return E.DROPPED
+
+    def _lift(self) -> Event:
+        T = self.rig.model.fk(self._q(), "tool")
+        T_up = T.copy()
+        T_up[2, 3] = self.cfg.lift_height
+        self.mover.follow(self.mover.line(T, T_up, self._q()), "lift")
+        return E.OK if self._still_held() else self._dropped("while lifting")
+
+    def _transport(self) -> Event:
+        b = self._current
+        assert b is not None
+        c = self.table.bin(b.bin).center
+        yaw = tool_yaw(self.rig.model.fk(self._q(), "tool"))
+        T = tool_down(c[0], c[1], self.cfg.lift_height, yaw)
+        self.mover.move(self.mover.solve_tool(T, self._q()), f"to {b.bin}")
+        return E.OK if self._still_held() else self._dropped(f"on the way to {b.bin}")
+
+    def _place(self) -> Event:
+        T = self.rig.model.fk(self._q(), "tool")
+        T_down = T.copy()
+        T_down[2, 3] = self.table.block_side / 2 + self.cfg.place_clearance
+        self.mover.follow(self.mover.line(T, T_down, self._q()), "place")
+        return E.OK
+
+    def _release(self) -> Event:
+        b = self._current
+        assert b is not None
+        self.rig.arm.set_gripper(self.rig.servo_map.gripper.max_opening)
+        self._settle_gripper()
+        self._holding = False
+        b.outcome, b.reason = "placed", ""
+        self._why = f"{b.name} in {b.bin}"
+        return E.OK
+
+    def _retreat(self) -> Event:
+        T = self.rig.model.fk(self._q(), "tool")
+        T_up = T.copy()
+        T_up[2, 3] = self.cfg.lift_height
+        self.mover.follow(self.mover.line(T, T_up, self._q()), "retreat")
+        self._current = None
+        return E.OK
+
+    def _done(self) -> Event:
+        self.mover.move(self.rig.q_home, "home")
+        return E.OK
+
+    def _fault(self) -> Event:
+        errors = self.rig.arm.stop()
+        self.report.reason = self._fault_reason + (
+            f" (while stopping: {errors[0]})" if errors else ""
+        )
+        for b in self.report.blocks:
+            if b.outcome is None:
+                b.outcome, b.reason = "failed", f"run ended in FAULT: {self._fault_reason}"
+        return E.OK

@@ -1,0 +1,92 @@
+"""The run report: what happened to each block, the pick order, the final state."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+OUTCOMES = ("placed", "infeasible", "failed")
+
+
+@dataclass
+class BlockReport:
+    """One block's story.
+
+    Attributes:
+        outcome: ``placed``, ``infeasible`` or ``failed`` (None while in progress).
+        reason: why it was skipped or failed (empty when placed).
+        phase_s: time spent per state [s, on the rig's clock].
+        xy: where it was seen, base frame [m].
+    """
+
+    name: str
+    label: str
+    bin: str
+    xy: tuple[float, float]
+    outcome: str | None = None
+    reason: str = ""
+    final_rms_px: float | None = None
+    phase_s: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    attempts: int = 0
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "class": self.label,
+            "bin": self.bin,
+            "outcome": self.outcome or "failed",
+            "reason": self.reason,
+            "final_rms_px": None if self.final_rms_px is None else round(self.final_rms_px, 4),
+            "xy_m": [round(v, 4) for v in self.xy],
+            "phase_s": {k: round(v, 3) for k, v in self.phase_s.items()},
+        }
+
+
+@dataclass
+class RunReport:
+    """The whole run (``picker run --json`` prints :meth:`to_json`)."""
+
+    blocks: list[BlockReport] = field(default_factory=list)
+    order: list[str] = field(default_factory=list)
+    travel_m: float = 0.0
+    state: str = "INIT"
+    reason: str = ""
+    transitions: int = 0
+    sim_s: float = 0.0
+    figures: list[str] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)  # dropped blocks, re-surveys, ...
+
+    @property
+    def placed(self) -> int:
+        return sum(b.outcome == "placed" for b in self.blocks)
+
+    def to_json(self) -> dict:
+        return {
+            "state": self.state,
+            "reason": self.reason,
+            "blocks": [b.to_json() for b in self.blocks],
+            "order": self.order,
+            "travel_m": round(self.travel_m, 4),
+            "placed": self.placed,
+            "duration_s": round(self.sim_s, 3),
+            "events": self.events,
+            "figures": self.figures,
+        }
+
+    def table(self) -> str:
+        """The report as people read it."""
+        lines = [f"final state {self.state}" + (f": {self.reason}" if self.reason else "")]
+        if self.order:
+            lines.append(f"pick order {' -> '.join(self.order)} (travel {self.travel_m:.3f} m)")
+        head = f"{'block':<10} {'class':<8} {'bin':<12} {'outcome':<11} {'rms px':>7} {'time s':>7}  reason"
+        lines += [head, "-" * len(head)]
+        for b in self.blocks:
+            rms = "" if b.final_rms_px is None else f"{b.final_rms_px:.3f}"
+            t = sum(b.phase_s.values())
+            lines.append(
+                f"{b.name:<10} {b.label:<8} {b.bin:<12} {b.outcome or 'failed':<11} {rms:>7} "
+                f"{t:>7.2f}  {b.reason}"
+            )
+        lines.append(f"{self.placed} of {len(self.blocks)} blocks placed in {self.sim_s:.1f} s")
+        lines += [f"note: {e}" for e in self.events]
+        return "\n".join(lines)
