@@ -443,9 +443,9 @@ def test_contract_errors_are_the_typed_ones(servo_map) -> None:
         with pytest.raises(MotionTimeoutError) as ei:
             arm.move_to(far, timeout=0.1)
         e = ei.value
-        # 1.5 rad at 2 rad/s: the waist is still on its way after 0.1 s of the sim clock
+        # 1.5 rad at 8 rad/s^2 from rest: 0.05 rad after the 0.11 s of sim time it waited
         assert e.joint == "waist" and e.target == pytest.approx(1.5) and e.timeout == 0.1
-        assert 0.1 < e.position < 0.35
+        assert e.position == pytest.approx(0.5 * 8.0 * 0.11**2, abs=0.01)
         assert arm.faulted is None  # a timeout is not a fault: the arm holds and obeys
         arm.disable()
         assert all(s.read("torque_enable") == 0 for s in emu.servos.values())
@@ -484,7 +484,7 @@ def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
     ):
         arm.enable()
         arm.set_gripper(g.max_opening)
-        clock.sleep(0.5)
+        clock.sleep(1.0)
         s = arm.read_gripper()
         assert s.opening == pytest.approx(g.max_opening) and s.goal == pytest.approx(g.max_opening)
         assert abs(s.load) < 0.01 and not s.moving
@@ -492,12 +492,12 @@ def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
         clock.sleep(0.05)
         s = arm.read_gripper()
         assert s.moving and 0.0 < s.opening < g.max_opening and s.goal == 0.0
-        clock.sleep(0.5)
+        clock.sleep(1.0)
         s = arm.read_gripper()
         assert s.opening == 0.0 and abs(s.load) < 0.01 and not s.moving
         # A 30 mm block between the fingers: they stop on it and squeeze.
         arm.set_gripper(g.max_opening)
-        clock.sleep(0.5)
+        clock.sleep(1.0)
         block = g.opening_to_ticks(0.03)
         closing = np.sign(g.closed_ticks - g.open_ticks)
 
@@ -506,7 +506,7 @@ def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
 
         emu.set_obstacle(g.id, obstacle)
         arm.set_gripper(0.0)
-        clock.sleep(0.5)
+        clock.sleep(1.0)
         s = arm.read_gripper()
         assert s.opening == pytest.approx(0.03, abs=1e-4) and s.goal == 0.0
         assert s.load == pytest.approx(1.0, abs=0.01)  # the torque limit: 1023 of 1023
@@ -515,7 +515,7 @@ def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
         assert st[g.id].load == pytest.approx(closing * g.direction, abs=0.01)  # horn turns CW
         # Opening again: the fingers leave the block, the squeeze falls away.
         arm.set_gripper(g.max_opening)
-        clock.sleep(0.5)
+        clock.sleep(1.0)
         s = arm.read_gripper()
         assert s.opening == pytest.approx(g.max_opening) and abs(s.load) < 0.01
 

@@ -26,9 +26,9 @@ def wait_until_reached(rig, q, timeout=6.0, tol=3e-3) -> np.ndarray:
 def test_driver_moves_what_the_camera_sees(arm: str) -> None:
     with make_hil_rig(None, 1, arm=arm, latency_ms=40.0) as rig:
         # safe start: the emulated arm is still in the survey pose it started in
-        np.testing.assert_allclose(rig.arm.read_positions(), rig.q_survey, atol=2e-3)
+        np.testing.assert_allclose(rig.arm.read_positions(), rig.q_home, atol=2e-3)
         before, truth0 = rig.camera.read_with_truth()
-        q = rig.q_survey.copy()
+        q = rig.q_home.copy()
         q[0] += 0.15  # turn the waist
         rig.arm.command_positions(q)
         wait_until_reached(rig, q)
@@ -48,7 +48,7 @@ def test_grasp_through_the_driver() -> None:
         b = rig.world.blocks[0]
         x, y, z = b.T_world_block[:3, 3]
         q = reach_camera_pose(
-            rig.model, camera_down(x, y, z - 0.015, b.yaw), frame="tool", q0=rig.q_survey
+            rig.model, camera_down(x, y, z - 0.015, b.yaw), frame="tool", q0=rig.q_home
         )
         rig.arm.command_positions(q)
         wait_until_reached(rig, q)
@@ -58,6 +58,12 @@ def test_grasp_through_the_driver() -> None:
             rig.arm.read_positions()
             time.sleep(0.05)
         assert rig.joints.grasp.held is b
+        # The fingers stalled on the block's faces, squeezing (the emulator's obstacle hook).
+        t0 = time.monotonic()
+        while (s := rig.arm.read_gripper()).moving and time.monotonic() - t0 < 3.0:
+            time.sleep(0.05)
+        assert s.opening == pytest.approx(b.side, abs=1e-3) and s.goal == 0.0
+        assert s.load > 0.5
         q_up = q.copy()
         q_up[1] -= 0.3  # lift with the shoulder
         rig.arm.command_positions(q_up)

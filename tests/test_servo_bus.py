@@ -7,6 +7,7 @@ stepped directly with explicit ``dt`` so its numbers are exact.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -133,6 +134,58 @@ def test_heating_under_load_trips_overheating_shutdown() -> None:
     assert "overheating" in s.alarms
     assert s.read("hardware_error_status") == 0x04 and s.read("torque_enable") == 0
     assert s.status_error() == 0x80
+
+
+def test_obstacle_stalls_the_horn_and_its_load_rises_to_the_torque_limit() -> None:
+    """Fingers closing on a block: the horn stops where it is blocked, the position error
+    grows as the profile runs on, and present load saturates at the torque limit (CW: bit
+    10); the servo warms slowly with |load|; free again, it moves on and the load falls."""
+    s = EmulatedServo(5, "MX-28", registers={"moving_speed": 200})
+    s.write("torque_enable", 1)
+    s.obstacle = lambda sid, ticks: 1800.0 if sid == 5 and ticks < 1800 else None
+    s.write("goal_position", 1500)  # CW, past the obstacle
+    loads = []
+    for _ in range(100):
+        s.step(0.01)
+        loads.append(s.read("present_load"))
+    assert s.read("present_position") == 1800
+    assert all(raw & 1024 for raw in loads[-50:])  # pushing clockwise
+    magnitudes = [raw & 1023 for raw in loads]
+    assert magnitudes == sorted(magnitudes)  # rises as the error grows, then holds
+    assert magnitudes[-1] == 1000  # 100 %: the torque limit (1023, the factory value, caps it)
+    assert s.read("moving") == 0 and s.read("present_speed") == 0  # stalled, profile done
+    t0 = s.read("present_temperature")
+    for _ in range(60):
+        s.step(1.0)
+    # first order towards ambient + 45 degC at full load, tau 120 s: +17.7 after 60 s
+    assert s.read("present_temperature") == pytest.approx(
+        AMBIENT_C + 45 * (1 - math.exp(-0.5)), abs=1
+    )
+    assert t0 < 32
+    s.obstacle = None
+    for _ in range(100):
+        s.step(0.01)
+    assert s.read("present_position") == 1500 and (s.read("present_load") & 1023) == 0
+
+
+def test_acceleration_limit_gives_a_trapezoid() -> None:
+    """Profile acceleration (P2) shapes the start of a move: 0.5 a t^2, then the profile
+    velocity; 0 (the factory value) means constant speed from the first step."""
+    s = EmulatedServo(
+        1, "MX-28(2.0)", registers={"profile_velocity": 100, "profile_acceleration": 20}
+    )
+    s.write("torque_enable", 1)
+    s.write("goal_position", 2048 + 3000)
+    a = 20 * 214.577 * TICKS_PER_S_PER_RPM / 60  # ticks/s^2
+    for _ in range(10):
+        s.step(0.01)
+    assert s.read("present_position") - 2048 == pytest.approx(0.5 * a * 0.1**2, rel=0.15)
+    for _ in range(90):
+        s.step(0.01)
+    assert s.read("present_velocity") == 100  # cruising at the profile velocity
+    for _ in range(300):
+        s.step(0.01)
+    assert s.read("present_position") == 5048 and s.read("moving") == 0
 
 
 def test_x_series_reports_current() -> None:

@@ -3,12 +3,17 @@ camera renders what those servos do.
 
     DynamixelArm --(dynamixel-sdk, pyserial)--> pseudo-terminal --> ServoBusEmulator
         --(on_step: present ticks)--> joint angles --> FK --> SimCamera renders the world
+        <--(obstacle: where the fingers meet a block)-- the grasp rules
 
-The emulator runs in real time on its own thread; the rig turns each motion step's present
-positions into joint angles and a gripper opening, and applies the same grasp rules as the
-in-process simulated arm. What the emulator does not model: fingers stalling on a block
-(the gripper servo travels on to its goal; the grasp still attaches when the fingers pass
-the block's width) and gravity or load.
+The emulator runs in real time on its own thread, on the rig's wall clock; the rig turns
+each motion step's present positions into joint angles and a gripper opening, and applies
+the same grasp rules as the in-process simulated arm (:class:`picker.sim.grasp.Grasp`). The
+fingers stall on a block as an MX-28's would: the rig tells the emulator, through the
+gripper servo's obstacle hook, that closing stops at the block's side (the block between the
+fingers, or the one held), so the gripper servo stops there and its present load rises
+towards its torque limit, while an empty close runs to the closed position with no load.
+Not modelled: gravity on the joints (their load is friction while they move, about 0 at
+rest).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from picker.camera import CameraModel
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import ServoMap
 from picker.hardware.arm import DynamixelArm
+from picker.interfaces import JointVector
 from picker.kinematics import ArmModel
 from picker.poses import survey_configuration
 from picker.rigs.sim import load_rig_parts
@@ -44,6 +50,7 @@ class EmulatedJoints:
     lock: threading.Lock = field(default_factory=threading.Lock)
     q: np.ndarray = field(init=False)
     opening: float = field(init=False)
+    _T_world_tool: np.ndarray | None = field(default=None, init=False)
     _last_gripper_ticks: int | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
@@ -62,7 +69,30 @@ class EmulatedJoints:
         T_world_tool = self.world.T_world_base @ self.model.fk(q, "tool")
         with self.lock:
             self.q = q
+            self._T_world_tool = T_world_tool
             self.opening = self.grasp.update(T_world_tool, g.ticks_to_opening(gt), closing)
+
+    def obstacle(self, servo_id: int, ticks: float) -> float | None:
+        """Emulator hook for the gripper servo: where its fingers, on their way to
+        ``ticks``, meet a block (the held one, or one between them), or None.
+
+        The fingers stop at an opening of the block's side (the same rule as the sim arm's
+        :meth:`picker.sim.grasp.Grasp.update`).
+        """
+        g = self.servo_map.gripper
+        if servo_id != g.id:
+            return None
+        with self.lock:
+            T_world_tool = self._T_world_tool
+        if T_world_tool is None:
+            return None
+        block = self.grasp.held or self.grasp.between_fingers(T_world_tool)
+        if block is None:
+            return None
+        stop = g.closed_ticks + block.side / g.max_opening * (g.open_ticks - g.closed_ticks)
+        # Blocked only on the closed side of the block's faces.
+        past = (ticks - stop) * (g.closed_ticks - g.open_ticks) > 0
+        return stop if past else None
 
     def T_world_frame(self, frame: str) -> np.ndarray:
         with self.lock:
@@ -72,6 +102,17 @@ class EmulatedJoints:
 
 @dataclass
 class HilRig:
+    """A :class:`picker.interfaces.Rig`: the real driver over a pty to the emulated bus.
+
+    Attributes:
+        clock: the wall clock everything here runs on (the emulator, the driver's
+            timeouts, the camera's frame stamps).
+        q_home: the survey pose the rig starts in [rad].
+        camera_model: the controller's camera model (here the one the camera renders with).
+        emulator, joints, world: the emulated side, for tests and benchmarks (faults,
+            ground truth).
+    """
+
     scene: Scene
     world: World
     servo_map: ServoMap
@@ -80,13 +121,25 @@ class HilRig:
     joints: EmulatedJoints
     arm: DynamixelArm
     camera: SimCamera
-    q_survey: np.ndarray
+    clock: WallClock
+    q_home: JointVector
+    camera_model: CameraModel
+
+    @property
+    def q_survey(self) -> JointVector:
+        """The survey pose (``q_home``), under the name the benchmarks use."""
+        return self.q_home
 
     def close(self) -> None:
+        """Stop the arm (as its servo map's ``on_stop`` says), close the port and camera,
+        stop the emulator; each step runs even if one before failed."""
         try:
             self.arm.close()
         finally:
-            self.emulator.stop()
+            try:
+                self.camera.close()
+            finally:
+                self.emulator.stop()
 
     def __enter__(self) -> HilRig:
         return self
@@ -107,29 +160,33 @@ def make_hil_rig(
 ) -> HilRig:
     """Start the emulated bus on a pty, open the real driver on it, arm in the survey pose.
 
-    The emulated servos start at the survey pose's ticks; the driver is opened (ping and
-    model check) and enabled (safe start), so the rig is ready for ``command_positions``.
+    The emulated servos start at the survey pose's ticks, the gripper open; the driver is
+    opened (ping and model check) and enabled (safe start), so the rig is ready for
+    ``command_positions``.
     """
     scene, servo_map, model, camera = load_rig_parts(scene, arm, camera)
     world = make_world(scene, seed)
-    q_survey = survey_configuration(model, world.T_world_base)
-    ticks = {j.id: j.rad_to_ticks(q) for j, q in zip(servo_map.joints, q_survey, strict=True)}
+    q_home = survey_configuration(model, world.T_world_base)
+    ticks = {j.id: j.rad_to_ticks(q) for j, q in zip(servo_map.joints, q_home, strict=True)}
     g = servo_map.gripper
     ticks[g.id] = g.opening_to_ticks(g.max_opening)
     joints = EmulatedJoints(servo_map, model, world, Grasp(world))
+    clock = WallClock()
     emulator = ServoBusEmulator(
-        servo_map, initial_ticks=ticks, drop=drop, corrupt=corrupt, seed=seed
+        servo_map, initial_ticks=ticks, drop=drop, corrupt=corrupt, seed=seed, clock=clock
     )
     emulator.on_step = joints.on_step
+    emulator.set_obstacle(g.id, joints.obstacle)
     emulator.start()
     try:
         emulator.step(0.0)  # publish the initial pose before anyone looks
-        driver = DynamixelArm(servo_map, port=emulator.port, latency_ms=latency_ms)
+        driver = DynamixelArm(servo_map, port=emulator.port, latency_ms=latency_ms, clock=clock)
         driver.open()
         driver.enable()
     except BaseException:
         emulator.stop()
         raise
-    clock = WallClock()
     cam = SimCamera(camera, world, lambda: joints.T_world_frame("camera"), clock, seed=seed)
-    return HilRig(scene, world, servo_map, model, emulator, joints, driver, cam, q_survey)
+    return HilRig(
+        scene, world, servo_map, model, emulator, joints, driver, cam, clock, q_home, camera
+    )

@@ -37,8 +37,9 @@ Where the e-Manual leaves behaviour open, the emulator's choices are:
   alarm clears (P1); the status packets carry the alarm meanwhile.
 - A WRITE is answered under the state it leaves: the write that sets Status Return Level to
   0 or 1 gets no status, and one that changes the ID answers from the new ID.
-- Indirect addresses, wheel / velocity / multi-turn operating modes, profile acceleration
-  and the Lock register are not modelled (the goal is followed at constant speed).
+- Indirect addresses, wheel / velocity / multi-turn operating modes and the Lock register
+  are not modelled; the goal is followed with a trapezoidal profile (profile / goal
+  acceleration, 0 = unlimited: constant speed).
 - A stalled servo's Moving flag clears once its profile has run to the goal (the horn is
   held back, the profile is done); P2's Moving Status then reads not in position.
 """

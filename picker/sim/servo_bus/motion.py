@@ -1,7 +1,8 @@
 """The motion model behind an emulated servo: its horn follows the goal, pushes, and warms.
 
-The goal is followed by a profile reference at constant speed, the profile velocity (P2) /
-moving speed (P1), never faster than the MX-28's no-load speed; the horn is at the
+The goal is followed by a profile reference: a trapezoid under the profile velocity (P2) /
+moving speed (P1), never faster than the MX-28's no-load speed, and the profile
+acceleration (P2) / goal acceleration (P1), 0 meaning unlimited; the horn is at the
 reference unless something is in its way (an *obstacle*, e.g. a block between the gripper's
 fingers), where it stalls. The registers then read as an MX-28's do:
 
@@ -60,6 +61,7 @@ class ServoMotion:
     _alarms: set[str]
     _pos: float  # horn [ticks]
     _ref: float  # profile reference [ticks]: where a free horn would be
+    _ref_v: float  # its velocity [ticks/s]
     _vel: float  # horn [ticks/s]
     _load: float  # fraction of max torque, + counter-clockwise (increasing ticks)
     _temp: float  # degC
@@ -92,6 +94,13 @@ class ServoMotion:
             v = self._si(name)
         return min(abs(v), _NO_LOAD_RAD_S) / tick_rad(self.model)
 
+    def acceleration_limit(self) -> float:
+        """The profile's acceleration [ticks/s^2]; 0 when unlimited (register value 0)."""
+        name = "goal_acceleration" if self.protocol < 2 else "profile_acceleration"
+        if not self.table.has(name) or not self._get(name):
+            return 0.0
+        return self._si(name) / tick_rad(self.model)
+
     def torque_limit(self) -> float:
         """The most the servo pushes with [fraction of max torque]."""
         if self.table.has("torque_limit"):
@@ -108,6 +117,7 @@ class ServoMotion:
     def hold(self) -> None:
         """The profile stops where the horn is (torque off, power on, a new position)."""
         self._ref = self._pos
+        self._ref_v = 0.0
         self._vel = 0.0
 
     def step(self, dt: float) -> None:
@@ -134,8 +144,7 @@ class ServoMotion:
         goal = float(self._get("goal_position"))
         if self.protocol < 2:
             goal = min(max(goal, 0.0), float(self.table.resolution - 1))
-        vmax = self.speed_limit()
-        self._ref += max(-vmax * dt, min(vmax * dt, goal - self._ref))
+        self._profile(goal, dt)
         blocked = self.obstacle(self.id, self._ref) if self.obstacle is not None else None
         pos = self._ref if blocked is None else float(blocked)
         self._vel = (pos - self._pos) / dt
@@ -145,6 +154,28 @@ class ServoMotion:
         limit = self.torque_limit()
         push = max(-limit, min(limit, push))
         self._load = max(-1.0, min(1.0, self.external_load + push + FRICTION_LOAD * v_frac))
+
+    def _profile(self, goal: float, dt: float) -> None:
+        """Move the reference one step towards ``goal`` under the speed and acceleration
+        limits (the same discrete-time profile as the simulated arm's joints)."""
+        vmax, amax = self.speed_limit(), self.acceleration_limit()
+        e = goal - self._ref
+        if amax <= 0:  # unlimited acceleration: constant speed
+            step = max(-vmax * dt, min(vmax * dt, e))
+            self._ref += step
+            self._ref_v = step / dt
+            return
+        # Fastest speed that can still stop at the goal decelerating at amax, in discrete
+        # time (the continuous sqrt(2 a |e|) arrives too fast and stops with a jolt).
+        a_dt = amax * dt
+        v_stop = 0.5 * (math.sqrt(a_dt * a_dt + 8 * amax * abs(e)) - a_dt)
+        v_des = math.copysign(min(vmax, v_stop), e)
+        self._ref_v += max(-a_dt, min(a_dt, v_des - self._ref_v))
+        step = self._ref_v * dt
+        if abs(step) >= abs(e):
+            self._ref, self._ref_v = goal, 0.0
+        else:
+            self._ref += step
 
     def _publish(self) -> None:
         """Write the model's state into the present_* registers."""
@@ -169,7 +200,9 @@ class ServoMotion:
             self._raw_write("present_current", round(self._load * self._get("current_limit")))
         self._raw_write("present_temperature", round(self._temp))
         goal = self._get("goal_position")
-        moving = self._get("torque_enable") == 1 and abs(goal - self._ref) >= 0.5
+        moving = self._get("torque_enable") == 1 and (
+            abs(goal - self._ref) >= 0.5 or self._ref_v != 0.0
+        )
         self._raw_write("moving", int(moving))
         if t.has("moving_status"):
             in_position = abs(goal - self._pos) < 0.5

@@ -98,6 +98,7 @@ class EmulatedServo(ServoMotion):
         self._pending: tuple[int, bytes] | None = None  # REG_WRITE (addr, data)
         self._pos = float(present_ticks)
         self._ref = self._pos
+        self._ref_v = 0.0
         self._vel = 0.0  # ticks/s
         self._load = 0.0  # fraction of max torque
         self._temp = AMBIENT_C
