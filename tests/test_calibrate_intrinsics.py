@@ -76,7 +76,7 @@ def test_chessboard_set_calibrates_to_the_truth() -> None:
 def test_charuco_set_calibrates_to_the_truth() -> None:
     res = calibrate_intrinsics(fresh_records("charuco"), SIZE, CHARUCO)
     assert res.rms_px < 0.15
-    assert max(rel_err(res.camera, sim_camera()).values()) < 0.012  # fewer corners per view
+    assert max(rel_err(res.camera, sim_camera()).values()) < 0.005
     assert all(v.detection.method == "charuco" for v in res.used)
 
 

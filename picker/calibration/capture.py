@@ -145,12 +145,14 @@ def plan_views(
     n_candidates: int = 400,
     n_views: int = 30,
     margin_px: float = 12.0,
+    min_visible: float = 1.0,
     seed: int = 0,
 ) -> list[np.ndarray]:
     """Arm configurations that show the whole board, chosen for varied views.
 
     Candidates are drawn uniformly within ``q_center +- spread`` (rad, per joint, inside the
-    limits); those whose predicted corners all fall ``margin_px`` inside the image are
+    limits); those whose predicted corners (``min_visible`` of them) fall ``margin_px`` inside
+    the image are
     ranked greedily by farthest-point sampling in ``(x, y, size, skew)``.
 
     Args:
@@ -162,6 +164,8 @@ def plan_views(
         n_candidates: configurations drawn.
         n_views: configurations returned (fewer if fewer qualify).
         margin_px: corners must fall this far inside the image.
+        min_visible: fraction of the corners that must (1: the whole board; a ChArUco board
+            can be calibrated from partial views).
         seed: the random draw.
     """
     rng = np.random.default_rng(seed)
@@ -175,10 +179,11 @@ def plan_views(
         if np.any(P[:, 2] <= 0.05):
             continue
         uv = camera.project(P)
-        if not np.all(camera.in_image(uv, margin_px)):
+        inside = camera.in_image(uv, margin_px)
+        if inside.mean() < min_visible or inside.sum() < 4:
             continue
         qs.append(q)
-        feats.append(_grid_params(uv, size))
+        feats.append(_grid_params(uv[inside], size))
     if not qs:
         return []
     F = np.array(feats)

@@ -26,7 +26,7 @@ from picker.errors import PickerError
 
 #: The board the simulator lays on the table when none is given (fits the view at 0.26 m).
 SIM_CHESSBOARD = (9, 6, 0.018)
-SIM_CHARUCO = (7, 5, 0.024, 0.018)
+SIM_CHARUCO = (9, 7, 0.018, 0.0135)
 
 
 @dataclass
@@ -84,6 +84,7 @@ def sim_capture(
         spread=spread_a,
         n_candidates=40 * wanted,
         n_views=3 * wanted,
+        min_visible=1.0 if board.kind == "chessboard" else 0.6,
         seed=seed,
     )
 
