@@ -74,6 +74,24 @@ def test_sim_arm_recovers_its_true_mount() -> None:
     assert res.pair_rot_deg.mean() < 0.2 and res.pair_trans_mm.mean() < 1.0
 
 
+def test_sim_hand_eye_survives_half_a_tick_of_encoder_error() -> None:
+    """The sim's shafts settle exactly on the commanded tick, so its (quantised) readings
+    equal the truth; a real servo's shaft rests anywhere within the tick it reports. Readings
+    off by up to half a tick (0.044 deg) on every joint still give the mount within target."""
+    sess = rendered_set("chessboard")
+    cam = sim_camera()
+    rng = np.random.default_rng(7)
+    half_tick = np.pi / 4096
+    T_flange = [
+        sess.fk_parent(v.extra["q"] + rng.uniform(-half_tick, half_tick, v.extra["q"].shape))
+        for v in sess.views
+    ]
+    T_board = [board_pose(v.record.detection, cam)[0] for v in sess.views]
+    res = calibrate_hand_eye(T_flange, T_board, "park")
+    mm, deg = compare_poses(res.T_flange_camera, sess.T_parent_camera)
+    assert mm < 1.0 and deg < 0.2, (mm, deg)
+
+
 def test_cli_sim_hand_eye(capsys, monkeypatch: pytest.MonkeyPatch) -> None:
     # The same capture as the CLI's default (board, 20 views, seed 1), taken once per session.
     monkeypatch.setattr(sources, "sim_capture", cached_sim_capture)
