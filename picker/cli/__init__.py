@@ -19,13 +19,14 @@ from collections.abc import Sequence
 from picker.errors import PickerError
 
 #: Preferred --help order of the command-group modules; others follow alphabetically.
-GROUPS: tuple[str, ...] = ("sim", "servo_bus", "fiducials", "servo", "hw", "calibrate")
+GROUPS: tuple[str, ...] = ("sim", "servo_bus", "fiducials", "servo", "hw", "calibrate", "camera")
 
 
 _GROUP_HELP = {
     "sim": "the simulated world: render frames, run the emulated servo bus",
     "hw": "tools for the real arm: scan the bus, status, jog, torque",
-    "calibrate": "calibration: joint zero offsets and ranges (hand-guided)",
+    "calibrate": "calibration: camera intrinsics, hand-eye mount, joint zero offsets",
+    "camera": "the real camera: list devices, check fps, drops and latency",
     "servo": "visual servoing: free-flying camera simulator, alignment, teaching s*",
 }
 
