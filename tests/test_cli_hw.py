@@ -127,6 +127,7 @@ def test_calibrate_joints_cli(monkeypatch, capsys, tmp_path) -> None:
     assert f"wrote {path} (previous kept as {path}.bak)" in out
 
 
+@pytest.mark.realtime  # the benchmark times real cycles over a pty
 def test_bench_bus_prints_the_json_keys(capsys) -> None:
     rc = main(
         ["bench", "bus", "--cycles", "150", "--drop", "0.02", "--corrupt", "0.02", "--seed", "1"]

@@ -1,7 +1,10 @@
 """The Dynamixel driver against the emulated bus, over a real pseudo-terminal.
 
 Everything here goes through the official SDK and pyserial to ``picker.sim.servo_bus``
-answering on a pty, so the bytes on the line are the ones the real arm would see. Assertions
+answering on a pty (or, for the fault counts, on its in-process ``emu://`` port, where no
+answer is ever late), so the bytes on the line are the ones the real arm would see. Time is
+the emulator's stepped clock (``SimClock``), shared with the driver: the servos move only
+as the test's clock runs, so positions and speeds are exact, whatever the machine's load. Assertions
 check the emulated servos' registers as well as what the driver reports, so a driver that
 merely agrees with itself cannot pass.
 """
@@ -16,7 +19,13 @@ import pytest
 
 from picker.clock import SimClock
 from picker.dynamixel.servo_map import load_servo_map
-from picker.errors import ArmNotEnabledError, ConfigError, MotionTimeoutError, ServoAlarm
+from picker.errors import (
+    ArmFault,
+    ArmNotEnabledError,
+    ConfigError,
+    MotionTimeoutError,
+    ServoAlarm,
+)
 from picker.hardware import DynamixelArm, DynamixelBus, ServoBusError, ServoSetupError
 from picker.hardware.ports import PortNotFoundError
 from picker.interfaces import Arm
@@ -47,10 +56,11 @@ def q_target(servo_map, values=(0.3, -0.25, 0.4, 0.15, 0.5)) -> np.ndarray:
 def test_enable_does_not_move_the_arm(servo_map) -> None:
     """Goal = present before torque on: a stale goal in the servo must not make it jump."""
     start = {s.id: 1500 + 150 * s.id for s in servo_map.servos}
-    with ServoBusEmulator(servo_map, initial_ticks=start) as emu:
+    clock = SimClock()
+    with ServoBusEmulator(servo_map, initial_ticks=start, clock=clock) as emu:
         for s in emu.servos.values():
             s.write("goal_position", 3000)  # what a naive torque-on would run to
-        with DynamixelArm(servo_map, port=emu.port) as arm:
+        with DynamixelArm(servo_map, port=emu.port, clock=clock) as arm:
             assert not arm.torque_enabled
             arm.enable()
             assert all(s.read("torque_enable") == 1 for s in emu.servos.values())
@@ -130,7 +140,11 @@ def test_mixed_protocols_are_rejected() -> None:
 @MAPS
 def test_moves_to_commanded_angles(servo_map) -> None:
     q = q_target(servo_map)
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         arm.enable()
         reached = arm.move_to(q, tol=0.005, timeout=5.0)
         np.testing.assert_allclose(reached, q, atol=0.005)
@@ -147,7 +161,11 @@ def test_moves_to_commanded_angles(servo_map) -> None:
 @MAPS
 def test_gripper_goes_with_the_sync_write(servo_map) -> None:
     g = servo_map.gripper
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         arm.enable()
         arm.set_gripper(g.max_opening)
         assert emu.servos[g.id].read("goal_position") == g.open_ticks
@@ -187,7 +205,11 @@ def test_commands_are_clamped_to_the_limits(servo_map) -> None:
 def test_one_far_command_is_run_at_the_velocity_limit(servo_map) -> None:
     """No jump: a far goal goes out at once and the servos' own profile caps the speed."""
     target = q_target(servo_map, (1.5, -1.2, 1.5, 1.2, 1.5))
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         arm.enable()
         start_t = arm.clock.now()
         arm.command_positions(target)
@@ -213,8 +235,8 @@ def test_one_far_command_is_run_at_the_velocity_limit(servo_map) -> None:
 def test_host_side_step_limit() -> None:
     """With max_step_dt set, one command moves the goal by at most max_velocity * max_step_dt."""
     with (
-        ServoBusEmulator(ARM4) as emu,
-        DynamixelArm(ARM4, port=emu.port, max_step_dt=0.05) as arm,
+        ServoBusEmulator(ARM4, clock=(clock := SimClock())) as emu,
+        DynamixelArm(ARM4, port=emu.port, max_step_dt=0.05, clock=clock) as arm,
     ):
         arm.enable()
         before = ticks(emu, "goal_position")
@@ -231,7 +253,11 @@ def test_host_side_step_limit() -> None:
 
 @MAPS
 def test_status_reports_temperature_load_and_errors(servo_map) -> None:
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         arm.enable()
         emu.servos[1].write("present_temperature", 57)
         emu.servos[1]._temp = 57.0  # keep the thermal model from pulling it back at once
@@ -250,7 +276,11 @@ def test_status_reports_temperature_load_and_errors(servo_map) -> None:
 @MAPS
 def test_overload_alarm_stops_the_arm(servo_map) -> None:
     q = q_target(servo_map)
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         arm.enable()
         arm.move_to(q * 0.2, tol=0.01)
         emu.servos[3].inject_alarm("overload")
@@ -279,7 +309,11 @@ def test_overload_alarm_stops_the_arm(servo_map) -> None:
 
 def test_alarm_with_on_stop_disable_drops_torque() -> None:
     servo_map = replace(ARM5, on_stop="disable")
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         arm.enable()
         emu.servos[5].inject_alarm("electrical_shock")
         with pytest.raises(ServoAlarm, match=r"servo 5 \(wrist_roll\): electrical_shock"):
@@ -291,8 +325,12 @@ def test_alarm_with_on_stop_disable_drops_torque() -> None:
 def test_ctrl_c_stops_as_the_servo_map_says(on_stop: str) -> None:
     servo_map = replace(ARM4, on_stop=on_stop)
     q = np.array([1.5, -1.5, 1.5, 1.5])  # 0.6 s away or more at max_velocity
-    with ServoBusEmulator(servo_map) as emu:
-        with pytest.raises(KeyboardInterrupt), DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with ServoBusEmulator(servo_map, clock=clock) as emu:
+        with (
+            pytest.raises(KeyboardInterrupt),
+            DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ):
             arm.enable()
             for _ in range(5):  # moving when the interrupt comes
                 arm.command_positions(q)
@@ -334,8 +372,8 @@ def test_read_only_session_changes_nothing() -> None:
 @MAPS
 def test_silent_servo_is_reported_by_id(servo_map) -> None:
     with (
-        ServoBusEmulator(servo_map) as emu,
-        DynamixelArm(servo_map, port=emu.port, retries=2) as arm,
+        ServoBusEmulator(servo_map, transport="local") as emu,
+        DynamixelArm(servo_map, port=emu.port, retries=2, latency_ms=1.0) as arm,
     ):
         arm.enable()
         arm.command_positions(arm.commanded)
@@ -343,7 +381,7 @@ def test_silent_servo_is_reported_by_id(servo_map) -> None:
         with pytest.raises(ServoBusError) as ei:
             arm.command_positions(arm.commanded)
         e = ei.value
-        assert e.servo_ids == (4,)
+        assert isinstance(e, ArmFault) and e.servo_ids == (4,)
         assert e.instruction == ("BULK_READ" if servo_map is ARM4 else "SYNC_READ")
         assert e.result == TIMEOUT_TEXT
         assert e.retries == 2
@@ -364,9 +402,13 @@ def test_silent_servo_is_reported_by_id(servo_map) -> None:
 @MAPS
 def test_recovers_from_dropped_and_corrupt_packets(servo_map) -> None:
     q = q_target(servo_map)
+    clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, drop=0.03, corrupt=0.03, seed=7) as emu,
-        DynamixelArm(servo_map, port=emu.port, retries=3) as arm,
+        # In-process: no answer is ever late, so every fault counted is one injected.
+        ServoBusEmulator(
+            servo_map, drop=0.03, corrupt=0.03, seed=7, clock=clock, transport="local"
+        ) as emu,
+        DynamixelArm(servo_map, port=emu.port, retries=3, clock=clock, latency_ms=1.0) as arm,
     ):
         arm.enable()
         reached = arm.move_to(q, tol=0.005, timeout=20.0)
@@ -385,7 +427,7 @@ def test_recovers_from_dropped_and_corrupt_packets(servo_map) -> None:
 
 
 def test_bus_error_names_servo_instruction_result_and_retries() -> None:
-    with ServoBusEmulator(ARM4, corrupt=1.0, seed=3) as emu:
+    with ServoBusEmulator(ARM4, corrupt=1.0, seed=3, transport="local") as emu:
         bus = DynamixelBus(emu.port, 1_000_000, 1.0, retries=2, names={2: "shoulder"})
         bus.open()
         try:
@@ -522,7 +564,11 @@ def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
 
 @MAPS
 def test_status_reads_torque_per_servo(servo_map) -> None:
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    clock = SimClock()
+    with (
+        ServoBusEmulator(servo_map, clock=clock) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+    ):
         assert {s.torque_enabled for s in arm.status().servos} == {False}
         arm.enable()
         emu.servos[3].write("torque_enable", 0)  # e.g. its own shutdown

@@ -11,6 +11,9 @@ from picker.geometry import inv_T, log_T
 from picker.poses import camera_down, reach_camera_pose
 from picker.rigs.hil import make_hil_rig
 
+# The HIL rig runs on the wall clock: the emulator's thread moves the servos in real time.
+pytestmark = pytest.mark.realtime
+
 
 def wait_until_reached(rig, q, timeout=6.0, tol=3e-3) -> np.ndarray:
     t0 = time.monotonic()

@@ -1,7 +1,9 @@
 """Emulated servo bus: motion model, protocol corner cases, noise, lifecycle and the CLI.
 
 Byte-level exchanges go over a real pseudo-terminal with pyserial; the motion model is
-stepped directly with explicit ``dt`` so its numbers are exact.
+stepped directly with explicit ``dt`` so its numbers are exact. The tests that need the
+pty's real-time behaviour (its idle-line timeout, a stalled reader, the CLI subprocess) are
+marked ``realtime``; none asserts on how long anything took.
 """
 
 from __future__ import annotations
@@ -298,6 +300,7 @@ def test_noise_and_the_other_protocol_are_skipped(p2_bus) -> None:
     assert bus.stats["garbage_bytes"] >= 64 and bus.stats["answered"] == 1
 
 
+@pytest.mark.realtime  # the pty's buffer filling up while nobody reads
 def test_unanswered_statuses_do_not_stall_stop() -> None:
     bus = ServoBusEmulator([EmulatedServo(1, "MX-28(2.0)", registers={"return_delay_time": 0})])
     bus.start()
@@ -305,10 +308,11 @@ def test_unanswered_statuses_do_not_stall_stop() -> None:
         ping = pk.instruction_packet(2.0, 1, pk.PING)
         for _ in range(40):  # ~20 kB of answers that nobody reads: the pty fills up
             ser.write(ping * 100)
-        time.sleep(0.3)
-        t = time.monotonic()
-        bus.stop()
-        assert time.monotonic() - t < 1.0
+        deadline = time.monotonic() + 5.0
+        while bus.stats["tx_overflow"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        bus.stop()  # returns (a stalled thread would be left alive: join times out)
+        assert not bus.serving
     assert bus.stats["tx_overflow"] > 0 and bus.stats["internal_errors"] == 0
 
 
@@ -347,6 +351,7 @@ _noise = st.lists(
 ).map(bytes)
 
 
+@pytest.mark.realtime  # recovery from a swallowing header is the idle-line timeout
 @settings(
     max_examples=40,
     deadline=3000,
@@ -395,6 +400,7 @@ def test_random_and_truncated_streams_over_the_pty(
 # ---------------------------------------------------------------------------- CLI
 
 
+@pytest.mark.realtime  # a subprocess serving a pty until SIGINT
 def test_cli_serves_until_interrupted_and_prints_stats(tmp_path: Path) -> None:
     link = tmp_path / "dxl"
     cmd = [

@@ -1,8 +1,9 @@
 """The emulated bus answers every e-Manual example instruction with the e-Manual's bytes.
 
-Each example runs on a fresh emulator configured as the entry's ``cond`` says, over a real
-pseudo-terminal opened with pyserial: the instruction bytes go in, and the bytes that come
-back must equal the e-Manual's status packets exactly (none for broadcast writes).
+Each example runs on a fresh emulator configured as the entry's ``cond`` says, on its
+in-process ``emu://`` port opened with pyserial (the bytes are the pty's, without its thread
+scheduling): the instruction bytes go in, and the bytes that come back must equal the
+e-Manual's status packets exactly (none for broadcast writes).
 """
 
 from __future__ import annotations
@@ -35,9 +36,9 @@ def run_entry(
     servos: list[EmulatedServo], entry: dict, before: Callable[[serial.Serial], None] | None = None
 ) -> tuple[ServoBusEmulator, list[str]]:
     """Send one example's instruction to fresh servos; return the bus and status hex strings."""
-    bus = ServoBusEmulator(servos).start()
+    bus = ServoBusEmulator(servos, transport="local").start()
     try:
-        with serial.Serial(bus.port, 1_000_000, timeout=0.05) as ser:
+        with serial.serial_for_url(bus.port, 1_000_000, timeout=0.05) as ser:
             if before:
                 before(ser)
             expected = b"".join(bytes.fromhex(s) for s in entry["status"])

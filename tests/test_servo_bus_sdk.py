@@ -1,7 +1,10 @@
 """The official Dynamixel SDK, used directly as an independent peer, against the emulator.
 
 Everything goes over a real pseudo-terminal: ``dynamixel_sdk.PortHandler`` opens the pty's
-slave device with pyserial exactly as it opens ``/dev/ttyUSB0``.
+slave device with pyserial exactly as it opens ``/dev/ttyUSB0``. Where time matters (speeds,
+a scheduled alarm) the emulator runs on a stepped clock the test advances; where the line's
+own timing matters (the return delay, fault counts) it is the in-process ``emu://`` port,
+whose answers arrive on that clock as a wire at 1 Mbps would deliver them.
 """
 
 from __future__ import annotations
@@ -12,8 +15,11 @@ from collections.abc import Iterator
 import dynamixel_sdk as sdk
 import pytest
 
+from picker.clock import SimClock
+from picker.dynamixel import packets as pk
 from picker.dynamixel.control_table import control_table
 from picker.dynamixel.servo_map import load_servo_map
+from picker.hardware.ports import LatencyPortHandler
 from picker.paths import data_path
 from picker.sim.servo_bus import NO_LOAD_RPM, ServoBusEmulator
 
@@ -30,7 +36,10 @@ class Peer:
         self.bus = bus
         self.protocol = protocol
         self.t = control_table(model)
-        self.port = sdk.PortHandler(bus.port)
+        # The SDK's own port handler on a pty; on the in-process port the SDK's handler
+        # subclass that opens by URL (with a 1 ms latency allowance: nothing there is late).
+        local = bus.transport == "local"
+        self.port = LatencyPortHandler(bus.port, 1.0) if local else sdk.PortHandler(bus.port)
         assert self.port.openPort(), f"SDK could not open {bus.port}"
         # A pty accepts the termios baud rates; the SDK uses only those (no custom-baud ioctl).
         assert self.port.setBaudRate(1_000_000)
@@ -122,33 +131,35 @@ def test_read_initial_state_is_the_arm_at_zero(peer: Peer) -> None:
         assert torque == 0
 
 
-def test_write_goal_and_torque_moves_at_the_speed_limit(peer: Peer) -> None:
-    speed = "moving_speed" if peer.protocol == 1.0 else "profile_velocity"
-    unit = 0.114 if peer.protocol == 1.0 else 0.229  # rpm per count
-    ok(*peer.write(3, speed, 100), peer)
-    ok(*peer.write(3, "goal_position", 2048 + 400), peer)
-    ok(*peer.write(3, "torque_enable", 1), peer)
-    t0 = time.monotonic()
-    moving, result, error = peer.read(3, "moving")
-    ok(result, error, peer)
-    assert moving == 1
-    time.sleep(0.15)
-    pos, result, error = peer.read(3, "present_position")
-    elapsed = time.monotonic() - t0
-    ok(result, error, peer)
-    rate = 100 * unit * 4096 / 60  # ticks/s
-    # Moved at the commanded speed (one 5 ms motion step of slack either side).
-    assert rate * (elapsed - 0.17) <= pos - 2048 <= rate * (elapsed + 0.01)
-    vel_name = "present_speed" if peer.protocol == 1.0 else "present_velocity"
-    vel, result, error = peer.read(3, vel_name)
-    ok(result, error, peer)
-    vel_unit = 0.11 if peer.protocol == 1.0 else 0.229
-    assert vel * vel_unit == pytest.approx(100 * unit, rel=0.06)
-    deadline = time.monotonic() + 2.0
-    while peer.read(3, "moving")[0] and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert peer.read(3, "present_position")[0] == 2448
-    assert peer.read(3, "moving")[0] == 0
+@pytest.mark.parametrize("protocol", [1.0, 2.0], ids=["p1", "p2"])
+def test_write_goal_and_torque_moves_at_the_speed_limit(protocol: float) -> None:
+    clock = SimClock()
+    bus, peer = make_peer(protocol, clock=clock)
+    try:
+        speed = "moving_speed" if protocol == 1.0 else "profile_velocity"
+        unit = 0.114 if protocol == 1.0 else 0.229  # rpm per count
+        ok(*peer.write(3, speed, 100), peer)
+        ok(*peer.write(3, "goal_position", 2048 + 400), peer)
+        ok(*peer.write(3, "torque_enable", 1), peer)
+        moving, result, error = peer.read(3, "moving")
+        ok(result, error, peer)
+        assert moving == 1
+        clock.sleep(0.15)  # 30 motion steps of 5 ms on the emulator's clock
+        pos, result, error = peer.read(3, "present_position")
+        ok(result, error, peer)
+        rate = 100 * unit * 4096 / 60  # ticks/s
+        assert pos - 2048 == round(rate * 0.15)  # exactly the commanded speed
+        vel_name = "present_speed" if protocol == 1.0 else "present_velocity"
+        vel, result, error = peer.read(3, vel_name)
+        ok(result, error, peer)
+        vel_unit = 0.11 if protocol == 1.0 else 0.229
+        assert vel * vel_unit == pytest.approx(100 * unit, rel=0.06)
+        clock.sleep(400 / rate)  # long enough for the rest of the way
+        assert peer.read(3, "present_position")[0] == 2448
+        assert peer.read(3, "moving")[0] == 0
+    finally:
+        peer.close()
+        bus.stop()
 
 
 def test_sync_write_then_sync_or_bulk_read_back(peer: Peer) -> None:
@@ -243,22 +254,43 @@ def test_status_return_level(peer: Peer) -> None:
         assert rx[:5] == [0xFF, 0xFF, 1, 2, 0]
 
 
-def test_return_delay_time_is_honoured(peer: Peer) -> None:
-    def min_latency() -> float:
-        best = 1.0
-        for _ in range(15):
-            t = time.perf_counter()
-            _, result, _ = peer.read(5, "present_position")
-            best = min(best, time.perf_counter() - t)
-            assert result == sdk.COMM_SUCCESS
-        return best
+@pytest.mark.parametrize("protocol", [1.0, 2.0], ids=["p1", "p2"])
+def test_return_delay_time_is_honoured(protocol: float) -> None:
+    """Each status packet waits the servo's return delay (2 us a count) before it goes out:
+    on the in-process port a READ then takes exactly that much longer on the clock."""
+    clock = SimClock()
+    bus, peer = make_peer(protocol, clock=clock, transport="local")
+    try:
 
-    ok(*peer.write(5, "return_delay_time", 254), peer)  # 508 us
-    slow = min_latency()
-    ok(*peer.write(5, "return_delay_time", 0), peer)
-    fast = min_latency()
-    assert slow >= 508e-6
-    assert slow - fast > 350e-6
+        def latency() -> float:
+            t = clock.now()
+            pos, result, _ = peer.read(5, "present_position")
+            assert result == sdk.COMM_SUCCESS and pos == 2048
+            return clock.now() - t
+
+        ok(*peer.write(5, "return_delay_time", 254), peer)  # 508 us
+        slow = latency()
+        ok(*peer.write(5, "return_delay_time", 0), peer)
+        fast = latency()
+        assert slow - fast == pytest.approx(508e-6, abs=1e-9)
+        # what is left is the wire: both packets' bytes at 10 bits a byte, 1 Mbps
+        n = 8 + 8 if protocol == 1.0 else 14 + 15
+        assert fast == pytest.approx(n * 10e-6, abs=1e-9)
+        # and the emulator itself says so, without any link
+        raw = pk.instruction_packet(protocol, 5, pk.READ, _read_params(protocol, peer))
+        ok(*peer.write(5, "return_delay_time", 100), peer)
+        ((delay, _),) = bus.process(raw)
+        assert delay == pytest.approx(200e-6)
+    finally:
+        peer.close()
+        bus.stop()
+
+
+def _read_params(protocol: float, peer: Peer) -> bytes:
+    addr, size = peer.addr("present_position"), peer.size("present_position")
+    if protocol == 1.0:
+        return bytes([addr, size])
+    return addr.to_bytes(2, "little") + size.to_bytes(2, "little")
 
 
 def test_silent_servo_times_out_others_answer(peer: Peer) -> None:
@@ -309,11 +341,14 @@ def test_input_voltage_alarm_does_not_shut_down(peer: Peer) -> None:
 
 
 def test_scheduled_alarm_fires_after_delay() -> None:
-    bus, p = make_peer(2.0)
+    clock = SimClock()
+    bus, p = make_peer(2.0, clock=clock)
     try:
         bus.schedule_alarm(4, "overheating", after_s=0.2)
         assert p.read(4, "hardware_error_status")[:2] == (0, sdk.COMM_SUCCESS)
-        time.sleep(0.3)
+        clock.sleep(0.19)
+        assert p.read(4, "hardware_error_status") == (0, sdk.COMM_SUCCESS, 0)
+        clock.sleep(0.02)
         assert p.read(4, "hardware_error_status") == (0x04, sdk.COMM_SUCCESS, 0x80)
     finally:
         p.close()
@@ -322,7 +357,8 @@ def test_scheduled_alarm_fires_after_delay() -> None:
 
 @pytest.mark.parametrize("protocol", [1.0, 2.0], ids=["p1", "p2"])
 def test_dropped_and_corrupted_status_packets_are_counted(protocol: float) -> None:
-    bus, p = make_peer(protocol, drop=0.1, corrupt=0.1, seed=7)
+    # In-process: a lost answer is one injected, never one that came late.
+    bus, p = make_peer(protocol, drop=0.1, corrupt=0.1, seed=7, transport="local")
     try:
         failures = 0
         for _ in range(150):
@@ -341,15 +377,16 @@ def test_dropped_and_corrupted_status_packets_are_counted(protocol: float) -> No
 
 
 def test_moving_speed_zero_is_no_load_speed() -> None:
-    bus, p = make_peer(1.0)
+    clock = SimClock()
+    bus, p = make_peer(1.0, clock=clock)
     try:
         ok(*p.write(1, "moving_speed", 0), p)
         ok(*p.write(1, "goal_position", 4000), p)
         ok(*p.write(1, "torque_enable", 1), p)
-        time.sleep(0.1)
+        clock.sleep(0.1)
         speed, result, error = p.read(1, "present_speed")
         ok(result, error, p)
-        assert speed * 0.11 == pytest.approx(NO_LOAD_RPM, rel=0.05)
+        assert speed * 0.11 == pytest.approx(NO_LOAD_RPM, rel=0.01)
     finally:
         p.close()
         bus.stop()

@@ -2,6 +2,10 @@
 
 A missing port is the most common first error on a real rig (wrong ``/dev/ttyUSB*``, adapter
 unplugged, emulator not started), so the error lists what is there instead of a bare errno.
+
+Besides device paths, a port may be any pyserial URL (``socket://host:port`` for a serial
+server, ``rfc2217://...``, or the emulator's in-process ``emu://N``): the port handler opens
+it with ``serial.serial_for_url``, which opens a plain path as ``serial.Serial`` does.
 """
 
 from __future__ import annotations
@@ -67,6 +71,18 @@ class LatencyPortHandler(PortHandler):
         super().__init__(port_name)
         self.latency_ms = float(latency_ms)
 
+    def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 (SDK name)
+        """The SDK's setupPort, opening the port by URL (a path opens as before)."""
+        if self.is_open:
+            self.closePort()
+        self.ser = serial.serial_for_url(
+            self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS, timeout=0
+        )
+        self.is_open = True
+        self.ser.reset_input_buffer()
+        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        return True
+
     def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 (SDK name)
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + self.latency_ms * 2.0 + 2.0
@@ -79,13 +95,14 @@ def open_port(name: str, baud: int, *, latency_ms: float = SDK_LATENCY_MS) -> La
         PortNotFoundError: the device does not exist (lists the ones that do).
         PortOpenError: it exists but cannot be opened, or the baud rate is not supported.
     """
-    if not os.path.exists(name):
+    is_url = "://" in name
+    if not is_url and not os.path.exists(name):
         raise PortNotFoundError(name, list_serial_ports())
     port = LatencyPortHandler(name, latency_ms)
     try:
         ok = port.setBaudRate(baud)  # opens the port at this baud
-    except serial.SerialException as e:
-        if not os.path.exists(name):
+    except (serial.SerialException, ValueError) as e:  # ValueError: an unknown URL scheme
+        if not is_url and not os.path.exists(name):
             raise PortNotFoundError(name, list_serial_ports()) from None
         hint = " (is your user in the 'dialout' group?)" if "ermission" in str(e) else ""
         raise PortOpenError(f"cannot open serial port {name!r}: {e}{hint}") from None
