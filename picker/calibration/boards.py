@@ -207,7 +207,7 @@ class Board:
                     polys.append(rect(c * s, r * s, (c + 1) * s, (r + 1) * s))
         n = self._aruco_dict.markerSize
         for marker_id, quad in zip(np.asarray(board.getIds()).ravel(), markers, strict=True):
-            bits = cv2.aruco.Dictionary_getBitsFromByteList(
+            bits = cv2.aruco.Dictionary_getBitsFromByteList(  # type: ignore[attr-defined]
                 self._aruco_dict.bytesList[int(marker_id)].reshape(1, -1, 4), n
             )
             cells = np.zeros((n + 2, n + 2), np.uint8)  # 1 = black, with a 1-bit black border
@@ -288,17 +288,17 @@ def _detect_chessboard(board: Board, gray: np.ndarray) -> Detection | None:
     if ok:
         c = c.reshape(-1, 1, 2).astype(np.float32)
         # Window: a third of the smallest corner spacing, at least 2 px, at most 11.
-        grid = c.reshape(size[1], size[0], 2)
+        g0 = c.reshape(size[1], size[0], 2)
         d = min(
-            np.linalg.norm(np.diff(grid, axis=1), axis=2).min(),
-            np.linalg.norm(np.diff(grid, axis=0), axis=2).min(),
+            np.linalg.norm(np.diff(g0, axis=1), axis=2).min(),
+            np.linalg.norm(np.diff(g0, axis=0), axis=2).min(),
         )
         win = int(np.clip(d / 3, 2, 11))
         cv2.cornerSubPix(gray, c, (win, win), (-1, -1), _SUBPIX_CRITERIA)
         found.append(("classic", c.reshape(-1, 2)))
     best: Detection | None = None
-    for method, corners in found:
-        grid = _canonical_grid(gray, corners.reshape(size[1], size[0], 2).astype(np.float64))
+    for method, pts in found:
+        grid = _canonical_grid(gray, pts.reshape(size[1], size[0], 2).astype(np.float64))
         if grid is None:
             continue
         det = Detection(
@@ -321,11 +321,11 @@ def _detect_charuco(board: Board, gray: np.ndarray, min_corners: int) -> Detecti
     corners, ids, _, _ = cache["detector"].detectBoard(gray)
     if ids is None or len(ids) < min_corners:
         return None
-    corners = corners.reshape(-1, 1, 2).astype(np.float32)
-    cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), _SUBPIX_CRITERIA)
+    pts = np.asarray(corners, np.float32).reshape(-1, 1, 2)
+    cv2.cornerSubPix(gray, pts, (5, 5), (-1, -1), _SUBPIX_CRITERIA)
     ids = np.asarray(ids).ravel().astype(int)
     order = np.argsort(ids)
-    ids, corners = ids[order], corners.reshape(-1, 2)[order].astype(np.float64)
+    ids, corners = ids[order], pts.reshape(-1, 2)[order].astype(np.float64)
     # Straightness on the rows that are complete enough to fit.
     nc = board.cols - 1
     res = []

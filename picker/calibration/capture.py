@@ -141,7 +141,7 @@ def plan_views(
     upper: np.ndarray,
     camera: CameraModel,
     *,
-    spread: Sequence[float] | float = 0.3,
+    spread: Sequence[float] | np.ndarray | float = 0.3,
     n_candidates: int = 400,
     n_views: int = 30,
     margin_px: float = 12.0,

@@ -148,7 +148,7 @@ def check_calibration(
 
 
 def _colour(i: int, n: int) -> tuple[int, int, int]:
-    hsv = np.uint8([[[int(170 * i / max(n - 1, 1)), 200, 230]]])
+    hsv = np.array([[[int(170 * i / max(n - 1, 1)), 200, 230]]], np.uint8)
     b, g, r = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0]
     return int(b), int(g), int(r)
 
@@ -190,11 +190,12 @@ def summary_figure(report: CheckReport) -> np.ndarray:
     s = min(600 / max(w, 1), 440 / max(h, 1))
     ox, oy = 610, 40
     cv2.rectangle(fig, (ox, oy), (ox + int(w * s), oy + int(h * s)), (0, 0, 0), 1)
-    res = [v.detected_px - v.reprojected_px for v in views]
+    pairs = [(v.detected_px, v.reprojected_px) for v in views]
+    res = [d - r for d, r in pairs if d is not None and r is not None]
     peak = max([float(np.linalg.norm(r, axis=1).max()) for r in res] + [1e-6])
     gain = 25.0 / peak  # the longest residual draws 25 px long
-    for i, (v, r) in enumerate(zip(views, res, strict=True)):
-        for p, d in zip(v.reprojected_px, r, strict=True):
+    for i, ((_, rep), r) in enumerate(zip(pairs, res, strict=True)):
+        for p, d in zip(rep, r, strict=True):  # type: ignore[arg-type]
             a = (ox + p[0] * s, oy + p[1] * s)
             b = (a[0] + gain * d[0], a[1] + gain * d[1])
             cv2.arrowedLine(fig, _pt(a), _pt(b), _colour(i, n), 1, cv2.LINE_AA, 4, 0.25)

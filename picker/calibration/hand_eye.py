@@ -57,11 +57,11 @@ class HandEyeError(PickerError):
     """Hand-eye inputs that cannot make a calibration (too few, unpaired, degenerate)."""
 
 
-def pose_from_vector(v: Sequence[float]) -> np.ndarray:
+def pose_from_vector(v: Sequence[float] | np.ndarray) -> np.ndarray:
     """``[tx, ty, tz, tux, tuy, tuz]`` (m, theta-u rad) -> 4x4 pose."""
-    v = np.asarray(v, float).ravel()
-    R, _ = cv2.Rodrigues(v[3:6].reshape(3, 1))
-    return make_T(R, v[:3])
+    a = np.asarray(v, float).ravel()
+    R, _ = cv2.Rodrigues(a[3:6].reshape(3, 1))
+    return make_T(R, a[:3])
 
 
 def pose_to_vector(T: np.ndarray) -> np.ndarray:

@@ -220,7 +220,7 @@ def _flags(model: int, fix_aspect: bool) -> int:
 
 def _run(
     views: Sequence[ViewRecord], size: tuple[int, int], flags: int, model: int
-) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, list, list]:
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, list, list, np.ndarray]:
     obj = [v.detection.object_points.astype(np.float32) for v in views]  # type: ignore[union-attr]
     img = [v.detection.corners_px.astype(np.float32).reshape(-1, 1, 2) for v in views]  # type: ignore[union-attr]
     K0 = np.eye(3)
@@ -233,7 +233,15 @@ def _run(
         flags=flags,
         criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12),
     )
-    return float(rms), K, dist.ravel()[:model], std_in.ravel(), rvecs, tvecs, per_view.ravel()
+    return (
+        float(rms),
+        np.asarray(K),
+        np.asarray(dist).ravel()[:model],
+        np.asarray(std_in).ravel(),
+        list(rvecs),
+        list(tvecs),
+        np.asarray(per_view).ravel(),
+    )
 
 
 def outlier_threshold(rms: np.ndarray, floor_px: float) -> float:

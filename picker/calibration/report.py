@@ -46,7 +46,7 @@ def format_intrinsics(result: IntrinsicsResult) -> str:
         format_views(result.views),
         "",
         f"overall RMS reprojection error {result.rms_px:.4f} px over {n_used} views "
-        f"({sum(len(v.detection.ids) for v in result.used)} corners)",  # type: ignore[union-attr]
+        f"({sum(v.detection.ids.size for v in result.used if v.detection is not None)} corners)",
     ]
     rms = np.array([v.rms_px for v in result.used])
     lines.append(

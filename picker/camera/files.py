@@ -37,7 +37,7 @@ def _construct_opencv(loader: yaml.SafeLoader, tag_suffix: str, node: yaml.Node)
         return loader.construct_mapping(node, deep=True)
     if isinstance(node, yaml.SequenceNode):
         return loader.construct_sequence(node, deep=True)
-    return loader.construct_scalar(node)
+    return loader.construct_scalar(node)  # type: ignore[arg-type]  # a ScalarNode here
 
 
 _Loader.add_multi_constructor("tag:yaml.org,2002:opencv-", _construct_opencv)

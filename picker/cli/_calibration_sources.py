@@ -10,6 +10,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -44,7 +45,7 @@ def _make_rig(seed: int, arm: str | None):
     try:
         from picker.rigs.sim import make_rig
     except ImportError:  # before the rigs/ refactor
-        from picker.sim.rig import make_rig  # type: ignore[no-redef]
+        from picker.sim.rig import make_rig  # type: ignore[no-redef,import-not-found]
     return make_rig(None, seed, arm=arm)
 
 
@@ -143,7 +144,7 @@ def live_capture(
 
 
 def live_arm_views(
-    board: Board, device: str, open_arm: Callable[[], object], log: Callable[[str], None]
+    board: Board, device: str, open_arm: Callable[[], Any], log: Callable[[str], None]
 ) -> tuple[list[KeptView], Callable[[np.ndarray], np.ndarray], str]:
     """Hand-guided hand-eye capture on the real arm: torque off, Enter records a view.
 

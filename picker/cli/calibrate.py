@@ -81,7 +81,8 @@ def cmd_camera(args: argparse.Namespace) -> int:
         def progress(i: int, rec: cal.ViewRecord) -> None:
             log(f"[{i + 1}/{len(paths)}] {rec.name}: {rec.reason or 'board found'}")
 
-        records, size = cal.detect_views(cal.read_images(paths), board, progress=progress)
+        records, found_size = cal.detect_views(cal.read_images(paths), board, progress=progress)
+        size = found_size or (0, 0)
     try:
         result = cal.calibrate_intrinsics(
             records,
@@ -188,6 +189,8 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
         parent = args.parent or "flange"
     T_board, rms, keep = [], [], []
     for i, d in enumerate(dets):
+        if d is None:
+            continue
         T, r = he.board_pose(d, camera)
         if r > args.max_pnp_rms:
             log(f"{names[i]}: skipped, the board pose fits with RMS {r:.2f} px (wrong --size?)")
@@ -321,7 +324,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     p.add_argument("--parent", help="name of the flange link in the mount file")
     p.add_argument(
-        "--max-pnp-rms", type=float, default=2.0,
+        "--max-pnp-rms",
+        type=float,
+        default=2.0,
         help="skip views whose board pose reprojects worse than this [px] (default 2)",
     )
     p.add_argument("--views", type=int, default=20, help="--sim: views to collect")

@@ -120,7 +120,7 @@ def image_sequence_pattern(folder: Path) -> tuple[str, int]:
     return f"{prefix}{digits}{suffix}", numbers[0]
 
 
-def _is_index(source: str | int) -> bool:
+def _is_index(source: object) -> bool:
     return isinstance(source, int) or (isinstance(source, str) and source.isdigit())
 
 
@@ -197,7 +197,7 @@ class OpenCVCamera:
             w,
             h,
         )
-        self._pending = first  # returned by the first read()
+        self._pending: tuple[np.ndarray, float, int] | None = first  # the first read()
 
     @property
     def size(self) -> tuple[int, int]:
@@ -209,11 +209,11 @@ class OpenCVCamera:
     def _open(self, source: str | int | Path) -> cv2.VideoCapture:
         if _is_index(source):
             _quiet_opencv()
-            cap = cv2.VideoCapture(int(source))
+            cap = cv2.VideoCapture(int(str(source)))
             if not cap.isOpened():
                 raise CameraOpenError(f"camera device {source} does not open (no such camera?)")
             return cap
-        path = Path(source)
+        path = Path(str(source))
         if path.is_dir():
             pattern, first = image_sequence_pattern(path)
             # OpenCV looks for a pattern's first frame only among 0..4; given a real file
