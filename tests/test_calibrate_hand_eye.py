@@ -19,7 +19,13 @@ from picker.calibration.hand_eye import (
     pair_by_number,
     pose_from_vector,
 )
-from picker.calibration.mount import CameraMount, apply_mount, load_mount, save_mount
+from picker.calibration.mount import (
+    CameraMount,
+    apply_mount,
+    calibrated_model,
+    load_mount,
+    save_mount,
+)
 from picker.camera import CameraModel, save_opencv_yaml, sim_camera
 from picker.cli import _calibration_sources as sources
 from picker.cli import main
@@ -145,5 +151,9 @@ def test_mount_file_replaces_the_urdf_mount(tmp_path: Path) -> None:
     np.testing.assert_allclose(
         model.fk(q, "camera"), model.fk(q, parent) @ T_nominal, atol=1e-12
     )  # the original model is unchanged
+    via_default = calibrated_model(model, path)
+    np.testing.assert_allclose(via_default.fk(q, "camera"), calibrated.fk(q, "camera"))
+    if not (data_path("calibration", "camera_mount.yaml")).exists():
+        assert calibrated_model(model) is model  # no calibrated mount yet: the URDF's
     with pytest.raises(ConfigError, match="hangs from 'wrist_link'"):
         apply_mount(model, CameraMount("flange", T_cal))

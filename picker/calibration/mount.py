@@ -16,6 +16,7 @@ Format (YAML)::
 Example:
     >>> mount = load_mount("calibration/camera_mount.yaml")
     >>> model = apply_mount(ArmModel(urdf), mount)  # model.fk(q, "camera") uses it
+    >>> model = calibrated_model(ArmModel(urdf))  # the default file if there is one
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
 from picker.kinematics import ArmModel
 
-__all__ = ["CameraMount", "apply_mount", "load_mount", "save_mount"]
+__all__ = ["CameraMount", "apply_mount", "calibrated_model", "load_mount", "save_mount"]
 
 
 @dataclass(frozen=True)
@@ -116,3 +117,27 @@ def apply_mount(model: ArmModel, mount: CameraMount) -> ArmModel:
             f"{actual!r} in this arm",
         )
     return model.with_mount(mount.frame, mount.T_parent_frame)
+
+
+#: Where ``picker calibrate hand-eye --out`` puts the mount for the rigs to find.
+DEFAULT_MOUNT = ("calibration", "camera_mount.yaml")
+
+
+def calibrated_model(model: ArmModel, path: str | Path | None = None) -> ArmModel:
+    """The model a rig should use: with the calibrated camera mount when there is one.
+
+    Args:
+        model: the URDF's model (nominal mount).
+        path: a mount file; default ``calibration/camera_mount.yaml`` if it exists.
+
+    Returns:
+        ``model`` with the mount applied, or ``model`` itself when no file is given or found.
+    """
+    if path is None:
+        from picker.paths import data_path
+
+        default = data_path(*DEFAULT_MOUNT)
+        if not default.is_file():
+            return model
+        path = default
+    return apply_mount(model, load_mount(path))
