@@ -234,10 +234,18 @@ def _board_args(p: argparse.ArgumentParser, default_help: str) -> None:
     )
     p.add_argument(
         "--size",
-        help=f"COLSxROWS: chessboard inner corners (9x6), ChArUco squares (7x5). {default_help}",
+        help=f"COLSxROWS: chessboard inner corners, ChArUco squares. {default_help}",
     )
-    p.add_argument("--square", type=float, help="square side [m]")
-    p.add_argument("--marker", type=float, help="ChArUco marker side [m]")
+    p.add_argument(
+        "--square",
+        type=float,
+        help="square side [m] (default 0.025; --sim: 0.018)",
+    )
+    p.add_argument(
+        "--marker",
+        type=float,
+        help="ChArUco marker side [m] (default 0.019; --sim: 0.0135)",
+    )
     p.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco ArUco dictionary")
 
 
@@ -262,7 +270,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     src.add_argument("--live", action="store_true", help="capture from --device")
     src.add_argument("--sim", action="store_true", help="capture with the simulated arm")
     p.add_argument("--device", default="0", help="camera for --live (index, video, folder)")
-    _board_args(p, "Default 9x6 (sim: 9x6 with 18 mm squares).")
+    _board_args(p, "Default chessboard 9x6, ChArUco 7x5 (--sim: 9x7).")
     p.add_argument("--fix-aspect", action="store_true", help="one focal length (fx = fy)")
     p.add_argument(
         "--model",
@@ -315,7 +323,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--poses", help="folder of flange pose files paired by number (rPe1.yaml)")
     p.add_argument("--calibration", help="camera file (--sim: default the sim's true camera)")
     p.add_argument("--device", default="0", help="camera for --live")
-    _board_args(p, "Default 9x6 (sim: 9x6 with 18 mm squares).")
+    _board_args(p, "Default chessboard 9x6, ChArUco 7x5 (--sim: 9x7).")
     p.add_argument(
         "--method",
         choices=("park", "horaud", "tsai", "andreff", "daniilidis"),
