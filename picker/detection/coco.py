@@ -86,9 +86,9 @@ def coco_dict(data: LabelledSet, root: Path, info: dict[str, Any] | None = None)
     images, anns = [], []
     for i, im in enumerate(data.images, start=1):
         try:
-            name = str(Path(im.path).relative_to(root))
-        except ValueError:
-            name = str(im.path)
+            name = str(Path(im.path).resolve().relative_to(root.resolve()))
+        except ValueError:  # outside the folder (a merged set): absolute
+            name = str(Path(im.path).resolve())
         images.append({"id": i, "file_name": name, "width": im.width, "height": im.height})
         for a in im.annotations:
             x0, y0, x1, y1 = a.box

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import torch
 from torch import nn
 from torchvision.models import mobilenet_v3_small
 from torchvision.models.detection import FasterRCNN
@@ -21,6 +22,8 @@ from torchvision.models.detection.backbone_utils import BackboneWithFPN
 from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
 from torchvision.ops import MultiScaleRoIAlign
 from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
+
+BN_MOMENTUM = 0.1
 
 
 @dataclass(frozen=True)
@@ -117,7 +120,39 @@ def build_model(cfg: ModelConfig) -> FasterRCNN:
         box_score_thresh=0.01,
         box_detections_per_img=50,
     )
+    # torchvision's MobileNetV3 tracks BatchNorm statistics with momentum 0.01, sized for
+    # fine-tuning; from scratch the weights move faster than that average follows.
+    for m in model.modules():
+        if isinstance(m, nn.BatchNorm2d):
+            m.momentum = BN_MOMENTUM
     return model
+
+
+@torch.no_grad()
+def recalibrate_batchnorm(model: FasterRCNN, images: list[torch.Tensor], batch: int = 8) -> None:
+    """Re-estimate every BatchNorm's running mean and variance on ``images`` (exact average).
+
+    Evaluation uses the running statistics; their exponential average lags a network that
+    is still learning fast, so they are recomputed before each validation and save.
+
+    Args:
+        model: the detector (its mode is restored afterwards).
+        images: network inputs, 3 x H x W RGB float in [0, 1].
+        batch: images per forward pass.
+    """
+    bns = [m for m in model.modules() if isinstance(m, nn.BatchNorm2d)]
+    was_training = model.training
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average
+    model.backbone.train()
+    device = next(model.parameters()).device
+    for i in range(0, len(images), batch):
+        x = torch.stack(images[i : i + batch]).to(device)
+        model.backbone(model.transform.normalize(x))
+    for m in bns:
+        m.momentum = BN_MOMENTUM
+    model.train(was_training)
 
 
 def count_parameters(model: nn.Module) -> int:

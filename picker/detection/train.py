@@ -26,7 +26,12 @@ import torch
 from picker.detection.card import WEIGHTS, read_card, save_weights, write_card
 from picker.detection.data import LabelledSet, check_classes, load_datasets
 from picker.detection.evaluate import evaluate, predict_records
-from picker.detection.model import ModelConfig, build_model, count_parameters
+from picker.detection.model import (
+    ModelConfig,
+    build_model,
+    count_parameters,
+    recalibrate_batchnorm,
+)
 from picker.detection.progress import Progress
 from picker.detection.tensors import record_tensors
 from picker.fileio import atomic_write_bytes
@@ -48,6 +53,7 @@ class TrainOptions:
     val_max: int = 100  # at most this many validation images per evaluation
     eval_every: int = 250  # steps
     checkpoint_minutes: float = 3.0
+    bn_images: int = 64  # training images that re-estimate BatchNorm statistics
     threads: int = 2
     device: str | None = None  # None: CUDA when present, else CPU
     max_steps: int | None = None  # stop early (smoke tests, time boxes)
@@ -169,6 +175,8 @@ def train(
             ips = bar.rate * opts.batch_size
             bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{opts.epochs}")
         due_eval = step % opts.eval_every == 0 or step == stop
+        if due_eval:
+            _recalibrate(model, train_set, cfg, opts)
         if due_eval and len(val_set):
             last_eval = _validate(model, val_set, cfg, device)
             if bar:
@@ -190,6 +198,14 @@ def train(
     card = read_card(out) if (out / "model.json").is_file() else card
     card["loss_history"] = {"first": losses[:20], "last": losses[-20:]}
     return card
+
+
+def _recalibrate(model, train_set: LabelledSet, cfg: ModelConfig, opts: TrainOptions) -> None:
+    """BatchNorm statistics from a fixed sample of training images (the same every time)."""
+    n = min(len(train_set), opts.bn_images)
+    pick = np.random.default_rng([opts.seed, 7]).permutation(len(train_set))[:n]
+    images = [record_tensors(train_set.images[i], cfg.classes, cfg.input_size)[0] for i in pick]
+    recalibrate_batchnorm(model, images)
 
 
 def _validate(model, val_set: LabelledSet, cfg: ModelConfig, device) -> dict:
