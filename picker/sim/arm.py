@@ -260,6 +260,15 @@ class SimArm:
         self._fault_raised = False
         self.stop()
 
+    def slip(self) -> Block | None:
+        """The held block slips out of the fingers and falls (fault drills); returns it."""
+        self._advance()
+        if self._grasp is None or self._grasp.held is None:
+            return None
+        block = self._grasp.held
+        self._grasp.release()
+        return block
+
     def clear_alarms(self) -> None:
         """The alarms are gone (a reboot); ``enable()`` then clears the fault."""
         self._alarms.clear()

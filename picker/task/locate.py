@@ -68,26 +68,42 @@ def locate(
     """Table positions of the detected blocks seen with the arm at ``q``."""
     T_base_camera = model.fk(q, "camera")
     squares = group_squares(extract_blobs(image, fiducials, camera=camera), fiducials)
-    used: set[int] = set()
+    # Pair boxes and squares nearest first: a box may hold a neighbour's square too.
+    pairs = []
+    for di, d in enumerate(detections):
+        x0, y0, x1, y1 = d.box_px
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+        reach = 0.3 * float(np.hypot(x1 - x0, y1 - y0))
+        for si, sq in enumerate(squares):
+            c = sq.corners_px.mean(axis=0)
+            dist = float(np.linalg.norm(c - centre))
+            if dist <= reach and all(_inside(d.box_px, p) for p in sq.corners_px):
+                pairs.append((dist, di, si))
+    square_of: dict[int, int] = {}
+    taken: set[int] = set()
+    for _, di, si in sorted(pairs):
+        if di not in square_of and si not in taken:
+            square_of[di] = si
+            taken.add(si)
     out = []
-    for d in detections:
-        centre = np.array([(d.box_px[0] + d.box_px[2]) / 2, (d.box_px[1] + d.box_px[3]) / 2])
-        cands = [
-            (float(np.linalg.norm(s.corners_px.mean(axis=0) - centre)), i)
-            for i, s in enumerate(squares)
-            if i not in used and _inside(d.box_px, s.corners_px.mean(axis=0))
-        ]
+    for di, d in enumerate(detections):
         sighting = None
-        if cands:
-            _, i = min(cands)
-            sighting = _from_square(d, squares[i], T_base_camera, camera, square_side)
-            if sighting is not None:
-                used.add(i)
-        if sighting is None:
+        if di in square_of:
+            sighting = _from_square(d, squares[square_of[di]], T_base_camera, camera, square_side)
+        if sighting is None and not _cut(d.box_px, camera, border_px=3.0):
+            # a box cut by the image border is not centred on its block: no estimate
+            x0, y0, x1, y1 = d.box_px
+            centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
             sighting = _from_ray(d, centre, T_base_camera, camera, block_side)
         if sighting is not None:
             out.append(sighting)
     return out
+
+
+def _cut(box: tuple[float, float, float, float], camera: CameraModel, border_px: float) -> bool:
+    x0, y0, x1, y1 = box
+    w, h = camera.width, camera.height
+    return x0 < border_px or y0 < border_px or x1 > w - 1 - border_px or y1 > h - 1 - border_px
 
 
 def _from_square(
@@ -124,6 +140,8 @@ def merge(sightings: list[Sighting], radius: float) -> list[Sighting]:
     ranked = sorted(sightings, key=lambda s: (not s.from_square, -s.score))
     kept: list[Sighting] = []
     for s in ranked:
-        if all(np.linalg.norm(s.xy - k.xy) > radius for k in kept):
+        # a box ray is less certain than a square's pose: it merges from further away
+        r = radius if s.from_square else 1.5 * radius
+        if all(np.linalg.norm(s.xy - k.xy) > r for k in kept):
             kept.append(s)
     return kept

@@ -62,6 +62,7 @@ class PickAndPlace:
         cfg: motion, checks and retry limits.
         listener: told of transitions, frames and alignments (rerun recording).
         figures: folder for one PNG per alignment (feature trajectories, error), or None.
+        measure: passed to each alignment's :class:`~picker.visual_servo.align.Aligner`.
     """
 
     def __init__(
@@ -74,11 +75,13 @@ class PickAndPlace:
         *,
         listener: TaskListener | None = None,
         figures: Path | None = None,
+        measure: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.rig, self.detector, self.table, self.request = rig, detector, table, request
         self.cfg = cfg or TaskConfig()
         self.listener = listener
         self.figures = figures
+        self.measure = measure  # benchmarks add centroid noise here (Aligner.measure)
         self.fiducials = load_config()
         self.camera = FreshFrames(rig.camera, rig.clock, self.cfg.frame_timeout_s)
         self.mover = Mover(rig, self.cfg, self._held_depth)
@@ -98,10 +101,13 @@ class PickAndPlace:
         self._yaw: dict[str, float | None] = {}
         self._aligned: AlignResult | None = None
         self._grasp_fails: dict[str, int] = {}
+        self._last_frame: Frame | None = None
+        self._filled: dict[str, int] = {}  # blocks placed per bin
         self._holding = False
         self._why = ""
         self._fault_reason = ""
         self.interrupted = False
+        self._state = State.INIT
 
     # -- running ------------------------------------------------------------------------------
 
@@ -112,6 +118,7 @@ class PickAndPlace:
         while True:
             t0 = self.rig.clock.now()
             self._why = ""
+            self._state = state
             try:
                 event = self._handlers[state]()
             except KeyboardInterrupt:
@@ -224,7 +231,11 @@ class PickAndPlace:
             prev.xy = (float(s.xy[0]), float(s.xy[1]))
             self._yaw[prev.name] = s.yaw
             fresh.append((s, prev))
-        # blocks not seen again (dropped out of view) keep their last position
+        seen_again = {id(b) for _, b in fresh}
+        for b in self.report.blocks:
+            if b.outcome is None and id(b) not in seen_again:
+                b.outcome, b.reason = "failed", "not found again when the table was surveyed"
+                b.failed_in = "DETECT"
         q0 = self._q()
         feasible = []
         for s, b in fresh:
@@ -263,6 +274,7 @@ class PickAndPlace:
     def _fail(self, reason: str) -> None:
         assert self._current is not None
         self._current.outcome, self._current.reason = "failed", reason
+        self._current.failed_in = self._state.value
         self._why = reason
 
     def _camera_above_block(self) -> None:
@@ -304,8 +316,8 @@ class PickAndPlace:
             self.rig.arm, self.camera, self.rig.clock, self.rig.model, self.rig.camera_model,
             max_velocity=np.array([j.max_velocity for j in self.rig.servo_map.joints]),
             tick_rad=np.array([2 * math.pi / j.resolution for j in self.rig.servo_map.joints]),
-            config=cfg, fiducials=self.fiducials,
-            on_frame=(lambda f: self.listener.frame(f, self.rig)) if self.listener else None,
+            config=cfg, fiducials=self.fiducials, measure=self.measure,
+            on_frame=self._on_align_frame,
         )  # fmt: skip
         try:
             r = aligner.run(choose=self._choose_near(b.xy))
@@ -319,6 +331,10 @@ class PickAndPlace:
             out = self.figures / f"align_{b.name}_{b.attempts}.png"
             self.report.figures.append(str(save_alignment_png(r, out)))
         if r.outcome is AlignOutcome.ALIGNED:
+            unwanted = self._confirm_class(r)
+            if unwanted is not None:
+                self._fail(unwanted)
+                return E.FAILED
             b.final_rms_px = r.final_error_px
             self._aligned = r
             self._why = f"RMS {r.final_error_px:.3f} px"
@@ -327,6 +343,35 @@ class PickAndPlace:
             return self._align_lost(r.reason)
         self._fail(f"alignment {r.outcome.value}: {r.reason}")
         return E.FAILED
+
+    def _on_align_frame(self, frame: Frame) -> None:
+        self._last_frame = frame
+        if self.listener is not None:
+            self.listener.frame(frame, self.rig)
+
+    def _confirm_class(self, r: AlignResult) -> str | None:
+        """Detect again at close range, above the aligned block: its class decides the bin.
+
+        Returns a reason to give the block up (a class nobody asked for), else None.
+        """
+        b = self._current
+        assert b is not None and self._last_frame is not None
+        centre = r.steps[-1].features_px.mean(axis=0)
+        dets = self.detector.detect(self._last_frame)
+        inside = [
+            d for d in dets
+            if d.box_px[0] <= centre[0] <= d.box_px[2] and d.box_px[1] <= centre[1] <= d.box_px[3]
+        ]  # fmt: skip
+        if not inside:
+            return None
+        label = max(inside, key=lambda d: d.score).label
+        if label == b.label:
+            return None
+        if not self.request.wants(label):
+            return f"at close range it is a {label}, which was not asked for"
+        self.report.events.append(f"{b.name}: a {label} at close range (seen as {b.label})")
+        b.label, b.bin = label, self.request.sort[label]
+        return None
 
     def _align_lost(self, reason: str) -> Event:
         b = self._current
@@ -431,10 +476,18 @@ class PickAndPlace:
         self.mover.follow(self.mover.line(T, T_up, self._q()), "lift")
         return E.OK if self._still_held() else self._dropped("while lifting")
 
+    def _slot(self, bin_name: str) -> tuple[float, float]:
+        """Where in the bin the next block goes: the four quarters in turn, then again."""
+        k = self._filled.get(bin_name, 0)
+        bp = self.table.bin(bin_name)
+        room = [max(0.0, (s - self.table.block_side) / 2 - 0.004) for s in bp.size]
+        dx, dy = ((-1, -1), (1, 1), (-1, 1), (1, -1))[k % 4]
+        return bp.center[0] + dx * min(room[0], 0.02), bp.center[1] + dy * min(room[1], 0.02)
+
     def _transport(self) -> Event:
         b = self._current
         assert b is not None
-        c = self.table.bin(b.bin).center
+        c = self._slot(b.bin)
         yaw = tool_yaw(self.rig.model.fk(self._q(), "tool"))
         T = tool_down(c[0], c[1], self.cfg.lift_height, yaw)
         self.mover.move(self.mover.solve_tool(T, self._q()), f"to {b.bin}")
@@ -453,6 +506,7 @@ class PickAndPlace:
         self.rig.arm.set_gripper(self.rig.servo_map.gripper.max_opening)
         self._settle_gripper()
         self._holding = False
+        self._filled[b.bin] = self._filled.get(b.bin, 0) + 1
         b.outcome, b.reason = "placed", ""
         self._why = f"{b.name} in {b.bin}"
         return E.OK
@@ -462,7 +516,6 @@ class PickAndPlace:
         T_up = T.copy()
         T_up[2, 3] = self.cfg.lift_height
         self.mover.follow(self.mover.line(T, T_up, self._q()), "retreat")
-        self._current = None
         return E.OK
 
     def _done(self) -> Event:
@@ -477,4 +530,5 @@ class PickAndPlace:
         for b in self.report.blocks:
             if b.outcome is None:
                 b.outcome, b.reason = "failed", f"run ended in FAULT: {self._fault_reason}"
+                b.failed_in = "FAULT"
         return E.OK

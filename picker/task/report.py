@@ -28,6 +28,7 @@ class BlockReport:
     final_rms_px: float | None = None
     phase_s: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     attempts: int = 0
+    failed_in: str = ""  # the state in which it failed
 
     def to_json(self) -> dict:
         return {
@@ -36,6 +37,7 @@ class BlockReport:
             "bin": self.bin,
             "outcome": self.outcome or "failed",
             "reason": self.reason,
+            "failed_in": self.failed_in,
             "final_rms_px": None if self.final_rms_px is None else round(self.final_rms_px, 4),
             "xy_m": [round(v, 4) for v in self.xy],
             "phase_s": {k: round(v, 3) for k, v in self.phase_s.items()},
@@ -78,7 +80,10 @@ class RunReport:
         lines = [f"final state {self.state}" + (f": {self.reason}" if self.reason else "")]
         if self.order:
             lines.append(f"pick order {' -> '.join(self.order)} (travel {self.travel_m:.3f} m)")
-        head = f"{'block':<10} {'class':<8} {'bin':<12} {'outcome':<11} {'rms px':>7} {'time s':>7}  reason"
+        head = (
+            f"{'block':<10} {'class':<8} {'bin':<12} {'outcome':<11} {'rms px':>7} "
+            f"{'time s':>7}  reason"
+        )
         lines += [head, "-" * len(head)]
         for b in self.blocks:
             rms = "" if b.final_rms_px is None else f"{b.final_rms_px:.3f}"
