@@ -145,3 +145,29 @@ def test_bench_bus_prints_the_json_keys(capsys) -> None:
     # Within the retry budget: no cycle failed, and each detected fault cost one retry.
     assert report["errors"] == 0 and report["failures"] == 0
     assert report["retries"] == detected + report["faults"]["lost_writes"]
+    # the baseline counts the retried packets too: at least the fault-free cycle's 160 bytes
+    assert report["wire_ms_per_cycle"] >= 1.6 and report["bus_ratio"] > 0
+
+
+@pytest.mark.realtime  # the benchmark times real cycles over a pty
+@pytest.mark.parametrize(
+    ("servo_map", "wire_bytes"),
+    [
+        # P1: SYNC_WRITE 23 + BULK_READ 22 + 5 status packets of 6 + 17 (goal .. moving)
+        (ARM4, 23 + 22 + 5 * (6 + 17)),
+        # P2: SYNC_WRITE 14 + 6 x 5, SYNC_READ 14 + 6 x 1, 6 x (11 + 77: hw error .. temp)
+        (ARM5, 44 + 20 + 6 * (11 + 77)),
+    ],
+    ids=["arm4", "arm5"],
+)
+def test_bench_bus_baseline_is_the_wire_time_of_its_packets(capsys, servo_map, wire_bytes) -> None:
+    rc = main(["bench", "bus", "--cycles", "30", "--servo-map", str(servo_map)])
+    report = json.loads(capsys.readouterr().out)
+    assert rc == 0 and report["retries"] == 0
+    assert report["baud"] == 1_000_000
+    # P2 byte-stuffs FF FF FD inside data: now and then a byte more
+    assert wire_bytes <= report["wire_bytes_per_cycle"] <= wire_bytes * 1.01
+    wire_ms = report["wire_bytes_per_cycle"] * 10 / 1e6 * 1e3  # 10 bits a byte at 1 Mbps
+    assert report["wire_ms_per_cycle"] == pytest.approx(wire_ms, abs=1e-3)
+    ratio = report["cycle_ms_median"] / report["wire_ms_per_cycle"]
+    assert report["bus_ratio"] == pytest.approx(ratio, abs=2e-3)

@@ -6,6 +6,14 @@ control loop does: one Sync Write of every goal, then one Sync/Bulk Read of ever
 present position, load, temperature and error status (:meth:`DynamixelArm.command_positions`).
 With fault injection the emulator drops or corrupts packets; the driver's retries and fault
 counters are reported next to what the emulator says it injected.
+
+Baseline, from the same run: the wire time of the cycles' packets at the servo map's baud
+rate, every instruction and status byte the emulator saw on the line during the timed
+cycles, 10 bits a byte (``wire_ms_per_cycle``), and ``bus_ratio`` = ``cycle_ms_median /
+wire_ms_per_cycle``: how far the measured cycle is from what the wire alone takes. Machines
+differ in speed; the ratio travels between them better than the milliseconds do (on a
+pseudo-terminal the wire takes no time, so the ratio is the host's and the emulator's
+overhead in units of the real bus's cost).
 """
 
 from __future__ import annotations
@@ -21,6 +29,9 @@ from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import PickerError
 from picker.hardware.arm import DynamixelArm
 from picker.hardware.ports import SDK_LATENCY_MS
+
+#: Bits on the line per byte: start bit, 8 data bits, stop bit.
+_BITS_PER_BYTE = 10
 
 
 def run_bus_bench(
@@ -42,7 +53,8 @@ def run_bus_bench(
 
     Returns:
         A JSON-ready dict: ``cycles``, ``cycles_per_s``, ``cycle_ms_median``,
-        ``cycle_ms_p99``, ``retries``, ``errors``, plus the driver's fault counts
+        ``cycle_ms_p99``, the baseline ``wire_ms_per_cycle`` and ``bus_ratio`` (see the
+        module docstring), ``retries``, ``errors``, plus the driver's fault counts
         (``faults``), the emulator's own counts (``emulator``) and the setup.
     """
     from picker.sim.servo_bus import (
@@ -66,6 +78,7 @@ def run_bus_bench(
         arm = DynamixelArm(servo_map, port=emu.port, retries=retries, latency_ms=latency_ms)
         with arm:
             arm.enable()
+            bytes_before = emu.stats["bytes_in"] + emu.stats["bytes_out"]
             t_start = clock.now()
             for k in range(cycles):
                 q = centre + amp * math.sin(2 * math.pi * k / 200.0)
@@ -78,14 +91,22 @@ def run_bus_bench(
                     _re_enable(arm)
                 times.append(clock.now() - t0)
             wall = clock.now() - t_start
+            wire_bytes = emu.stats["bytes_in"] + emu.stats["bytes_out"] - bytes_before
             stats = arm.stats.as_dict()
         emu_stats = _stats_dict(getattr(emu, "stats", None))
     ms = np.array(times) * 1e3
+    baud = servo_map.servos[0].baud
+    wire_ms = wire_bytes / cycles * _BITS_PER_BYTE / baud * 1e3
+    median = float(np.median(ms))
     return {
         "cycles": cycles,
         "cycles_per_s": round(cycles / wall, 1),
-        "cycle_ms_median": round(float(np.median(ms)), 3),
+        "cycle_ms_median": round(median, 3),
         "cycle_ms_p99": round(float(np.percentile(ms, 99)), 3),
+        "wire_ms_per_cycle": round(wire_ms, 3),
+        "bus_ratio": round(median / wire_ms, 3),
+        "wire_bytes_per_cycle": round(wire_bytes / cycles, 1),
+        "baud": baud,
         "retries": stats["retries"],
         "errors": errors,
         "error_kinds": error_kinds,

@@ -58,7 +58,9 @@ class ServoBusEmulator:
             ``corrupted``, ``bad_checksum``, ``garbage_bytes``, ``ignored`` (valid but for
             no servo here, or for a silent one), ``errors`` (status packets with an error
             set), ``tx_overflow`` (status bytes the reader never took), ``internal_errors``
-            (exceptions the serving thread survived: emulator bugs, see ``last_error``).
+            (exceptions the serving thread survived: emulator bugs, see ``last_error``),
+            ``bytes_in`` / ``bytes_out`` (bytes of instructions received, of status packets
+            sent: what the line carried).
         on_step: called with ``{id: present position ticks}`` after every motion step, so
             the simulated arm can follow the emulated joints.
     """
@@ -132,6 +134,8 @@ class ServoBusEmulator:
                 "errors",
                 "tx_overflow",
                 "internal_errors",
+                "bytes_in",
+                "bytes_out",
             ),
             0,
         )
@@ -230,6 +234,7 @@ class ServoBusEmulator:
         """
         self.advance()
         with self.lock:
+            self.stats["bytes_in"] += len(data)
             return self._handle_all(self._parser.feed(data))
 
     @property
@@ -262,6 +267,7 @@ class ServoBusEmulator:
                     flipped[self._rng.randrange(len(raw))] ^= 1 << self._rng.randrange(8)
                     raw = bytes(flipped)
                     self.stats["corrupted"] += 1
+                self.stats["bytes_out"] += len(raw)
                 out.append((delay, raw))
         self.stats["bad_checksum"] = self._parser.bad_checksum
         self.stats["garbage_bytes"] = self._parser.garbage
