@@ -93,7 +93,7 @@ def run_bus_bench(
             wall = clock.now() - t_start
             wire_bytes = emu.stats["bytes_in"] + emu.stats["bytes_out"] - bytes_before
             stats = arm.stats.as_dict()
-        emu_stats = _stats_dict(getattr(emu, "stats", None))
+        emu_stats = _stats_dict(emu.stats)
     ms = np.array(times) * 1e3
     baud = servo_map.servos[0].baud
     wire_ms = wire_bytes / cycles * _BITS_PER_BYTE / baud * 1e3
@@ -135,14 +135,6 @@ def _re_enable(arm: DynamixelArm, attempts: int = 5) -> None:
     raise PickerError(f"bench: could not enable the arm again after {attempts} tries")
 
 
-def _stats_dict(stats: object) -> dict[str, Any]:
-    """The emulator's counters as plain JSON (a dict, a dataclass or an object)."""
-    if stats is None:
-        return {}
-    if isinstance(stats, dict):
-        return dict(stats)
-    if hasattr(stats, "__dataclass_fields__"):
-        from dataclasses import asdict
-
-        return asdict(stats)
-    return {k: v for k, v in vars(stats).items() if not k.startswith("_")}
+def _stats_dict(stats: dict[str, int] | None) -> dict[str, int]:
+    """The emulator's counters as plain JSON."""
+    return dict(stats or {})

@@ -97,7 +97,7 @@ class Register:
     def writable(self) -> bool:
         return self.access == "RW"
 
-    def decode(self, data: bytes) -> int:
+    def decode(self, data: bytes | bytearray | memoryview) -> int:
         """The register's value from its little-endian bytes."""
         return int.from_bytes(data[: self.size], "little", signed=self.signed)
 

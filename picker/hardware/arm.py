@@ -42,7 +42,9 @@ from picker.hardware.readback import (
 )
 from picker.hardware.setup import (
     bus_settings,
+    check_goals,
     check_servos,
+    limit_command,
     set_return_delay_zero,
     torque_off_all,
     write_each,
@@ -194,15 +196,7 @@ class DynamixelArm:
         for sid in self._servos:
             self.bus.write(sid, self._goal_reg, rb.ticks[sid])
         check = self._read_back(raise_alarms=False)
-        for sid in self._servos:
-            if check.goal[sid] != rb.ticks[sid]:
-                raise ServoBusError(
-                    (sid,),
-                    "WRITE goal_position",
-                    f"goal reads back {check.goal[sid]}, wrote {rb.ticks[sid]}",
-                    0,
-                    self._names,
-                )
+        check_goals(self._goal_reg, rb.ticks, check.goal, self._names)
         if self.limit_velocity:
             self.notes += write_motion_profile(self.bus, self._servos, self._names)
         for sid, s in self._servos.items():
@@ -324,22 +318,12 @@ class DynamixelArm:
         return goals
 
     def limit_command(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The command actually sent for ``q``: clamped to the limits (and step-limited from
-        the last one when ``max_step_dt`` is set).
-
-        Returns:
-            joint angles [rad], shape (n_joints,).
-        """
-        q = np.asarray(q, dtype=float).reshape(-1)
-        if q.shape != self._q_cmd.shape:
-            raise ValueError(f"expected {self._q_cmd.size} joint angles, got shape {q.shape}")
-        if not np.all(np.isfinite(q)):
-            raise ValueError(f"joint command is not finite: {q}")
-        if self.max_step_dt is not None:
-            dt = min(max(self.clock.now() - self._t_cmd, 0.0), self.max_step_dt)
-            step = self._vmax * dt
-            q = np.clip(q, self._q_cmd - step, self._q_cmd + step)
-        return np.clip(q, self._lower, self._upper)
+        """The command actually sent for ``q`` [rad]: clamped to the limits (and
+        step-limited from the last one when ``max_step_dt`` is set), shape (n_joints,)."""
+        dt = max(self.clock.now() - self._t_cmd, 0.0)
+        return limit_command(
+            q, self._q_cmd, dt, self._vmax, self._lower, self._upper, self.max_step_dt
+        )
 
     def command_positions(self, q: NDArray[np.float64]) -> None:
         """One control cycle: send joint goals ``q`` [rad] (clamped to the limits), read back.

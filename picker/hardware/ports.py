@@ -67,6 +67,8 @@ class LatencyPortHandler(PortHandler):
     packet costs one full timeout, so the allowance is configurable here.
     """
 
+    is_open: bool  # the SDK's attributes, typed here (the SDK has no annotations)
+
     def __init__(self, port_name: str, latency_ms: float = SDK_LATENCY_MS) -> None:
         super().__init__(port_name)
         self.latency_ms = float(latency_ms)

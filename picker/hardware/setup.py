@@ -1,4 +1,4 @@
-"""The driver's safe-start steps, each one bus procedure: nothing here moves the arm.
+"""The driver's safe-start steps and command limits: nothing here moves the arm.
 
 * :func:`bus_settings`: the one protocol and baud rate a servo map's servos share (a bus
   speaks one of each), and the one goal register a Sync Write can reach them all by.
@@ -6,6 +6,8 @@
   table's; every missing or wrong servo is listed at once.
 * :func:`set_return_delay_zero` and :func:`write_motion_profile`: the EEPROM / RAM settings
   the driver relies on, in each model's own registers and units.
+* :func:`check_goals`: the goals written before torque on read back as written.
+* :func:`limit_command`: a joint command clamped to the limits (and step-limited).
 
 The motion profile: velocity limit (``profile_velocity``; ``moving_speed`` on Protocol 1.0)
 from each joint's ``max_velocity`` and acceleration (``profile_acceleration``;
@@ -16,6 +18,9 @@ control table, rounded down so the servo never exceeds the servo map's limits.
 from __future__ import annotations
 
 from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
 
 from picker.dynamixel.control_table import Register
 from picker.dynamixel.servo_map import ServoMap
@@ -144,3 +149,50 @@ def torque_off_all(bus: DynamixelBus, servos: Mapping[int, ServoLayout]) -> list
     for sid, s in servos.items():
         errors += write_each(bus, s.table["torque_enable"], {sid: 0})
     return errors
+
+
+def check_goals(
+    reg: Register, written: Mapping[int, int], read: Mapping[int, int], names: Mapping[int, str]
+) -> None:
+    """Raise unless every goal reads back as written (before torque goes on).
+
+    Raises:
+        ServoBusError: naming the first servo whose goal differs.
+    """
+    for sid, value in written.items():
+        if read[sid] != value:
+            raise ServoBusError(
+                (sid,), f"WRITE {reg.name}", f"goal reads back {read[sid]}, wrote {value}", 0, names
+            )
+
+
+def limit_command(
+    q: NDArray[np.float64],
+    q_prev: NDArray[np.float64],
+    dt: float,
+    vmax: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    max_step_dt: float | None,
+) -> NDArray[np.float64]:
+    """Joint command ``q`` [rad] clamped to ``[lower, upper]``; with ``max_step_dt`` also at
+    most ``vmax * min(dt, max_step_dt)`` from ``q_prev`` (``dt`` [s] since it was sent).
+
+    >>> one = np.ones(1)
+    >>> limit_command(3 * one, 0 * one, 1.0, one, -one, 2 * one, max_step_dt=0.1)
+    array([0.1])
+    >>> limit_command(3 * one, 0 * one, 1.0, one, -one, 2 * one, max_step_dt=None)
+    array([2.])
+
+    Raises:
+        ValueError: ``q`` has the wrong shape or is not finite.
+    """
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.shape != q_prev.shape:
+        raise ValueError(f"expected {q_prev.size} joint angles, got shape {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f"joint command is not finite: {q}")
+    if max_step_dt is not None:
+        step = vmax * min(dt, max_step_dt)
+        q = np.clip(q, q_prev - step, q_prev + step)
+    return np.clip(q, lower, upper)

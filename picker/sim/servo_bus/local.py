@@ -62,6 +62,8 @@ class LocalLink:
 class LocalSerial(SerialBase):
     """A pyserial port onto an emulator started with ``transport="local"``."""
 
+    is_open: bool  # pyserial's, typed here
+
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self._emu: ServoBusEmulator | None = None
         self._rx = bytearray()
