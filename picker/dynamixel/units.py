@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import re
+from functools import cache
 
 from picker.dynamixel.control_table import Register
 
@@ -52,11 +53,15 @@ def unit_si(reg: Register) -> float:
     Raises:
         ValueError: the table gives no unit, or one not in :data:`UNITS_SI`.
     """
-    m = _UNIT_RE.match(reg.unit or "")
+    return _unit_scale(reg.name, reg.unit or "")
+
+
+@cache  # parsed once per unit string: the emulator converts every motion step
+def _unit_scale(name: str, unit: str) -> float:
+    m = _UNIT_RE.match(unit)
     if not m or m.group(2) not in UNITS_SI:
         raise ValueError(
-            f"register {reg.name}: unit {reg.unit!r} is not '<x> <unit>' with a unit in "
-            f"{sorted(UNITS_SI)}"
+            f"register {name}: unit {unit!r} is not '<x> <unit>' with a unit in {sorted(UNITS_SI)}"
         )
     return float(m.group(1) or 1.0) * UNITS_SI[m.group(2)]
 

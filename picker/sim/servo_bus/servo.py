@@ -138,14 +138,14 @@ class EmulatedServo(ServoMotion):
                 self._voltage = value / 10.0
 
     def _raw_write(self, name: str, value: int) -> None:
-        r = self.table[name]
-        self.memory[r.addr : r.end] = r.encode(value)
+        r = self.table.registers.get(name) or self.table[name]  # the KeyError names the model
+        self.memory[r.addr : r.addr + r.size] = r.encode(value)
 
     def _get(self, name: str, default: int = 0) -> int:
-        if not self.table.has(name):
+        r = self.table.registers.get(name)  # one lookup: the motion model reads every step
+        if r is None:
             return default
-        r = self.table[name]
-        return r.decode(self.memory[r.addr : r.end])
+        return int.from_bytes(self.memory[r.addr : r.addr + r.size], "little", signed=r.signed)
 
     # ----------------------------------------------------------------- alarms
 
