@@ -19,7 +19,17 @@ from collections.abc import Sequence
 from picker.errors import PickerError
 
 #: Preferred --help order of the command-group modules; others follow alphabetically.
-GROUPS: tuple[str, ...] = ("sim", "servo_bus", "fiducials", "servo", "hw", "calibrate", "camera")
+GROUPS: tuple[str, ...] = (
+    "run",
+    "sim",
+    "servo_bus",
+    "fiducials",
+    "detector",
+    "servo",
+    "hw",
+    "calibrate",
+    "camera",
+)
 
 
 _GROUP_HELP = {
@@ -28,6 +38,7 @@ _GROUP_HELP = {
     "calibrate": "calibration: camera intrinsics, hand-eye mount, joint zero offsets",
     "camera": "the real camera: list devices, check fps, drops and latency",
     "servo": "visual servoing: free-flying camera simulator, alignment, teaching s*",
+    "detector": "the block detector: synthetic data, training, evaluation, prediction",
 }
 
 

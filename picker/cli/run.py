@@ -8,7 +8,6 @@ import logging
 import sys
 from pathlib import Path
 
-from picker.cli import group  # noqa: F401  (the group helper; run is a top-level command)
 from picker.errors import PickerError
 
 
@@ -54,6 +53,28 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         "--graph", metavar="FILE", help="write the state diagram (.dot or .mmd) and exit"
     )
     p.set_defaults(func=cmd_run)
+
+    b = bench.add_parser(
+        "pick",
+        help="whole sorting tasks on random tables (JSON: blocks_placed_rate, block_s_median)",
+        description=(
+            "Random tables of 3 classes x 2 blocks, perturbed calibration and 0.3 px centroid "
+            "noise as in `bench align`, the shipped detector; scored on the simulator's truth."
+        ),
+    )
+    b.add_argument("--trials", type=int, default=30, help="tasks (default: %(default)s)")
+    b.add_argument("--seed", type=int, default=0, help="first table's seed")
+    b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
+    b.add_argument("--hil", action="store_true", help="through the real driver and emulated bus")
+    b.add_argument("--detector", default="blocks", help="model folder, or 'truth'")
+    b.set_defaults(func=cmd_bench_pick)
+
+
+def cmd_bench_pick(args: argparse.Namespace) -> int:
+    from picker.bench.pick import bench_pick
+
+    print(json.dumps(bench_pick(args.trials, args.seed, args.arm, args.hil, args.detector)))
+    return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:

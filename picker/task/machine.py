@@ -19,17 +19,17 @@ from typing import Protocol
 
 import numpy as np
 
-from picker.errors import ArmError, PickerError, UnreachableError
+from picker.errors import PickerError, UnreachableError
 from picker.fiducials import Corners, load_config
 from picker.interfaces import Frame, Rig
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import check_block, grasp_yaw, tool_yaw
 from picker.task.locate import Sighting, locate, merge, wrap_quarter
-from picker.task.motion import Mover, UnsafeCommandError, tool_down
+from picker.task.motion import Mover, tool_down
 from picker.task.order import plan_order
 from picker.task.report import BlockReport, RunReport
 from picker.task.states import TERMINAL, Event, State, next_state
-from picker.task.watchdog import FreshFrames, StaleCameraError
+from picker.task.watchdog import FreshFrames
 from picker.visual_servo.align import AlignConfig, Aligner, AlignError, AlignOutcome, AlignResult
 from picker.visual_servo.features import normalized_from_pixels
 
@@ -112,35 +112,51 @@ class PickAndPlace:
     # -- running ------------------------------------------------------------------------------
 
     def run(self) -> RunReport:
-        """Run from INIT to DONE or FAULT; returns the report (also on a fault)."""
+        """Run from INIT to DONE or FAULT; returns the report (also on a fault).
+
+        Ctrl-C anywhere (in a state's work or between states) goes to FAULT: the arm is
+        stopped and :attr:`interrupted` is set.
+        """
         state = State.INIT
         t_start = self.rig.clock.now()
         while True:
-            t0 = self.rig.clock.now()
-            self._why = ""
-            self._state = state
             try:
-                event = self._handlers[state]()
+                dst = self._step(state)
             except KeyboardInterrupt:
                 self.interrupted = True
-                event, self._fault_reason = E.FAULT, "interrupted (Ctrl-C): arm stopped"
-            except (ArmError, StaleCameraError, UnsafeCommandError) as e:
-                event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
-            except PickerError as e:
-                event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
-            if self._current is not None:
-                self._current.phase_s[state.value] += self.rig.clock.now() - t0
-            if state is State.DONE and event is E.FAULT:
-                dst = State.FAULT  # going home failed: stop there
-            elif state in TERMINAL:
+                self._fault_reason = "interrupted (Ctrl-C): arm stopped"
+                dst = State.FAULT if state is not State.FAULT else None
+            if dst is None:
                 break
-            else:
-                dst = next_state(state, event)
-            self._log(state, event, dst, self._fault_reason if event is E.FAULT else self._why)
             state = dst
         self.report.state = state.value
         self.report.sim_s = self.rig.clock.now() - t_start
         return self.report
+
+    def _step(self, state: State) -> State | None:
+        """Run one state; the next state, or None when the run has ended."""
+        t0 = self.rig.clock.now()
+        self._why = ""
+        self._state = state
+        try:
+            event = self._handlers[state]()
+        except KeyboardInterrupt:
+            if state is State.FAULT:
+                raise
+            self.interrupted = True
+            event, self._fault_reason = E.FAULT, "interrupted (Ctrl-C): arm stopped"
+        except PickerError as e:  # ArmError, StaleCameraError, UnsafeCommandError, ...
+            event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
+        if self._current is not None:
+            self._current.phase_s[state.value] += self.rig.clock.now() - t0
+        if state is State.DONE and event is E.FAULT:
+            dst = State.FAULT  # going home failed: stop there
+        elif state in TERMINAL:
+            return None
+        else:
+            dst = next_state(state, event)
+        self._log(state, event, dst, self._fault_reason if event is E.FAULT else self._why)
+        return dst
 
     def _log(self, src: State, event: Event, dst: State, reason: str) -> None:
         t = self.rig.clock.now()
@@ -219,14 +235,20 @@ class PickAndPlace:
         done = [b for b in self.report.blocks if b.outcome is not None]
         fresh: list[tuple[Sighting, BlockReport]] = []
         for s in wanted:
-            prev = next(
-                (b for b in self.report.blocks
-                 if b.outcome is None and np.hypot(*(np.array(b.xy) - s.xy)) < 0.03),
-                None,
-            )  # fmt: skip
+            # the same block as one already reported (within a block's side), if any
+            prev = min(
+                (
+                    b
+                    for b in self.report.blocks
+                    if np.hypot(*(np.array(b.xy) - s.xy)) < t.block_side
+                ),
+                key=lambda b: float(np.hypot(*(np.array(b.xy) - s.xy))),
+                default=None,
+            )
+            if prev is not None and prev.outcome is not None:
+                continue  # placed, given up or infeasible: not tried again
             if prev is None:
-                n = sum(b.label == s.label for b in self.report.blocks) + 1
-                prev = BlockReport(f"{s.label}-{n}", s.label, req.sort[s.label], tuple(s.xy))
+                prev = BlockReport(self._name(s.label), s.label, req.sort[s.label], tuple(s.xy))
                 self.report.blocks.append(prev)
             prev.xy = (float(s.xy[0]), float(s.xy[1]))
             self._yaw[prev.name] = s.yaw
@@ -258,6 +280,10 @@ class PickAndPlace:
         self._queue = [feasible[i] for i in order]
         self.report.order = [b.name for b in self._queue]
         self.report.travel_m = length
+
+    def _name(self, label: str) -> str:
+        n = sum(b.name.rsplit("-", 1)[0] == label for b in self.report.blocks) + 1
+        return f"{label}-{n}"
 
     def _select(self) -> Event:
         self._current = None
@@ -300,9 +326,19 @@ class PickAndPlace:
         uv = cam.project(p[:3][None])[0] if p[2] > 0 else np.array([cam.cx, cam.cy])
         if not np.all(np.isfinite(uv)):
             uv = np.array([cam.cx, cam.cy])
-        return lambda squares: min(
-            squares, key=lambda s: float(np.linalg.norm(s.corners_px.mean(axis=0) - uv))
-        )
+        # a block's side at this distance: a square further than that is another block
+        gate = cam.fx * self.table.block_side / max(float(p[2]), 1e-3)
+
+        def choose(squares: list[Corners]) -> Corners:
+            best = min(squares, key=lambda s: float(np.linalg.norm(s.corners_px.mean(axis=0) - uv)))
+            d = float(np.linalg.norm(best.corners_px.mean(axis=0) - uv))
+            if d > gate:
+                raise AlignError(
+                    f"the block is not where it was seen (nearest square {d:.0f} px away)"
+                )
+            return best
+
+        return choose
 
     def _align(self) -> Event:
         b = self._current
@@ -369,8 +405,9 @@ class PickAndPlace:
             return None
         if not self.request.wants(label):
             return f"at close range it is a {label}, which was not asked for"
-        self.report.events.append(f"{b.name}: a {label} at close range (seen as {b.label})")
-        b.label, b.bin = label, self.request.sort[label]
+        old = b.name
+        b.name, b.label, b.bin = self._name(label), label, self.request.sort[label]
+        self.report.events.append(f"{old} is a {label} at close range: now {b.name}")
         return None
 
     def _align_lost(self, reason: str) -> Event:

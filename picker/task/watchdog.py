@@ -29,7 +29,7 @@ class FreshFrames:
         >>> cam.read()
         Traceback (most recent call last):
         ...
-        picker.task.watchdog.StaleCameraError: no fresh camera frame for 0.30 s (frame 7 repeated; limit 0.2 s)
+        picker.task.watchdog.StaleCameraError: no fresh camera frame for 0.30 s (frame 7 ...)
     """
 
     def __init__(self, camera: Camera, clock: Clock, timeout_s: float = 0.2) -> None:
