@@ -25,6 +25,8 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check picker tests
 	$(VENV)/bin/ruff format --check picker tests
+	$(VENV)/bin/mypy picker
+	$(VENV)/bin/lint-imports
 
 format: $(STAMP)
 	$(VENV)/bin/ruff format picker tests

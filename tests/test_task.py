@@ -41,8 +41,8 @@ class Drill:
         self.states: list[State] = []
 
     def transition(self, t, src, event, dst, reason) -> None:
-        self.states.append(dst)
-        act = self.on_enter.get(dst)
+        self.states.append(State(dst))
+        act = self.on_enter.get(State(dst))
         if act is not None:
             act()
 

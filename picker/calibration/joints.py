@@ -16,10 +16,22 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Protocol
 
 from picker.dynamixel.servo_map import ServoMap, save_servo_map
 from picker.errors import PickerError
-from picker.hardware.arm import DynamixelArm
+
+
+class HandGuidedArm(Protocol):
+    """What joint calibration needs of an arm (``picker.hardware.DynamixelArm`` has it);
+    a protocol, so that calibration does not depend on the hardware layer."""
+
+    servo_map: ServoMap
+
+    def open(self) -> object: ...
+    def disable(self) -> None: ...
+    def present_ticks(self) -> dict[int, int]: ...
+
 
 #: Called with an instruction; returns when the user has done it (``input`` at a terminal).
 Prompt = Callable[[str], object]
@@ -82,7 +94,7 @@ def joint_calibration(
 
 
 def calibrate_joints(
-    arm: DynamixelArm,
+    arm: HandGuidedArm,
     prompt: Prompt,
     *,
     joints: Sequence[str] | None = None,

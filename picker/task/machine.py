@@ -10,48 +10,31 @@ Ctrl-C — sends the machine to FAULT, which stops the arm where it is.
 
 from __future__ import annotations
 
-import json
-import logging
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
-from picker.errors import PickerError, UnreachableError
-from picker.fiducials import Corners, load_config
+from picker.errors import UnreachableError
+from picker.fiducials import load_config
 from picker.interfaces import Frame, Rig
 from picker.task.config import Request, Table, TaskConfig
-from picker.task.feasibility import check_block, grasp_yaw, tool_yaw
-from picker.task.locate import Sighting, locate, merge, wrap_quarter
+from picker.task.feasibility import tool_yaw
+from picker.task.locate import Sighting, locate, wrap_quarter
 from picker.task.motion import Mover, tool_down
-from picker.task.order import plan_order
+from picker.task.plan import new_name, plan_blocks
 from picker.task.report import BlockReport, RunReport
-from picker.task.states import TERMINAL, Event, State, next_state
+from picker.task.runner import BlockDetector, StateMachine, TaskListener
+from picker.task.states import Event, State
+from picker.task.targeting import bin_slot, choose_near, grasp_pose, label_at
 from picker.task.watchdog import FreshFrames
 from picker.visual_servo.align import AlignConfig, Aligner, AlignError, AlignOutcome, AlignResult
-from picker.visual_servo.features import normalized_from_pixels
-
-log = logging.getLogger("picker.task")
 
 E = Event
 
 
-class BlockDetector(Protocol):
-    def detect(self, frame: Frame) -> list: ...
-
-
-class TaskListener(Protocol):
-    """What a recorder (rerun) is told; every method optional in spirit."""
-
-    def transition(self, t: float, src: State, event: Event, dst: State, reason: str) -> None: ...
-    def frame(self, frame: Frame, rig: Rig) -> None: ...
-    def detections(self, frame: Frame, detections: list) -> None: ...
-    def alignment(self, block: str, result: AlignResult) -> None: ...
-
-
-class PickAndPlace:
+class PickAndPlace(StateMachine):
     """Sort the requested blocks on the table into their bins.
 
     Args:
@@ -86,6 +69,11 @@ class PickAndPlace:
         self.camera = FreshFrames(rig.camera, rig.clock, self.cfg.frame_timeout_s)
         self.mover = Mover(rig, self.cfg, self._held_depth)
         self.report = RunReport()
+        self.interrupted = False
+        self._state = State.INIT
+        self._why = ""
+        self._fault_reason = ""
+        self._current: BlockReport | None = None
         self._handlers: dict[State, Callable[[], Event]] = {
             State.INIT: self._init, State.HOME: self._home, State.SURVEY: self._survey,
             State.DETECT: self._detect, State.SELECT: self._select,
@@ -97,79 +85,12 @@ class PickAndPlace:
         self._pose_i = 0
         self._sightings: list[Sighting] = []
         self._queue: list[BlockReport] = []
-        self._current: BlockReport | None = None
         self._yaw: dict[str, float | None] = {}
         self._aligned: AlignResult | None = None
         self._grasp_fails: dict[str, int] = {}
         self._last_frame: Frame | None = None
         self._filled: dict[str, int] = {}  # blocks placed per bin
         self._holding = False
-        self._why = ""
-        self._fault_reason = ""
-        self.interrupted = False
-        self._state = State.INIT
-
-    # -- running ------------------------------------------------------------------------------
-
-    def run(self) -> RunReport:
-        """Run from INIT to DONE or FAULT; returns the report (also on a fault).
-
-        Ctrl-C anywhere (in a state's work or between states) goes to FAULT: the arm is
-        stopped and :attr:`interrupted` is set.
-        """
-        state = State.INIT
-        t_start = self.rig.clock.now()
-        while True:
-            try:
-                dst = self._step(state)
-            except KeyboardInterrupt:
-                self.interrupted = True
-                self._fault_reason = "interrupted (Ctrl-C): arm stopped"
-                dst = State.FAULT if state is not State.FAULT else None
-            if dst is None:
-                break
-            state = dst
-        self.report.state = state.value
-        self.report.sim_s = self.rig.clock.now() - t_start
-        return self.report
-
-    def _step(self, state: State) -> State | None:
-        """Run one state; the next state, or None when the run has ended."""
-        t0 = self.rig.clock.now()
-        self._why = ""
-        self._state = state
-        try:
-            event = self._handlers[state]()
-        except KeyboardInterrupt:
-            if state is State.FAULT:
-                raise
-            self.interrupted = True
-            event, self._fault_reason = E.FAULT, "interrupted (Ctrl-C): arm stopped"
-        except PickerError as e:  # ArmError, StaleCameraError, UnsafeCommandError, ...
-            event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
-        if self._current is not None:
-            self._current.phase_s[state.value] += self.rig.clock.now() - t0
-        if state is State.DONE and event is E.FAULT:
-            dst = State.FAULT  # going home failed: stop there
-        elif state in TERMINAL:
-            return None
-        else:
-            dst = next_state(state, event)
-        self._log(state, event, dst, self._fault_reason if event is E.FAULT else self._why)
-        return dst
-
-    def _log(self, src: State, event: Event, dst: State, reason: str) -> None:
-        t = self.rig.clock.now()
-        self.report.transitions += 1
-        block = self._current.name if self._current else None
-        log.info(
-            json.dumps(
-                {"t": round(t, 3), "from": src.value, "event": event.value, "to": dst.value,
-                 "reason": reason, "block": block}
-            )
-        )  # fmt: skip
-        if self.listener is not None:
-            self.listener.transition(t, src, event, dst, reason)
 
     def _read(self) -> Frame:
         frame = self.camera.read()
@@ -222,68 +143,12 @@ class PickAndPlace:
         return E.SURVEYED
 
     def _plan(self) -> None:
-        t, req = self.table, self.request
-        seen = [
-            s
-            for s in merge(self._sightings, t.block_side)
-            if not any(b.contains(s.xy, t.block_side / 2) for b in t.bins)  # already sorted
-        ]
-        wanted = [s for s in seen if req.wants(s.label)]
-        if req.only is not None and not wanted:
-            n = len(self.cfg.survey_yaws)
-            self.report.reason = f"no {req.only} block in view after {n} survey poses"
-        done = [b for b in self.report.blocks if b.outcome is not None]
-        fresh: list[tuple[Sighting, BlockReport]] = []
-        for s in wanted:
-            # the same block as one already reported (within a block's side), if any
-            prev = min(
-                (
-                    b
-                    for b in self.report.blocks
-                    if np.hypot(*(np.array(b.xy) - s.xy)) < t.block_side
-                ),
-                key=lambda b: float(np.hypot(*(np.array(b.xy) - s.xy))),
-                default=None,
-            )
-            if prev is not None and prev.outcome is not None:
-                continue  # placed, given up or infeasible: not tried again
-            if prev is None:
-                prev = BlockReport(self._name(s.label), s.label, req.sort[s.label], tuple(s.xy))
-                self.report.blocks.append(prev)
-            prev.xy = (float(s.xy[0]), float(s.xy[1]))
-            self._yaw[prev.name] = s.yaw
-            fresh.append((s, prev))
-        seen_again = {id(b) for _, b in fresh}
-        for b in self.report.blocks:
-            if b.outcome is None and id(b) not in seen_again:
-                b.outcome, b.reason = "failed", "not found again when the table was surveyed"
-                b.failed_in = "DETECT"
         q0 = self._q()
-        feasible = []
-        for s, b in fresh:
-            bin_xy = np.array(t.bin(b.bin).center)
-            f = check_block(self.mover, s.xy, s.yaw, t.block_side, bin_xy, q0)
-            if f.ok:
-                feasible.append(b)
-            else:
-                b.outcome, b.reason = "infeasible", f.reason
-        if self.request.count is not None:
-            left = max(0, self.request.count - sum(b.outcome == "placed" for b in done))
-            feasible = feasible[: max(left, 0)] if left < len(feasible) else feasible
-        if not feasible:
-            self._queue = []
-            return
-        start = self.rig.model.fk(q0, "tool")[:2, 3]
-        blocks = np.array([b.xy for b in feasible])
-        bins = np.array([t.bin(b.bin).center for b in feasible])
-        order, length = plan_order(start, blocks, bins)
-        self._queue = [feasible[i] for i in order]
-        self.report.order = [b.name for b in self._queue]
-        self.report.travel_m = length
-
-    def _name(self, label: str) -> str:
-        n = sum(b.name.rsplit("-", 1)[0] == label for b in self.report.blocks) + 1
-        return f"{label}-{n}"
+        n = len(self.cfg.survey_yaws)
+        self._queue = plan_blocks(
+            self.report, self._sightings, self.table, self.request, self.mover, q0,
+            self.rig.model.fk(q0, "tool")[:2, 3], f"after {n} survey poses",
+        )  # fmt: skip
 
     def _select(self) -> Event:
         self._current = None
@@ -318,28 +183,6 @@ class PickAndPlace:
             return E.SKIP
         return E.OK
 
-    def _choose_near(self, xy: tuple[float, float]) -> Callable[[list[Corners]], Corners]:
-        """Pick, among the squares in view, the one nearest where the block should appear."""
-        T_c_b = np.linalg.inv(self.rig.model.fk(self._q(), "camera"))
-        p = T_c_b @ np.array([xy[0], xy[1], self.table.block_side, 1.0])
-        cam = self.rig.camera_model
-        uv = cam.project(p[:3][None])[0] if p[2] > 0 else np.array([cam.cx, cam.cy])
-        if not np.all(np.isfinite(uv)):
-            uv = np.array([cam.cx, cam.cy])
-        # a block's side at this distance: a square further than that is another block
-        gate = cam.fx * self.table.block_side / max(float(p[2]), 1e-3)
-
-        def choose(squares: list[Corners]) -> Corners:
-            best = min(squares, key=lambda s: float(np.linalg.norm(s.corners_px.mean(axis=0) - uv)))
-            d = float(np.linalg.norm(best.corners_px.mean(axis=0) - uv))
-            if d > gate:
-                raise AlignError(
-                    f"the block is not where it was seen (nearest square {d:.0f} px away)"
-                )
-            return best
-
-        return choose
-
     def _align(self) -> Event:
         b = self._current
         assert b is not None
@@ -356,7 +199,10 @@ class PickAndPlace:
             on_frame=self._on_align_frame,
         )  # fmt: skip
         try:
-            r = aligner.run(choose=self._choose_near(b.xy))
+            choose = choose_near(
+                self.rig.model, self.rig.camera_model, self._q(), b.xy, self.table.block_side
+            )
+            r = aligner.run(choose=choose)
         except AlignError as e:
             return self._align_lost(str(e))
         if self.listener is not None:
@@ -392,21 +238,13 @@ class PickAndPlace:
         """
         b = self._current
         assert b is not None and self._last_frame is not None
-        centre = r.steps[-1].features_px.mean(axis=0)
-        dets = self.detector.detect(self._last_frame)
-        inside = [
-            d for d in dets
-            if d.box_px[0] <= centre[0] <= d.box_px[2] and d.box_px[1] <= centre[1] <= d.box_px[3]
-        ]  # fmt: skip
-        if not inside:
-            return None
-        label = max(inside, key=lambda d: d.score).label
-        if label == b.label:
+        label = label_at(self.detector.detect(self._last_frame), r.steps[-1].features_px)
+        if label is None or label == b.label:
             return None
         if not self.request.wants(label):
             return f"at close range it is a {label}, which was not asked for"
         old = b.name
-        b.name, b.label, b.bin = self._name(label), label, self.request.sort[label]
+        b.name, b.label, b.bin = new_name(self.report, label), label, self.request.sort[label]
         self.report.events.append(f"{old} is a {label} at close range: now {b.name}")
         return None
 
@@ -421,26 +259,6 @@ class PickAndPlace:
         self._queue.insert(0, b)
         return E.LOST
 
-    def _grasp_pose(self) -> np.ndarray:
-        """The tool pose that grasps the aligned block: its position from the ray through
-        the square's centre (cut with the top faces' plane, so a focal-length error does
-        not move it), its yaw from the square's edges, the approach straight down."""
-        r = self._aligned
-        assert r is not None
-        step = r.steps[-1]
-        T_bc = self.rig.model.fk(step.q, "camera")
-        cam = self.rig.camera_model
-        xy = normalized_from_pixels(cam, step.features_px)
-        rays = (T_bc[:3, :3] @ np.column_stack([xy, np.ones(4)]).T).T
-        o = T_bc[:3, 3]
-        pts = o + ((self.table.block_side - o[2]) / rays[:, 2])[:, None] * rays
-        centre = pts.mean(axis=0)
-        edge = pts[1] - pts[0]
-        block_yaw = wrap_quarter(math.atan2(edge[1], edge[0]))
-        q_tool = tool_yaw(self.rig.model.fk(step.q, "tool"))
-        yaw = grasp_yaw(block_yaw, q_tool)
-        return tool_down(centre[0], centre[1], self.table.block_side / 2, yaw)
-
     def _settle_gripper(self, timeout: float = 3.0) -> None:
         clock, t0 = self.rig.clock, self.rig.clock.now()
         while self.rig.arm.read_gripper().moving and clock.now() - t0 < timeout:
@@ -451,7 +269,8 @@ class PickAndPlace:
         b = self._current
         assert b is not None
         side, g = self.table.block_side, self.rig.servo_map.gripper
-        T_grasp = self._grasp_pose()
+        assert self._aligned is not None
+        T_grasp = grasp_pose(self.rig.model, self.rig.camera_model, self._aligned.steps[-1], side)
         T_pre = T_grasp.copy()
         T_pre[2, 3] = side + self.cfg.pregrasp_clearance
         self.rig.arm.set_gripper(g.max_opening)
@@ -513,18 +332,10 @@ class PickAndPlace:
         self.mover.follow(self.mover.line(T, T_up, self._q()), "lift")
         return E.OK if self._still_held() else self._dropped("while lifting")
 
-    def _slot(self, bin_name: str) -> tuple[float, float]:
-        """Where in the bin the next block goes: the four quarters in turn, then again."""
-        k = self._filled.get(bin_name, 0)
-        bp = self.table.bin(bin_name)
-        room = [max(0.0, (s - self.table.block_side) / 2 - 0.004) for s in bp.size]
-        dx, dy = ((-1, -1), (1, 1), (-1, 1), (1, -1))[k % 4]
-        return bp.center[0] + dx * min(room[0], 0.02), bp.center[1] + dy * min(room[1], 0.02)
-
     def _transport(self) -> Event:
         b = self._current
         assert b is not None
-        c = self._slot(b.bin)
+        c = bin_slot(self.table.bin(b.bin), self.table.block_side, self._filled.get(b.bin, 0))
         yaw = tool_yaw(self.rig.model.fk(self._q(), "tool"))
         T = tool_down(c[0], c[1], self.cfg.lift_height, yaw)
         self.mover.move(self.mover.solve_tool(T, self._q()), f"to {b.bin}")

@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from picker.interfaces import Frame, Rig
-from picker.task.states import Event, State
 from picker.visual_servo.align_result import AlignResult
 
 
 class TaskRecorder:
-    """Implements :class:`picker.task.machine.TaskListener` on a rerun recording file.
+    """Implements :class:`picker.task.machine.TaskListener` on a rerun recording file
+    (visualisation sits below the task: it is told state names, it imports no task code).
 
     Args:
         path: the ``.rrd`` file to write.
@@ -41,10 +41,11 @@ class TaskRecorder:
     def _time(self, t: float) -> None:
         self.rec.set_time("clock", duration=t)
 
-    def transition(self, t: float, src: State, event: Event, dst: State, reason: str) -> None:
+    def transition(self, t: float, src: str, event: str, dst: str, reason: str) -> None:
+        """A state change (names as in :mod:`picker.task.states`)."""
         self._time(t)
-        text = f"{src.value} --{event.value}--> {dst.value}" + (f": {reason}" if reason else "")
-        level = "ERROR" if dst is State.FAULT else "INFO"
+        text = f"{src} --{event}--> {dst}" + (f": {reason}" if reason else "")
+        level = "ERROR" if dst == "FAULT" else "INFO"
         self.rec.log("task/state", self.rr.TextLog(text, level=level))
 
     def frame(self, frame: Frame, rig: Rig) -> None:

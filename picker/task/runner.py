@@ -1,0 +1,112 @@
+"""Running a state machine from its transition table, with every transition logged.
+
+:class:`StateMachine` holds what is the same for any task: look up the next state in
+:data:`~picker.task.states.TRANSITIONS`, turn library errors and Ctrl-C into FAULT, log a
+JSON line per transition (logger ``picker.task``) and tell the listener. The task's
+states are the subclass's handlers (:class:`~picker.task.machine.PickAndPlace`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable
+from typing import Protocol
+
+from picker.errors import PickerError
+from picker.interfaces import Frame, Rig
+from picker.task.report import BlockReport, RunReport
+from picker.task.states import TERMINAL, Event, State, next_state
+from picker.visual_servo.align_result import AlignResult
+
+log = logging.getLogger("picker.task")
+E = Event
+
+
+class BlockDetector(Protocol):
+    def detect(self, frame: Frame) -> list: ...
+
+
+class TaskListener(Protocol):
+    """What a recorder (rerun) is told; every method optional in spirit."""
+
+    def transition(self, t: float, src: str, event: str, dst: str, reason: str) -> None: ...
+    def frame(self, frame: Frame, rig: Rig) -> None: ...
+    def detections(self, frame: Frame, detections: list) -> None: ...
+    def alignment(self, block: str, result: AlignResult) -> None: ...
+
+
+class StateMachine:
+    """The loop of a table-driven machine; subclasses fill ``_handlers`` and the fields."""
+
+    rig: Rig
+    listener: TaskListener | None
+    report: RunReport
+    interrupted: bool
+    _handlers: dict[State, Callable[[], Event]]
+    _current: BlockReport | None
+    _state: State
+    _why: str
+    _fault_reason: str
+
+    # -- running ------------------------------------------------------------------------------
+
+    def run(self) -> RunReport:
+        """Run from INIT to DONE or FAULT; returns the report (also on a fault).
+
+        Ctrl-C anywhere (in a state's work or between states) goes to FAULT: the arm is
+        stopped and :attr:`interrupted` is set.
+        """
+        state = State.INIT
+        t_start = self.rig.clock.now()
+        while True:
+            try:
+                dst = self._step(state)
+            except KeyboardInterrupt:
+                self.interrupted = True
+                self._fault_reason = "interrupted (Ctrl-C): arm stopped"
+                dst = State.FAULT if state is not State.FAULT else None
+            if dst is None:
+                break
+            state = dst
+        self.report.state = state.value
+        self.report.sim_s = self.rig.clock.now() - t_start
+        return self.report
+
+    def _step(self, state: State) -> State | None:
+        """Run one state; the next state, or None when the run has ended."""
+        t0 = self.rig.clock.now()
+        self._why = ""
+        self._state = state
+        try:
+            event = self._handlers[state]()
+        except KeyboardInterrupt:
+            if state is State.FAULT:
+                raise
+            self.interrupted = True
+            event, self._fault_reason = E.FAULT, "interrupted (Ctrl-C): arm stopped"
+        except PickerError as e:  # ArmError, StaleCameraError, UnsafeCommandError, ...
+            event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
+        if self._current is not None:
+            self._current.phase_s[state.value] += self.rig.clock.now() - t0
+        if state is State.DONE and event is E.FAULT:
+            dst = State.FAULT  # going home failed: stop there
+        elif state in TERMINAL:
+            return None
+        else:
+            dst = next_state(state, event)
+        self._log(state, event, dst, self._fault_reason if event is E.FAULT else self._why)
+        return dst
+
+    def _log(self, src: State, event: Event, dst: State, reason: str) -> None:
+        t = self.rig.clock.now()
+        self.report.transitions += 1
+        block = self._current.name if self._current else None
+        log.info(
+            json.dumps(
+                {"t": round(t, 3), "from": src.value, "event": event.value, "to": dst.value,
+                 "reason": reason, "block": block}
+            )
+        )  # fmt: skip
+        if self.listener is not None:
+            self.listener.transition(t, src.value, event.value, dst.value, reason)

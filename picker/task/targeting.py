@@ -1,0 +1,89 @@
+"""Where exactly the task reaches: the square to align on, the grasp pose, the bin slot.
+
+The grasp pose comes from the aligned image: the rays through the four fiducials are cut
+with the plane of the blocks' top faces (known from the table, so an error in the focal
+length does not move the grasp, only an error in the camera mount does), the square's
+edges give the block's yaw, and the approach is straight down.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from picker.camera import CameraModel
+from picker.detection.detector import Detection
+from picker.fiducials import Corners
+from picker.kinematics import ArmModel
+from picker.task.config import BinPlace
+from picker.task.feasibility import grasp_yaw, tool_yaw
+from picker.task.locate import wrap_quarter
+from picker.task.motion import tool_down
+from picker.visual_servo.align import AlignError, AlignStep
+from picker.visual_servo.features import normalized_from_pixels
+
+
+def choose_near(
+    model: ArmModel, camera: CameraModel, q: np.ndarray, xy: tuple[float, float], side: float
+) -> Callable[[list[Corners]], Corners]:
+    """Of the squares in view, the one nearest where the block at ``xy`` should appear.
+
+    A square further than one block side (in pixels at that distance) is another block:
+    the chooser then raises :class:`AlignError` (the block is not where it was seen).
+    """
+    T_c_b = np.linalg.inv(model.fk(q, "camera"))
+    p = T_c_b @ np.array([xy[0], xy[1], side, 1.0])
+    uv = camera.project(p[:3][None])[0] if p[2] > 0 else np.array([camera.cx, camera.cy])
+    if not np.all(np.isfinite(uv)):
+        uv = np.array([camera.cx, camera.cy])
+    gate = camera.fx * side / max(float(p[2]), 1e-3)
+
+    def choose(squares: list[Corners]) -> Corners:
+        dist = [float(np.linalg.norm(s.corners_px.mean(axis=0) - uv)) for s in squares]
+        i = int(np.argmin(dist))
+        if dist[i] > gate:
+            raise AlignError(
+                f"the block is not where it was seen (nearest square {dist[i]:.0f} px away)"
+            )
+        return squares[i]
+
+    return choose
+
+
+def grasp_pose(model: ArmModel, camera: CameraModel, step: AlignStep, side: float) -> np.ndarray:
+    """``T_base_tool`` that grasps the block aligned in ``step`` (see the module docstring)."""
+    T_bc = model.fk(step.q, "camera")
+    xy = normalized_from_pixels(camera, step.features_px)
+    rays = (T_bc[:3, :3] @ np.column_stack([xy, np.ones(4)]).T).T
+    o = T_bc[:3, 3]
+    pts = o + ((side - o[2]) / rays[:, 2])[:, None] * rays
+    centre = pts.mean(axis=0)
+    edge = pts[1] - pts[0]
+    block_yaw = wrap_quarter(math.atan2(edge[1], edge[0]))
+    yaw = grasp_yaw(block_yaw, tool_yaw(model.fk(step.q, "tool")))
+    return tool_down(centre[0], centre[1], side / 2, yaw)
+
+
+def label_at(detections: list[Detection], corners_px: np.ndarray) -> str | None:
+    """The class of the best detection whose box holds the square's centre, if any."""
+    c = corners_px.mean(axis=0)
+    inside = [
+        d for d in detections
+        if d.box_px[0] <= c[0] <= d.box_px[2] and d.box_px[1] <= c[1] <= d.box_px[3]
+    ]  # fmt: skip
+    return max(inside, key=lambda d: d.score).label if inside else None
+
+
+def bin_slot(bin_: BinPlace, side: float, k: int) -> tuple[float, float]:
+    """Where in the bin the ``k``-th block goes: the four quarters in turn, then again.
+
+    Example:
+        >>> b = BinPlace("cat bin", "cat", (0.06, 0.2), (0.08, 0.08))
+        >>> [tuple(round(v, 3) for v in bin_slot(b, 0.03, k)) for k in range(2)]
+        [(0.045, 0.185), (0.075, 0.215)]
+    """
+    room = [max(0.0, (s - side) / 2 - 0.004) for s in bin_.size]
+    dx, dy = ((-1, -1), (1, 1), (-1, 1), (1, -1))[k % 4]
+    return bin_.center[0] + dx * min(room[0], 0.02), bin_.center[1] + dy * min(room[1], 0.02)
