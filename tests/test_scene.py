@@ -60,7 +60,7 @@ def _scene(tmp_path: Path, old: str, new: str) -> Path:
         (
             'classes = ["cat", "fish", "bird", "turtle"]',
             'classes = ["cat", "dragon"]',
-            "unknown classes",
+            r"blocks.classes: expected one of \['bird', 'cat', 'fish', 'turtle'\], got 'dragon'",
         ),
         ('label = "cat"', 'label = "cow"', r"bin\[0\].label"),
         ("side = 0.03 ", "side = 0.01 ", "do not fit"),

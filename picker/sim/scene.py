@@ -12,12 +12,26 @@ from pathlib import Path
 
 import numpy as np
 
-from picker.errors import ConfigError
+from picker.config import (
+    Anything,
+    Color,
+    Int,
+    Num,
+    OneOf,
+    Pair,
+    Seq,
+    Str,
+    Table,
+    Tables,
+    config_error,
+    load_toml,
+)
 from picker.paths import data_path
 from picker.sim.glyphs import GLYPHS
-from picker.tomlfile import read_toml
 
 BGR = tuple[int, int, int]
+
+_MAX_BLOCKS = 100  # per world: more than a desktop table holds
 
 
 @dataclass(frozen=True)
@@ -60,45 +74,69 @@ class Scene:
     lighting: LightingSpec = field(default_factory=LightingSpec)
 
 
-def _num(t: dict, key: str, path: Path, where: str, default=None) -> float:
-    if key not in t:
-        if default is None:
-            raise ConfigError(path, "missing", key=f"{where}.{key}")
-        return default
-    v = t[key]
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ConfigError(path, f"expected a number, got {v!r}", key=f"{where}.{key}")
-    return float(v)
+def _bgr(rgb: tuple[int, int, int]) -> BGR:
+    return rgb[2], rgb[1], rgb[0]
 
 
-def _pair(
-    t: dict, key: str, path: Path, where: str, default=None, ordered=True
-) -> tuple[float, float]:
-    if key not in t:
-        if default is None:
-            raise ConfigError(path, "missing", key=f"{where}.{key}")
-        return default
-    v = t[key]
-    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v)):
-        raise ConfigError(path, f"expected [a, b], got {v!r}", key=f"{where}.{key}")
-    if ordered and v[0] > v[1]:
-        raise ConfigError(path, f"expected [min, max], got {v!r}", key=f"{where}.{key}")
-    return float(v[0]), float(v[1])
+_M = 5.0  # m: no scene length is larger; catches unit slips (mm for m) and huge numbers
+_PAIR_M = Pair(Num(ge=-_M, le=_M))
+_LIGHT = LightingSpec()
 
-
-def _color(t: dict, key: str, path: Path, where: str, default: BGR | None = None) -> BGR:
-    if key not in t:
-        if default is None:
-            raise ConfigError(path, "missing", key=f"{where}.{key}")
-        return default
-    v = t[key]
-    if not (
-        isinstance(v, list) and len(v) == 3 and all(isinstance(x, int) and 0 <= x <= 255 for x in v)
-    ):
-        raise ConfigError(
-            path, f"expected [r, g, b] with 0..255 integers, got {v!r}", key=f"{where}.{key}"
-        )
-    return int(v[2]), int(v[1]), int(v[0])
+#: The scene file's declaration (lengths in m, angles in degrees, colours RGB 0-255).
+SCENE_SCHEMA = Table(
+    {
+        "arm": Table({"description": Str(default="arm4")}, default={}),
+        "table": Table(
+            {
+                "size": Pair(Num(gt=0, le=_M), ordered=False, default=(0.7, 0.7)),
+                "color": Color(default=(222, 216, 205)),
+            },
+            default={},
+        ),
+        "blocks": Table(
+            {
+                "count": OneOf(
+                    Int(ge=0, le=_MAX_BLOCKS), Pair(Int(ge=0, le=_MAX_BLOCKS)), default=(3, 5)
+                ),
+                "side": Num(gt=0, le=0.5, default=0.03),
+                "classes": Seq(
+                    Str(choices=tuple(sorted(GLYPHS))), min_len=1, unique=True, default=None
+                ),
+                "fiducial_side": Num(gt=0, le=0.5, default=0.006),
+                "fiducial_inset": Num(ge=0, le=0.5, default=0.0015),
+                "fiducial_color": Color(default=(200, 20, 25)),
+                "region_x": Pair(_PAIR_M.item, default=(0.13, 0.27)),
+                "region_y": Pair(_PAIR_M.item, default=(-0.07, 0.07)),
+                "min_gap": Num(ge=0, le=_M, default=0.02),
+                "yaw_deg": Pair(Num(ge=-180, le=180), default=(-15.0, 15.0)),
+            }
+        ),
+        "bin": Tables(
+            Table(
+                {
+                    "name": Str(default=None),
+                    "label": Str(),
+                    "center": Pair(_PAIR_M.item, ordered=False, names=("x", "y")),
+                    "size": Pair(Num(gt=0, le=_M), ordered=False, default=(0.08, 0.08)),
+                    "color": Color(),
+                }
+            ),
+            default=(),
+        ),
+        "lighting": Table(
+            {
+                "intensity": Pair(Num(ge=0, le=10), default=_LIGHT.intensity),
+                "color_jitter": Num(ge=0, le=1, default=_LIGHT.color_jitter),
+                "gradient": Pair(Num(ge=0, le=1), default=_LIGHT.gradient),
+                "noise_sigma": Pair(Num(ge=0, le=100), default=_LIGHT.noise_sigma),
+                "blur_sigma": Pair(Num(ge=0, le=20), default=_LIGHT.blur_sigma),
+            },
+            default={},
+        ),
+        # Checked by picker.detection.config, which owns the detector's ranges.
+        "detector": Anything(default=None),
+    }
+)
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -106,84 +144,60 @@ def load_scene(path: str | Path) -> Scene:
 
     Raises:
         ConfigError: naming the file, the key and the problem.
+
+    Example:
+        >>> load_scene(default_scene_path()).block_side
+        0.03
     """
     path = Path(path)
-    doc = read_toml(path, "scene file")
-    table = doc.get("table", {})
-    blocks = doc.get("blocks")
-    if not isinstance(blocks, dict):
-        raise ConfigError(path, "missing [blocks] table")
-    arm = doc.get("arm", {}).get("description", "arm4")
+    doc = load_toml(path, SCENE_SCHEMA, "scene file")
+    arm = doc["arm"]["description"]
     if not data_path("hardware", f"{arm}.toml").is_file():
-        raise ConfigError(path, f"no arm description hardware/{arm}.toml", key="arm.description")
-    count = blocks.get("count", [3, 5])
+        raise config_error(path, "arm.description", f"no arm description hardware/{arm}.toml")
+    blocks = doc["blocks"]
+    count = blocks["count"]
     if isinstance(count, int):
-        count = [count, count]
-    if not (
-        isinstance(count, list)
-        and len(count) == 2
-        and all(isinstance(c, int) and c >= 0 for c in count)
-    ):
-        raise ConfigError(
-            path, f"expected an integer or [min, max], got {count!r}", key="blocks.count"
-        )
-    classes = tuple(blocks.get("classes", sorted(GLYPHS)))
-    unknown = [c for c in classes if c not in GLYPHS]
-    if unknown or not classes:
-        raise ConfigError(
-            path, f"unknown classes {unknown}; known: {sorted(GLYPHS)}", key="blocks.classes"
-        )
-    side = _num(blocks, "side", path, "blocks", 0.03)
-    fid = _num(blocks, "fiducial_side", path, "blocks", 0.006)
-    inset = _num(blocks, "fiducial_inset", path, "blocks", 0.0015)
-    if side <= 0 or fid <= 0 or inset < 0 or 2 * (fid + inset) >= side:
-        raise ConfigError(
-            path,
-            f"fiducials ({fid} m, inset {inset} m) do not fit on a {side} m face",
-            key="blocks",
+        count = (count, count)
+    classes = blocks["classes"] or tuple(sorted(GLYPHS))
+    side, fid, inset = blocks["side"], blocks["fiducial_side"], blocks["fiducial_inset"]
+    if 2 * (fid + inset) >= side:
+        raise config_error(
+            path, "blocks", f"fiducials ({fid} m, inset {inset} m) do not fit on a {side} m face"
         )
     bins = []
-    for i, b in enumerate(doc.get("bin", [])):
-        where = f"bin[{i}]"
-        label = b.get("label")
-        if label not in classes:
-            raise ConfigError(
-                path, f"label {label!r} is not one of the classes {classes}", key=f"{where}.label"
+    for i, b in enumerate(doc["bin"]):
+        if b["label"] not in classes:
+            raise config_error(
+                path,
+                f"bin[{i}].label",
+                f"label {b['label']!r} is not one of the classes {classes}",
             )
         bins.append(
             BinSpec(
-                name=str(b.get("name", label)),
-                label=label,
-                center=_pair(b, "center", path, where, ordered=False),
-                size=_pair(b, "size", path, where, (0.08, 0.08)),
-                color=_color(b, "color", path, where),
+                name=b["name"] or b["label"],
+                label=b["label"],
+                center=b["center"],
+                size=b["size"],
+                color=_bgr(b["color"]),
             )
         )
-    lt = doc.get("lighting", {})
-    lighting = LightingSpec(
-        intensity=_pair(lt, "intensity", path, "lighting", LightingSpec.intensity),
-        color_jitter=_num(lt, "color_jitter", path, "lighting", LightingSpec.color_jitter),
-        gradient=_pair(lt, "gradient", path, "lighting", LightingSpec.gradient),
-        noise_sigma=_pair(lt, "noise_sigma", path, "lighting", LightingSpec.noise_sigma),
-        blur_sigma=_pair(lt, "blur_sigma", path, "lighting", LightingSpec.blur_sigma),
-    )
     return Scene(
         path=path,
         arm=arm,
-        table_size=_pair(table, "size", path, "table", (0.7, 0.7)),
-        table_color=_color(table, "color", path, "table", (222, 216, 205)),
-        block_count=(count[0], count[1]),
+        table_size=doc["table"]["size"],
+        table_color=_bgr(doc["table"]["color"]),
+        block_count=count,
         block_side=side,
         fiducial_side=fid,
         fiducial_inset=inset,
-        fiducial_color=_color(blocks, "fiducial_color", path, "blocks", (200, 20, 25)),
+        fiducial_color=_bgr(blocks["fiducial_color"]),
         classes=classes,
-        region_x=_pair(blocks, "region_x", path, "blocks", (0.13, 0.27)),
-        region_y=_pair(blocks, "region_y", path, "blocks", (-0.07, 0.07)),
-        min_gap=_num(blocks, "min_gap", path, "blocks", 0.02),
-        yaw_deg=_pair(blocks, "yaw_deg", path, "blocks", (-15.0, 15.0)),
+        region_x=blocks["region_x"],
+        region_y=blocks["region_y"],
+        min_gap=blocks["min_gap"],
+        yaw_deg=blocks["yaw_deg"],
         bins=tuple(bins),
-        lighting=lighting,
+        lighting=LightingSpec(**doc["lighting"]),
     )
 
 
