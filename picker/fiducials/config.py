@@ -7,16 +7,17 @@ against its type and range on load, so a typo is an error naming the file and th
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
 
+from picker.config import Int, Num, Pair, Str, Table, load_toml
 from picker.errors import ConfigError
 from picker.paths import data_path
-from picker.tomlfile import read_toml
 
-__all__ = ["FiducialConfig", "load_config"]
+__all__ = ["CONFIG_SCHEMA", "FiducialConfig", "load_config"]
+
+_MAX_PX = 1e6  # no pixel quantity of a camera image is larger
 
 
 @dataclass(frozen=True)
@@ -60,52 +61,53 @@ class FiducialConfig:
         return dataclasses.replace(self, **changes)
 
 
-# (section, key, field, kind, lo, hi): kind is int, float, pair, or a tuple of choices.
-_SCHEMA: tuple[tuple[str, str, str, Any, float, float], ...] = (
-    ("threshold", "hue_low_max", "hue_low_max", int, 0, 179),
-    ("threshold", "hue_high_min", "hue_high_min", int, 0, 179),
-    ("threshold", "sat_min", "sat_min", int, 0, 255),
-    ("threshold", "val_min", "val_min", int, 0, 255),
-    ("morphology", "open_px", "open_px", int, 1, 31),
-    ("morphology", "close_px", "close_px", int, 1, 31),
-    ("blob", "area_px", "area_px", "pair", 1, math.inf),
-    ("blob", "axis_ratio_min", "axis_ratio_min", float, 0, 1),
-    ("blob", "solidity_min", "solidity_min", float, 0, 1),
-    ("blob", "centroid", "centroid", ("weighted", "binary"), 0, 0),
-    ("blob", "pad_px", "pad_px", int, 0, 10),
-    ("group", "side_px", "side_px", "pair", 1, math.inf),
-    ("group", "side_tolerance", "side_tolerance", float, 0, 1),
-    ("group", "diagonal_tolerance", "diagonal_tolerance", float, 0, 1),
-    ("group", "area_ratio_max", "group_area_ratio_max", float, 1, math.inf),
-    ("group", "size_ratio", "size_ratio", "pair", 0, 1),
-    ("track", "max_jump_px", "max_jump_px", float, 0, math.inf),
-    ("track", "area_ratio_max", "track_area_ratio_max", float, 1, math.inf),
+def _ratio() -> Num:
+    return Num(ge=0, le=1)
+
+
+#: The file's declaration: every key required, ranges as the extraction needs them.
+CONFIG_SCHEMA = Table(
+    {
+        "threshold": Table(
+            {
+                "hue_low_max": Int(ge=0, le=179),
+                "hue_high_min": Int(ge=0, le=179),
+                "sat_min": Int(ge=0, le=255),
+                "val_min": Int(ge=0, le=255),
+            }
+        ),
+        "morphology": Table({"open_px": Int(ge=1, le=31), "close_px": Int(ge=1, le=31)}),
+        "blob": Table(
+            {
+                "area_px": Pair(Num(ge=1, le=_MAX_PX)),
+                "axis_ratio_min": _ratio(),
+                "solidity_min": _ratio(),
+                "centroid": Str(choices=("weighted", "binary")),
+                "pad_px": Int(ge=0, le=10),
+            }
+        ),
+        "group": Table(
+            {
+                "side_px": Pair(Num(ge=1, le=_MAX_PX)),
+                "side_tolerance": _ratio(),
+                "diagonal_tolerance": _ratio(),
+                "area_ratio_max": Num(ge=1, le=_MAX_PX),
+                "size_ratio": Pair(_ratio()),
+            }
+        ),
+        "track": Table(
+            {"max_jump_px": Num(ge=0, le=_MAX_PX), "area_ratio_max": Num(ge=1, le=_MAX_PX)}
+        ),
+    }
 )
-assert {s[2] for s in _SCHEMA} == {f.name for f in fields(FiducialConfig)}
-
-
-def _check_value(path: Path, key: str, v: Any, kind: Any, lo: float, hi: float) -> Any:
-    if isinstance(kind, tuple):
-        if v not in kind:
-            raise ConfigError(path, f"expected one of {list(kind)}, got {v!r}", key=key)
-        return v
-    if kind == "pair":
-        if not (
-            isinstance(v, list)
-            and len(v) == 2
-            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-        ):
-            raise ConfigError(path, f"expected [min, max], got {v!r}", key=key)
-        a, b = float(v[0]), float(v[1])
-        if not (lo <= a <= b <= hi):
-            raise ConfigError(path, f"expected {lo:g} <= min <= max <= {hi:g}, got {v!r}", key=key)
-        return a, b
-    if isinstance(v, bool) or not isinstance(v, int | float) or (kind is int and v != int(v)):
-        what = "an integer" if kind is int else "a number"
-        raise ConfigError(path, f"expected {what}, got {v!r}", key=key)
-    if not (lo <= v <= hi):
-        raise ConfigError(path, f"must be in [{lo:g}, {hi:g}], got {v!r}", key=key)
-    return int(v) if kind is int else float(v)
+# Two sections have an area_ratio_max; the dataclass tells them apart.
+_FIELD = {("group", "area_ratio_max"): "group_area_ratio_max"}
+_FIELD[("track", "area_ratio_max")] = "track_area_ratio_max"
+assert {
+    _FIELD.get((s, k), k)
+    for s, t in CONFIG_SCHEMA.fields.items()
+    for k in t.fields  # type: ignore[attr-defined]
+} == {f.name for f in fields(FiducialConfig)}
 
 
 def load_config(path: str | Path | None = None) -> FiducialConfig:
@@ -123,27 +125,8 @@ def load_config(path: str | Path | None = None) -> FiducialConfig:
         True
     """
     path = Path(path) if path is not None else data_path("calibration", "fiducials.toml")
-    doc = read_toml(path)
-    known: dict[str, set[str]] = {}
-    for section, key, *_ in _SCHEMA:
-        known.setdefault(section, set()).add(key)
-    for section, table in doc.items():
-        if section not in known:
-            raise ConfigError(path, f"unknown section; expected {sorted(known)}", key=section)
-        if not isinstance(table, dict):
-            raise ConfigError(path, f"expected a [{section}] table", key=section)
-        for key in table:
-            if key not in known[section]:
-                raise ConfigError(
-                    path, f"unknown key; expected {sorted(known[section])}", key=f"{section}.{key}"
-                )
-    values: dict[str, Any] = {}
-    for section, key, name, kind, lo, hi in _SCHEMA:
-        full = f"{section}.{key}"
-        table = doc.get(section, {})
-        if key not in table:
-            raise ConfigError(path, "missing", key=full)
-        values[name] = _check_value(path, full, table[key], kind, lo, hi)
+    doc = load_toml(path, CONFIG_SCHEMA, "fiducial config file")
+    values = {_FIELD.get((s, k), k): v for s, t in doc.items() for k, v in t.items()}
     cfg = FiducialConfig(**values)
     if cfg.hue_low_max >= cfg.hue_high_min:
         raise ConfigError(
