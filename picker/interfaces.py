@@ -11,7 +11,7 @@ raise the same errors (:mod:`picker.errors`: ``ArmNotEnabledError``, ``ServoAlar
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, Self, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -107,8 +107,10 @@ class Camera(Protocol):
     simulated camera renders on demand: the loop sleeps its period on the clock).
     """
 
-    model: CameraModel
-    paced: bool
+    @property
+    def model(self) -> CameraModel: ...
+    @property
+    def paced(self) -> bool: ...
 
     def read(self) -> Frame: ...
     def close(self) -> None: ...
@@ -156,14 +158,22 @@ class Rig(Protocol):
         q_home: the survey pose the rig starts in [rad].
     """
 
-    arm: Arm
-    camera: Camera
-    clock: Clock
-    model: ArmModel
-    camera_model: CameraModel
-    servo_map: ServoMap
-    q_home: JointVector
+    # read-only in the protocol, so that a rig may hold a more specific arm or camera
+    @property
+    def arm(self) -> Arm: ...
+    @property
+    def camera(self) -> Camera: ...
+    @property
+    def clock(self) -> Clock: ...
+    @property
+    def model(self) -> ArmModel: ...
+    @property
+    def camera_model(self) -> CameraModel: ...
+    @property
+    def servo_map(self) -> ServoMap: ...
+    @property
+    def q_home(self) -> JointVector: ...
 
     def close(self) -> None: ...
-    def __enter__(self) -> Rig: ...
+    def __enter__(self) -> Self: ...
     def __exit__(self, *exc: object) -> None: ...

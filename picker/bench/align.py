@@ -29,7 +29,11 @@ def bench_align(
     error is measured on the renderer's true fiducial centres against s*.
     """
     cfg = AlignConfig()
-    ok, rms, conv, reasons, failed = [], [], [], Counter(), []
+    ok: list[bool] = []
+    rms: list[float] = []
+    conv: list[float] = []
+    failed: list[int] = []
+    reasons: Counter[str] = Counter()
     for i in range(trials):
         try:
             tr = run_trial(

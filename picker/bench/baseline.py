@@ -26,7 +26,7 @@ def hsv_components(image_bgr: np.ndarray) -> int:
     """
     hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
     (lo1, hi1), (lo2, hi2) = _RED_BANDS
-    mask = cv2.inRange(hsv, lo1, hi1) | cv2.inRange(hsv, lo2, hi2)
+    mask = cv2.bitwise_or(cv2.inRange(hsv, lo1, hi1), cv2.inRange(hsv, lo2, hi2))
     n, _, _, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     return int(n)
 

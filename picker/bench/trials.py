@@ -146,12 +146,14 @@ def run_trial(
     truths: list[FrameTruth] = []
 
     def record(frame: Frame) -> None:
-        truths.append(rig.camera.last_truth)
+        if rig.camera.last_truth is not None:
+            truths.append(rig.camera.last_truth)
         if on_frame is not None:
             on_frame(frame, rig)
 
     aligner = TimedAligner.from_rig(rig, cfg, measure=pixel_noise(noise_px, rng), on_frame=record)
     result = aligner.run(desired_px=desired_px)
+    assert result.corner_identity is not None
     bi, mapping = _gt_mapping(truths[0], result.corner_identity)
     final_truth = truths[-1].blocks[bi]
     true_rms = float(

@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 
 from picker.errors import PickerError
+from picker.interfaces import Rig
+from picker.sim.scene import Scene
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -114,7 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     return res.exit_code
 
 
-def _open_rig(args: argparse.Namespace):
+def _open_rig(args: argparse.Namespace) -> tuple[Rig, Scene]:
     from picker.sim.scene import load_scene
 
     if args.port:
@@ -136,12 +138,12 @@ def _open_rig(args: argparse.Namespace):
     if args.hil:
         from picker.rigs.hil import make_hil_rig
 
-        rig = make_hil_rig(args.scene, args.seed, arm=args.arm)
-        return rig, rig.scene
+        hil = make_hil_rig(args.scene, args.seed, arm=args.arm)
+        return hil, hil.scene
     from picker.rigs.sim import make_rig
 
-    rig = make_rig(args.scene, args.seed, arm=args.arm)
-    return rig, rig.scene
+    sim = make_rig(args.scene, args.seed, arm=args.arm)
+    return sim, sim.scene
 
 
 def _default_scene() -> Path:

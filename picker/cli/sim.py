@@ -128,7 +128,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     print(f"wrote {out} ({size}): {len(in_view)} of {len(truth.blocks)} blocks in view")
     for b in in_view:
         vis = int(b.fiducials_visible.sum())
-        box = tuple(round(v, 1) for v in b.box_px)
+        box = tuple(round(v, 1) for v in b.box_px or ())
         print(f"  block {b.id} {b.label:7s} box {box}  fiducials visible {vis}/4")
     return 0
 

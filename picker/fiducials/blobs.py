@@ -78,7 +78,7 @@ def red_mask(image_bgr: np.ndarray, cfg: FiducialConfig) -> np.ndarray:
     hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
     s, v = cfg.sat_min, cfg.val_min
     mask = cv2.inRange(hsv, (0, s, v), (cfg.hue_low_max, 255, 255))
-    mask |= cv2.inRange(hsv, (cfg.hue_high_min, s, v), (179, 255, 255))
+    mask = cv2.bitwise_or(mask, cv2.inRange(hsv, (cfg.hue_high_min, s, v), (179, 255, 255)))
     k = _kernel(cfg.open_px)
     if k is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)

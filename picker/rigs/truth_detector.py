@@ -31,7 +31,12 @@ class TruthDetector:
         if truth is None:
             return []
         return [
-            Detection(tuple(float(v) for v in b.box_px), b.label, 1.0)  # type: ignore[arg-type]
+            Detection(
+                (float(b.box_px[0]), float(b.box_px[1]), float(b.box_px[2]), float(b.box_px[3])),
+                b.label,
+                1.0,
+            )
             for b in truth.in_view()
+            if b.box_px is not None
             if int(b.fiducials_visible.sum()) >= self.min_visible and not b.held
         ]

@@ -52,7 +52,7 @@ class Lighting:
         k = sample_uniform(rng, spec.intensity)
         gains = k * (1.0 + spec.color_jitter * rng.uniform(-1, 1, 3))
         return Lighting(
-            gain_bgr=tuple(float(g) for g in gains),
+            gain_bgr=(float(gains[0]), float(gains[1]), float(gains[2])),
             gradient=sample_uniform(rng, spec.gradient),
             gradient_angle=float(rng.uniform(0, 2 * math.pi)),
             noise_sigma=sample_uniform(rng, spec.noise_sigma),
@@ -280,7 +280,7 @@ class Renderer:
         n = TOP_TEXTURE_PX - 1
         # Texel-centre corners matching corners_block()[:4] = (+x,+y) (-x,+y) (-x,-y) (+x,-y):
         # texel columns run along the block's -y, rows along -x (seen from above, x up).
-        src = np.float32([[0, 0], [0, n], [n, n], [n, 0]])
+        src = np.array([[0, 0], [0, n], [n, n], [n, 0]], np.float32)
         x0, y0 = np.floor(top_px.min(axis=0)).astype(int)
         x1, y1 = np.ceil(top_px.max(axis=0)).astype(int) + 1
         cw, ch = self.canvas_size
@@ -291,7 +291,7 @@ class Renderer:
         # anti-aliased polygon drawn beneath it.
         c = top_px.mean(axis=0)
         dst = c + (top_px - c) * (1 - 0.5 / max(np.ptp(top_px, axis=0).max(), 1.0))
-        H = cv2.getPerspectiveTransform(src, np.float32(dst - [x0, y0]))
+        H = cv2.getPerspectiveTransform(src, np.asarray(dst - [x0, y0], np.float32))
         roi = canvas[y0:y1, x0:x1]
         shaded = cv2.convertScaleAbs(tex, alpha=shade)
         cv2.warpPerspective(

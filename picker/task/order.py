@@ -23,7 +23,7 @@ MAX_EXACT = 12
 
 
 def travel(
-    start: Sequence[float], blocks: np.ndarray, bins: np.ndarray, order: Sequence[int]
+    start: Sequence[float] | np.ndarray, blocks: np.ndarray, bins: np.ndarray, order: Sequence[int]
 ) -> float:
     """Total travel [m] of ``order`` (indices into ``blocks``/``bins``, N x 2 each)."""
     p = np.asarray(start, float)
@@ -35,7 +35,7 @@ def travel(
 
 
 def plan_order(
-    start: Sequence[float], blocks: np.ndarray, bins: np.ndarray
+    start: Sequence[float] | np.ndarray, blocks: np.ndarray, bins: np.ndarray
 ) -> tuple[list[int], float]:
     """The order of least total travel, and that travel [m].
 

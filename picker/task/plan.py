@@ -50,7 +50,7 @@ def plan_blocks(
     seen = [
         s
         for s in merge(sightings, side)
-        if not any(b.contains(s.xy, side / 2) for b in table.bins)  # already sorted
+        if not any(b.contains(tuple(s.xy), side / 2) for b in table.bins)  # already sorted
     ]
     wanted = [s for s in seen if request.wants(s.label)]
     if request.only is not None and not wanted:

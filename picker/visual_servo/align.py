@@ -44,6 +44,7 @@ import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Self
 
 import numpy as np
 
@@ -167,7 +168,7 @@ class Aligner:
         fiducials: FiducialConfig | None = None,
         measure: Callable[[np.ndarray], np.ndarray] | None = None,
         on_frame: Callable[[Frame], None] | None = None,
-    ) -> Aligner:
+    ) -> Self:
         """The aligner of a rig: its arm, camera, clock, models and servo limits."""
         joints = rig.servo_map.joints
         return cls(

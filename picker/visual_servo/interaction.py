@@ -72,7 +72,7 @@ def interaction_matrix(xy: ArrayLike, Z: ArrayLike) -> F64:
 
 
 def estimate_interaction(
-    choice: InteractionChoice,
+    choice: InteractionChoice | str,
     xy: ArrayLike,
     Z: ArrayLike | None,
     xy_star: ArrayLike,
@@ -98,13 +98,16 @@ def estimate_interaction(
     if choice != "current" and Z_star is None:
         raise ValueError(f"interaction {choice!r} needs the desired depths Z*")
     if choice == "current":
+        assert Z is not None
         return interaction_matrix(xy, Z)
+    assert Z_star is not None
     L_star = interaction_matrix(xy_star, Z_star)
     if choice == "desired":
         return L_star
+    assert Z is not None
     L = interaction_matrix(xy, Z)
     if L.shape != L_star.shape:
         raise ValueError(f"{L.shape[0] // 2} current features but {L_star.shape[0] // 2} desired")
     if choice == "mean":
         return 0.5 * (L + L_star)
-    return np.linalg.pinv(0.5 * (np.linalg.pinv(L) + np.linalg.pinv(L_star)))
+    return np.asarray(np.linalg.pinv(0.5 * (np.linalg.pinv(L) + np.linalg.pinv(L_star))), float)

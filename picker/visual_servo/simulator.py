@@ -16,7 +16,7 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -150,7 +150,7 @@ class ServoSimulation:
         assert sc.Z_fixed is not None
         return np.full(P_c.shape[0], sc.Z_fixed)
 
-    def steps(self) -> Iterator[Step]:
+    def steps(self) -> Generator[Step, None, Summary]:
         """Run the loop, yielding each step; sets and returns :attr:`summary` at the end."""
         sc = self.scenario
         cam = sc.camera

@@ -26,6 +26,7 @@ def draw_truth(image: np.ndarray, truth: FrameTruth) -> np.ndarray:
     out = image.copy()
     for b in truth.in_view():
         color = _LABEL_BGR.get(b.label, (255, 255, 255))
+        assert b.box_px is not None  # in view
         x0, y0, x1, y1 = (int(round(v)) for v in b.box_px)
         cv2.rectangle(out, (x0, y0), (x1, y1), color, 1, cv2.LINE_AA)
         cv2.putText(
