@@ -28,6 +28,12 @@ class ConfigError(PickerError):
         super().__init__(f"{where}: {problem}")
 
 
+class OutputError(PickerError):
+    """An output file cannot be written: a wrong extension, a folder that is a file, no
+    permission, a full disk. Raised before long work starts where the destination is known.
+    """
+
+
 class UnreachableError(PickerError):
     """Inverse kinematics could not reach the target within tolerance."""
 

@@ -1,11 +1,78 @@
-"""Atomic file writes that keep the previous version as a backup."""
+"""Atomic file writes that keep the previous version as a backup, and destination checks.
+
+Writers call :func:`check_destination` before long work starts (a render, an alignment, a
+hand-guided calibration), so a bad ``--out`` fails in a second, not after the work; the
+write itself goes through :func:`atomic_write_bytes`, so readers see the old file or the new
+one, never half. Every OS failure becomes an :class:`~picker.errors.OutputError` naming
+the file.
+"""
 
 from __future__ import annotations
 
 import os
 import shutil
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
+
+from picker.errors import OutputError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "check_destination"]
+
+
+def _os_problem(e: OSError) -> str:
+    return e.strerror or str(e)
+
+
+def _existing_ancestor(folder: Path) -> Path:
+    p = folder
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_destination(
+    path: str | Path, suffixes: Iterable[str] | None = None, *, what: str = "output"
+) -> Path:
+    """Check that ``path`` can be written, before the work that produces it starts.
+
+    The nearest existing folder on the way must be a writable folder (missing folders below
+    it are created on write); a trial file is made and removed there, because permission
+    bits do not tell (root, read-only mounts).
+
+    Args:
+        path: the destination file.
+        suffixes: accepted extensions, e.g. ``(".png",)`` (case-insensitive); None: any.
+        what: how messages name the destination (``"--out"``).
+
+    Returns:
+        ``path`` as a Path.
+
+    Raises:
+        OutputError: naming the file and the problem.
+
+    Example:
+        >>> check_destination("frame.txt", (".png",), what="--out")
+        Traceback (most recent call last):
+            ...
+        picker.errors.OutputError: --out frame.txt: expected a .png file name
+    """
+    path = Path(path)
+    want = tuple(s.lower() for s in suffixes or ())
+    if want and path.suffix.lower() not in want:
+        raise OutputError(f"{what} {path}: expected a {' or '.join(want)} file name")
+    if path.is_dir():
+        raise OutputError(f"{what} {path}: is a folder, not a file")
+    folder = _existing_ancestor(path.parent if str(path.parent) else Path("."))
+    if not folder.is_dir():
+        raise OutputError(f"{what} {path}: {folder} is a file, not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".picker-check.", dir=folder)
+    except OSError as e:
+        raise OutputError(f"{what} {path}: cannot write in {folder}: {_os_problem(e)}") from None
+    os.close(fd)
+    os.unlink(tmp)
+    return path
 
 
 def atomic_write_bytes(path: str | Path, data: bytes, *, backup: bool = False) -> Path | None:
@@ -18,8 +85,18 @@ def atomic_write_bytes(path: str | Path, data: bytes, *, backup: bool = False) -
 
     Returns:
         The backup's path when one was made, else None.
+
+    Raises:
+        OutputError: the file cannot be written (the previous one is left as it was).
     """
     path = Path(path)
+    try:
+        return _write(path, data, backup)
+    except OSError as e:
+        raise OutputError(f"cannot write {path}: {_os_problem(e)}") from e
+
+
+def _write(path: Path, data: bytes, backup: bool) -> Path | None:
     path.parent.mkdir(parents=True, exist_ok=True)
     bak = None
     if backup and path.exists():

@@ -4,8 +4,9 @@ Every module in this package that defines ``register(commands, bench)`` is a com
 group, found by discovery (so a module only counts once it exists). It adds its
 subcommands with ``group(commands, "sim")`` (the ``picker sim ...`` subparsers, made once and
 shared by every module that adds to that group) and its benchmarks to ``bench``. Library
-errors (:class:`picker.errors.PickerError`) become one-line messages and exit code 2;
-nothing else is caught, so real bugs still show their traceback.
+errors (:class:`picker.errors.PickerError`) and OS errors (a file, a port, a camera) become
+one-line messages and exit code 2 (``--debug`` adds the traceback); nothing else is caught,
+so real bugs still show their traceback.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import traceback
 from collections.abc import Sequence
 
 from picker.errors import PickerError
@@ -64,6 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
             "camera: simulation, calibration, detection, visual servoing and the arm driver."
         ),
     )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="on an error, also show the traceback (anywhere on the command line)",
+    )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     bench_parser = commands.add_parser(
         "bench", help="benchmarks that print JSON (speed and accuracy targets)"
@@ -76,17 +83,43 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _os_message(e: OSError) -> str:
+    """``"path: No such file or directory"``: an OS error as one line."""
+    problem = e.strerror or str(e) or type(e).__name__
+    name = e.filename if e.filename is not None else None
+    return f"{name}: {problem}" if name is not None else problem
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``picker`` command; returns the exit code.
+
+    A :class:`~picker.errors.PickerError` or an ``OSError`` is one line on stderr and exit
+    code 2 (``--debug``, anywhere on the line, adds the traceback); Ctrl-C is 130.
+    """
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    # --debug may follow the subcommand too ("picker sim render --debug"): take it out first.
+    debug = "--debug" in args_in
+    args_in = [a for a in args_in if a != "--debug"]
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(args_in)
     try:
         return int(args.func(args) or 0)
     except PickerError as e:
-        print(f"picker: error: {e}", file=sys.stderr)
-        return 2
+        return _fail(str(e), debug)
+    except OSError as e:
+        return _fail(_os_message(e), debug)
+    except EOFError:
+        return _fail("the input ended before the command had what it asked for", debug)
     except KeyboardInterrupt:
         print("picker: interrupted", file=sys.stderr)
         return 130
+
+
+def _fail(message: str, debug: bool) -> int:
+    if debug:
+        traceback.print_exc()
+    print(f"picker: error: {message}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

@@ -9,8 +9,10 @@ import sys
 import numpy as np
 
 from picker.cli import group
+from picker.cli.options import float_range, positive_int, seed
 from picker.cli.sim import add_rerun_args, open_rerun
 from picker.errors import PickerError
+from picker.fileio import check_destination
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -28,12 +30,16 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         "--sim", action="store_true", help="on the simulated arm and camera (required for now)"
     )
     p.add_argument(
-        "--seed", type=int, default=0, help="world and lighting seed (default: %(default)s)"
+        "--seed", type=seed, default=0, help="world and lighting seed (default: %(default)s)"
     )
     p.add_argument("--arm", help="arm description in hardware/ (default: the scene's, arm4)")
     p.add_argument("--scene", help="scene file (default: sim/default.toml)")
     p.add_argument(
-        "--noise", type=float, default=0.0, metavar="PX", help="extra centroid noise sigma [px]"
+        "--noise",
+        type=float_range(0, 50),
+        default=0.0,
+        metavar="PX",
+        help="extra centroid noise sigma [px]",
     )
     p.add_argument(
         "--perturb",
@@ -42,7 +48,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     p.add_argument(
         "--start-jitter",
-        type=float,
+        type=float_range(0, 1),
         default=0.0,
         metavar="RAD",
         help="random offset of each joint from the survey pose at the start (bench: 0.08)",
@@ -72,7 +78,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     t.add_argument(
         "--sim", action="store_true", help="on the simulated arm and camera (required for now)"
     )
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=seed, default=0)
     t.add_argument("--arm", help="arm description in hardware/")
     t.add_argument("--out", default="s_star.json", help="file to write (previous kept as .bak)")
     t.set_defaults(func=cmd_teach)
@@ -82,8 +88,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         help="alignment accuracy over random trials (JSON: success_rate, final_rms_px_*)",
         description="Random block placements and start poses, 0.3 px noise, perturbed models.",
     )
-    b.add_argument("--trials", type=int, default=200)
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--trials", type=positive_int, default=200)
+    b.add_argument("--seed", type=seed, default=0)
     b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
     b.set_defaults(func=cmd_bench_align)
 
@@ -92,9 +98,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         help="per-cycle compute time of the alignment loop (JSON: cycle_ms_median, cycle_ms_p99)",
     )
     lb.add_argument(
-        "--trials", type=int, default=3, help="alignment runs to time (default: %(default)s)"
+        "--trials",
+        type=positive_int,
+        default=3,
+        help="alignment runs to time (default: %(default)s)",
     )
-    lb.add_argument("--seed", type=int, default=0)
+    lb.add_argument("--seed", type=seed, default=0)
     lb.add_argument("--arm", help="arm description in hardware/")
     lb.set_defaults(func=cmd_bench_loop)
 
@@ -115,6 +124,10 @@ def cmd_align(args: argparse.Namespace) -> int:
     from picker.viz.align_plot import save_alignment_png
     from picker.viz.rerun_log import log_alignment, log_sim_frame
 
+    # Checked before the run: a bad --out used to fail only after the whole alignment.
+    check_destination(args.out, (".png",), what="--out")
+    if args.rerun_save:
+        check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
     desired = load_taught(args.desired) if args.desired else None
     rec = open_rerun(args, "picker-servo-align")
 
@@ -165,6 +178,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
     from picker.rigs.sim import make_rig
     from picker.visual_servo.teach import save_taught, teach_at_planned_pose
 
+    check_destination(args.out, (".json",), what="--out")
     rig = make_rig(None, args.seed, arm=args.arm)
     pixels, q = teach_at_planned_pose(rig)
     save_taught(args.out, pixels, arm=rig.servo_map.name, seed=args.seed, q=q.round(6).tolist())

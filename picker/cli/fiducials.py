@@ -9,12 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 
-
-def _positive_int(s: str) -> int:
-    v = int(s)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s}")
-    return v
+from picker.cli.options import positive_int, seed
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -34,9 +29,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         ),
     )
     b.add_argument(
-        "--frames", type=_positive_int, default=200, help="frames to time (default: %(default)s)"
+        "--frames", type=positive_int, default=200, help="frames to time (default: %(default)s)"
     )
-    b.add_argument("--seed", type=int, default=0, help="world and views (default: %(default)s)")
+    b.add_argument("--seed", type=seed, default=0, help="world and views (default: %(default)s)")
     b.add_argument("--scene", default=None, help="scene file (default: sim/default.toml)")
     b.add_argument(
         "--config", default=None, help="fiducial config (default: calibration/fiducials.toml)"
