@@ -17,7 +17,7 @@ from pathlib import Path
 
 from picker.errors import OutputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "check_destination"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "check_destination", "check_folder"]
 
 
 def _os_problem(e: OSError) -> str:
@@ -72,6 +72,19 @@ def check_destination(
         raise OutputError(f"{what} {path}: cannot write in {folder}: {_os_problem(e)}") from None
     os.close(fd)
     os.unlink(tmp)
+    return path
+
+
+def check_folder(path: str | Path, *, what: str = "output folder") -> Path:
+    """Check that files can be written in the folder ``path`` (made on write if missing).
+
+    Raises:
+        OutputError: it is a file, or its nearest existing folder is not writable.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{what} {path}: is a file, not a folder")
+    check_destination(path / "x", what=what)
     return path
 
 

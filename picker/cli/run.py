@@ -8,7 +8,9 @@ import logging
 import sys
 from pathlib import Path
 
+from picker.cli.options import positive_int, seed
 from picker.errors import PickerError
+from picker.fileio import check_destination, check_folder
 from picker.interfaces import Rig
 from picker.sim.scene import Scene
 
@@ -36,11 +38,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--intrinsics", help="real camera's calibration file (picker calibrate camera)")
     p.add_argument("--mount", help="camera mount file from picker calibrate hand-eye")
     p.add_argument("--scene", help="scene file: blocks and bins (default: sim/default.toml)")
-    p.add_argument("--seed", type=int, default=0, help="simulated world seed (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="simulated world seed (default: 0)")
     p.add_argument("--arm", help="arm description in hardware/ (sim/HIL; default: the scene's)")
     p.add_argument("--sort", metavar="CLASS=BIN,...", help="where each class goes")
     p.add_argument("--only", metavar="CLASS", help="pick only blocks of this class")
-    p.add_argument("--count", type=int, help="stop after this many blocks placed")
+    p.add_argument("--count", type=positive_int, help="stop after this many blocks placed")
     p.add_argument(
         "--detector",
         default="blocks",
@@ -64,8 +66,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "noise as in `bench align`, the shipped detector; scored on the simulator's truth."
         ),
     )
-    b.add_argument("--trials", type=int, default=30, help="tasks (default: %(default)s)")
-    b.add_argument("--seed", type=int, default=0, help="first table's seed")
+    b.add_argument("--trials", type=positive_int, default=30, help="tasks (default: %(default)s)")
+    b.add_argument("--seed", type=seed, default=0, help="first table's seed")
     b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
     b.add_argument("--hil", action="store_true", help="through the real driver and emulated bus")
     b.add_argument("--detector", default="blocks", help="model folder, or 'truth'")
@@ -87,10 +89,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         from picker.fileio import atomic_write_text
         from picker.task.states import graph
 
+        check_destination(args.graph, (".dot", ".mmd"), what="--graph")
         fmt = "dot" if args.graph.endswith(".dot") else "mermaid"
         atomic_write_text(args.graph, graph(fmt))
         print(f"wrote the state diagram ({fmt}) to {args.graph}")
         return 0
+    # Destinations checked before the rig opens: a bad one must not cost a whole run.
+    if args.rerun_save:
+        check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
+    if args.figures:
+        check_folder(args.figures, what="--figures")
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     rig, scene = _open_rig(args)

@@ -9,16 +9,9 @@ from pathlib import Path
 import cv2
 
 from picker.cli import group
-from picker.errors import PickerError
-from picker.fileio import atomic_write_bytes, atomic_write_text
+from picker.cli.options import positive_int, seed
+from picker.fileio import atomic_write_bytes, atomic_write_text, check_destination
 from picker.paths import data_path
-
-
-def _positive_int(s: str) -> int:
-    v = int(s)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s}")
-    return v
 
 
 def add_rerun_args(p: argparse.ArgumentParser) -> None:
@@ -52,7 +45,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=seed,
         default=0,
         help="draws the blocks and the lighting (default: %(default)s)",
     )
@@ -79,9 +72,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         description="Render frames from jittered survey poses and print timing statistics as JSON.",
     )
     b.add_argument(
-        "--frames", type=_positive_int, default=200, help="frames to time (default: %(default)s)"
+        "--frames", type=positive_int, default=200, help="frames to time (default: %(default)s)"
     )
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--seed", type=seed, default=0)
     b.add_argument("--scene", default=None, help="scene file (default: sim/default.toml)")
     b.set_defaults(func=cmd_bench_render)
 
@@ -93,6 +86,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     from picker.viz.rerun_log import draw_truth, log_rig
 
     scene = Path(args.scene)
+    # Every destination checked before the render (and before a HIL emulator starts).
+    out = check_destination(args.out, (".png",), what="--out")
+    if args.truth:
+        check_destination(args.truth, (".json",), what="--truth")
+    if args.rerun_save:
+        check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
     if args.hil:
         from picker.rigs.hil import make_hil_rig
 
@@ -106,10 +105,6 @@ def cmd_render(args: argparse.Namespace) -> int:
         rig = make_rig(scene, args.seed, arm=args.arm)
         frame, truth = rig.camera.read_with_truth()
     image = draw_truth(frame.image, truth) if args.overlay else frame.image
-    out = Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise PickerError(f"--out {out}: expected a .png file name")
-    out.parent.mkdir(parents=True, exist_ok=True)
     ok, buf = cv2.imencode(".png", image)
     atomic_write_bytes(out, buf.tobytes())
     if args.truth:
