@@ -1,4 +1,4 @@
-# make demo: set up .venv if needed, then run the simulated rig (render, then align on a block).
+# make demo: set up .venv if needed, then sort the default table's blocks on the simulated arm.
 # make test: set up .venv if needed, then run the test suite.
 VENV  := .venv
 PY    := $(VENV)/bin/python
@@ -17,10 +17,10 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/picker sim render --scene sim/default.toml --seed 1 --overlay --out out/demo_frame.png
-	$(VENV)/bin/picker servo align --sim --seed 1 --out out/demo_align.png
+	$(VENV)/bin/picker run --sim --seed 1 --figures out/figures --rerun-save out/demo.rrd
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -p no:cacheprovider
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check picker tests

@@ -164,8 +164,12 @@ class Renderer:
     """Renders a :class:`World` from a camera pose through a distorted camera model.
 
     Example:
-        >>> r = Renderer(sim_camera())
-        >>> image, truth = r.render(world, T_world_camera, Lighting())
+        >>> from picker.poses import camera_down
+        >>> from picker.sim.world import make_world
+        >>> world = make_world(load_scene(data_path("sim", "default.toml")), seed=1)
+        >>> image, truth = Renderer(sim_camera()).render(world, camera_down(0.2, 0.0, 0.25))
+        >>> image.shape, len(truth.in_view()) > 0
+        ((480, 640, 3), True)
     """
 
     def __init__(self, camera: CameraModel) -> None:

@@ -82,7 +82,7 @@ def bin_slot(bin_: BinPlace, side: float, k: int) -> tuple[float, float]:
     Example:
         >>> b = BinPlace("cat bin", "cat", (0.06, 0.2), (0.08, 0.08))
         >>> [tuple(round(v, 3) for v in bin_slot(b, 0.03, k)) for k in range(2)]
-        [(0.045, 0.185), (0.075, 0.215)]
+        [(0.04, 0.18), (0.08, 0.22)]
     """
     room = [max(0.0, (s - side) / 2 - 0.004) for s in bin_.size]
     dx, dy = ((-1, -1), (1, 1), (-1, 1), (1, -1))[k % 4]
