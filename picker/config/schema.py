@@ -38,6 +38,7 @@ __all__ = [
     "Color",
     "Field",
     "Int",
+    "Matrix",
     "Num",
     "OneOf",
     "Pair",
@@ -322,6 +323,36 @@ class Color(Seq):
         super().__init__(
             Int(ge=0, le=255), length=3, what="[r, g, b] with 0..255 integers", default=default
         )
+
+
+class Matrix(Field):
+    """A ``rows x cols`` array of finite numbers (nested lists), returned as tuples of rows.
+
+    Args:
+        rows: the number of rows, or None for any number >= 1 ("N").
+        cols: the number of columns.
+    """
+
+    def __init__(self, rows: int | None, cols: int, *, default: Any = REQUIRED) -> None:
+        super().__init__(default=default)
+        self.rows, self.cols = rows, cols
+
+    def describe(self) -> str:
+        return f"a {self.rows if self.rows is not None else 'N'} x {self.cols} array of numbers"
+
+    def check(self, value: Any, path: str | Path, key: str) -> Any:
+        ok = (
+            isinstance(value, list)
+            and len(value) >= 1
+            and (self.rows is None or len(value) == self.rows)
+            and all(isinstance(r, list) and len(r) == self.cols for r in value)
+            and all(_is_number(x) for r in value for x in r)
+        )
+        if not ok:
+            raise self.fail(path, key, value)
+        if not all(math.isfinite(x) for r in value for x in r):
+            raise self.fail(path, key, value, "expected finite numbers (no nan or inf)")
+        return tuple(tuple(float(x) for x in r) for r in value)
 
 
 class Anything(Field):
