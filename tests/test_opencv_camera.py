@@ -163,3 +163,19 @@ def test_live_capture_on_a_recorded_session(folder: Path, capsys) -> None:
     assert "end of" in cap.err and "views 1" in cap.err  # progress lines, then the end
     assert 8 <= len(res["used"]) <= 12
     assert abs(res["fx"] - sim_camera().fx) / sim_camera().fx < 0.01
+
+
+def test_a_mode_the_driver_does_not_take_is_reported(video: Path) -> None:
+    """Width/height/fps are set and read back; a video file (no webcam here) keeps 640x480,
+    which is the mismatch case: reported, or raised with strict=True."""
+    from picker.hardware.opencv_camera import CameraSettingsError, configure_capture
+
+    cap = cv2.VideoCapture(str(video))
+    mismatches, locks = configure_capture(cap, str(video), 1280, 720, lock_exposure=False)
+    assert mismatches == [
+        "width: asked 1280, the driver gives 640",
+        "height: asked 720, the driver gives 480",
+    ]
+    assert locks == {"focus": False}  # a file has no autofocus to lock
+    with pytest.raises(CameraSettingsError, match=f"camera {video}: width: asked 1280"):
+        configure_capture(cap, str(video), 1280, strict=True)

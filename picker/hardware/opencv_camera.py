@@ -43,6 +43,7 @@ __all__ = [
     "CameraStats",
     "CameraTimeoutError",
     "OpenCVCamera",
+    "configure_capture",
     "image_sequence_pattern",
     "list_devices",
 ]
@@ -120,6 +121,58 @@ def image_sequence_pattern(folder: Path) -> tuple[str, int]:
     return f"{prefix}{digits}{suffix}", numbers[0]
 
 
+def configure_capture(
+    cap: cv2.VideoCapture,
+    source: str,
+    width: int | None = None,
+    height: int | None = None,
+    fps: float | None = None,
+    lock_exposure: bool = True,
+    lock_focus: bool = True,
+    strict: bool = False,
+) -> tuple[list[str], dict[str, bool]]:
+    """Set a capture's mode and read it back; lock auto-exposure and autofocus if it can.
+
+    Call before any frame is read (OpenCV captures are not safe to set while another thread
+    reads them).
+
+    Returns:
+        ``(mismatches, locks)``: ``["width: asked 1280, the driver gives 640", ...]`` and
+        ``{"exposure": True, "focus": False}`` (which locks the driver took).
+
+    Raises:
+        CameraSettingsError: a mismatch with ``strict=True`` (the capture is released).
+    """
+    mismatches: list[str] = []
+    locks: dict[str, bool] = {}
+    for prop, value, name in (
+        (cv2.CAP_PROP_FRAME_WIDTH, width, "width"),
+        (cv2.CAP_PROP_FRAME_HEIGHT, height, "height"),
+        (cv2.CAP_PROP_FPS, fps, "fps"),
+    ):
+        if value is None:
+            continue
+        cap.set(prop, float(value))
+        got = cap.get(prop)
+        if abs(got - float(value)) > (0.5 if name == "fps" else 0):
+            mismatches.append(f"{name}: asked {value:g}, the driver gives {got:g}")
+    if mismatches and strict:
+        cap.release()
+        raise CameraSettingsError(f"camera {source}: " + "; ".join(mismatches))
+    cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+    if lock_exposure:
+        # V4L2: 1 = manual; DirectShow and others: 0.25 = manual.
+        locks["exposure"] = any(
+            cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, v) and cap.get(cv2.CAP_PROP_AUTO_EXPOSURE) == v
+            for v in (1.0, 0.25)
+        )
+    if lock_focus:
+        locks["focus"] = bool(cap.set(cv2.CAP_PROP_AUTOFOCUS, 0)) and (
+            cap.get(cv2.CAP_PROP_AUTOFOCUS) == 0
+        )
+    return mismatches, locks
+
+
 def _is_index(source: object) -> bool:
     return isinstance(source, int) or (isinstance(source, str) and source.isdigit())
 
@@ -167,7 +220,9 @@ class OpenCVCamera:
         self.is_device = _is_index(source)
         self._cap = self._open(source)
         if self.is_device:
-            self._configure(width, height, fps, lock_exposure, lock_focus, strict)
+            self.mismatches, self.locks = configure_capture(
+                self._cap, self.source, width, height, fps, lock_exposure, lock_focus, strict
+            )
         file_fps = self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps or (file_fps if file_fps and file_fps > 0 else 30.0))
         self._pace = (not self.is_device) and realtime
@@ -229,42 +284,6 @@ class OpenCVCamera:
         if not cap.isOpened():
             raise CameraOpenError(f"{path}: OpenCV cannot open it as a video")
         return cap
-
-    def _configure(
-        self,
-        width: int | None,
-        height: int | None,
-        fps: float | None,
-        lock_exposure: bool,
-        lock_focus: bool,
-        strict: bool,
-    ) -> None:
-        cap = self._cap
-        for prop, value, name in (
-            (cv2.CAP_PROP_FRAME_WIDTH, width, "width"),
-            (cv2.CAP_PROP_FRAME_HEIGHT, height, "height"),
-            (cv2.CAP_PROP_FPS, fps, "fps"),
-        ):
-            if value is None:
-                continue
-            cap.set(prop, float(value))
-            got = cap.get(prop)
-            if abs(got - float(value)) > (0.5 if name == "fps" else 0):
-                self.mismatches.append(f"{name}: asked {value:g}, the driver gives {got:g}")
-        if self.mismatches and strict:
-            cap.release()
-            raise CameraSettingsError(f"camera {self.source}: " + "; ".join(self.mismatches))
-        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
-        if lock_exposure:
-            # V4L2: 1 = manual; DirectShow and others: 0.25 = manual.
-            self.locks["exposure"] = any(
-                cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, v) and cap.get(cv2.CAP_PROP_AUTO_EXPOSURE) == v
-                for v in (1.0, 0.25)
-            )
-        if lock_focus:
-            self.locks["focus"] = bool(cap.set(cv2.CAP_PROP_AUTOFOCUS, 0)) and (
-                cap.get(cv2.CAP_PROP_AUTOFOCUS) == 0
-            )
 
     # -- the grabber thread -----------------------------------------------------------------
 
