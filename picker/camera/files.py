@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from picker.camera.model import CameraModel, _check_model, _shape_str
+from picker.config.yamlfile import StrictLoader
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
 
@@ -28,8 +29,9 @@ __all__ = ["load_camera", "save_opencv_yaml", "save_ros_yaml", "sim_camera"]
 ROS_MODELS = {5: "plumb_bob", 8: "rational_polynomial"}
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that understands OpenCV's ``!!opencv-matrix`` tags (as plain mappings)."""
+class _Loader(StrictLoader):
+    """StrictLoader (``2e-3`` is a number, a repeated key an error) that understands
+    OpenCV's ``!!opencv-matrix`` tags (as plain mappings)."""
 
 
 def _construct_opencv(loader: yaml.SafeLoader, tag_suffix: str, node: yaml.Node) -> Any:
