@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-F64 = NDArray[np.float64]
+from picker.arrays import F64
 
 
 def make_T(R: ArrayLike, t: ArrayLike) -> F64:

@@ -13,23 +13,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, Self, runtime_checkable
 
-import numpy as np
-from numpy.typing import NDArray
+from picker.arrays import ImageBGR, JointVector
 
 if TYPE_CHECKING:
     from picker.camera import CameraModel
     from picker.dynamixel.servo_map import ServoMap
     from picker.errors import PickerError
     from picker.kinematics import ArmModel
-
-#: Joint angles [rad], shape (n_joints,).
-JointVector = NDArray[np.float64]
-#: A BGR uint8 image, H x W x 3.
-ImageBGR = NDArray[np.uint8]
-#: A homogeneous transform, 4 x 4 (``T_a_b`` maps points from frame b to frame a).
-Transform = NDArray[np.float64]
-#: Pixel points, N x 2 (u right, v down; pixel centres at integers).
-PixelPoints = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -12,11 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from picker.arrays import F64
 from picker.errors import ConfigError, UnreachableError
-
-F64 = NDArray[np.float64]
 
 _REFERENCE = {
     "local": pin.ReferenceFrame.LOCAL,

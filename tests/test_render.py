@@ -68,7 +68,7 @@ class TestAccuracy:
             rng = np.random.default_rng(seed)
             q = rig.model.clamp(rig.q_survey + rng.normal(0, 0.05, rig.q_survey.shape))
             T = rig.model.fk(q, "camera")
-            img, truth = rig.camera._renderer.render(
+            img, truth = rig.camera.renderer.render(
                 rig.world, T, Lighting.sample(rig.scene.lighting, rng)
             )
             errs.append(centroid_errors(img, truth, (640, 480)))

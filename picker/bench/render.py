@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from picker.bench.baseline import remap_ms
 from picker.rigs.sim import make_rig
 from picker.sim.render import Lighting
 
@@ -16,27 +17,34 @@ def bench_render(
     """Render ``frames`` frames from jittered survey poses; median and p95 wall time per frame.
 
     The jitter (a few cm, a few degrees) keeps the block layout on screen changing, and the
-    lighting (noise, blur, gradient) is drawn per frame as in normal use.
+    lighting (noise, blur, gradient) is drawn per frame as in normal use. The baseline:
+    one ``cv2.remap`` of a rendered frame through float maps (``render_ratio``).
     """
     rig = make_rig(scene, seed)
     rng = np.random.default_rng(seed)
-    renderer = rig.camera._renderer
-    q0 = rig.q_survey
+    renderer = rig.camera.renderer
+    q0 = rig.q_home
     times = []
+    last = None
     for i in range(frames + warmup):
         q = q0 + rng.normal(0.0, 0.05, q0.shape)
         T = rig.world.T_world_base @ rig.model.fk(rig.model.clamp(q), "camera")
         lighting = Lighting.sample(rig.scene.lighting, rng)
         t0 = time.perf_counter()
-        renderer.render(rig.world, T, lighting)
+        last, _ = renderer.render(rig.world, T, lighting)
         dt = time.perf_counter() - t0
         if i >= warmup:
             times.append(dt)
     ms = np.array(times) * 1e3
+    assert last is not None
+    base = float(np.median(remap_ms(last, n=max(frames // 2, 20))))
     return {
         "frames": frames,
         "image_size": [rig.camera.model.width, rig.camera.model.height],
         "blocks": len(rig.world.blocks),
         "render_ms_median": round(float(np.median(ms)), 3),
         "render_ms_p95": round(float(np.percentile(ms, 95)), 3),
+        "baseline_ms_median": round(base, 3),
+        "render_ratio": round(float(np.median(ms)) / base, 3),
+        "baseline": "one cv2.remap of a 640x480 BGR frame through float maps",
     }

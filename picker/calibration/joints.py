@@ -90,8 +90,8 @@ def joint_calibration(
             f"recorded (ticks {end_ticks[0]} and {end_ticks[1]}) by more than the "
             f"{margin_rad:.3f} rad margin; got limits [{lo:.3f}, {hi:.3f}] rad"
         )
-    ends = (int(end_ticks[0]), int(end_ticks[1]))
-    return JointCalibration(name, joint.id, int(zero_ticks), ends, (lo, hi))
+    end_pair = (int(end_ticks[0]), int(end_ticks[1]))
+    return JointCalibration(name, joint.id, int(zero_ticks), end_pair, (lo, hi))
 
 
 def calibrate_joints(

@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from picker.arrays import F64
 from picker.geometry import make_T, transform_points
-
-F64 = NDArray[np.float64]
 
 __all__ = [
     "IPPE_FROM_OURS",

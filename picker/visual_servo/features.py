@@ -18,11 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from picker.arrays import F64
 from picker.camera import CameraModel
-
-F64 = NDArray[np.float64]
 
 __all__ = ["PointFeatures", "feature_error", "normalized_from_pixels", "stack", "unstack"]
 

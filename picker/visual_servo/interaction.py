@@ -25,9 +25,9 @@ from __future__ import annotations
 from typing import Literal, get_args
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-F64 = NDArray[np.float64]
+from picker.arrays import F64
 
 InteractionChoice = Literal["current", "desired", "mean", "mean_pinv"]
 #: The accepted values of :data:`InteractionChoice`, for validation and help texts.

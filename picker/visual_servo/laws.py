@@ -8,12 +8,11 @@ in the camera frame [m/s, rad/s]; gains are :mod:`picker.visual_servo.gains` obj
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from picker.arrays import F64
 from picker.geometry import theta_u
 from picker.visual_servo.gains import Gain, as_gain
-
-F64 = NDArray[np.float64]
 
 __all__ = [
     "dls_pinv",

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from picker.arrays import F64
 from picker.camera import CameraModel
 from picker.config import (
     Int,
@@ -32,8 +32,6 @@ from picker.config import (
 from picker.geometry import inv_T, make_T, transform_points
 from picker.visual_servo.gains import AdaptiveGain, ConstantGain, Gain
 from picker.visual_servo.interaction import INTERACTION_CHOICES
-
-F64 = NDArray[np.float64]
 
 __all__ = ["DEPTH_SOURCES", "SCENARIO_SCHEMA", "Scenario", "load_scenario"]
 

@@ -21,15 +21,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from picker.arrays import F64
 from picker.geometry import exp_twist, inv_T, theta_u, transform_points
 from picker.visual_servo.features import PointFeatures
 from picker.visual_servo.interaction import estimate_interaction
 from picker.visual_servo.laws import ibvs_twist, saturate_twist
 from picker.visual_servo.scenario import Scenario, load_scenario
-
-F64 = NDArray[np.float64]
 
 __all__ = ["FreeFlyingCamera", "ServoSimulation", "Step", "Summary", "load_scenario"]
 
