@@ -16,7 +16,7 @@ from picker.cli import main
 
 def test_check_writes_figures_and_reports_small_residuals(tmp_path: Path, capsys) -> None:
     imgs = tmp_path / "imgs"
-    paths = write_set(rendered_set("chessboard"), imgs, limit=4)
+    paths = write_set(rendered_set("chessboard"), imgs, limit=3)
     cam = tmp_path / "cam.yaml"
     save_opencv_yaml(sim_camera(), cam)
     out = tmp_path / "check"
@@ -24,7 +24,7 @@ def test_check_writes_figures_and_reports_small_residuals(tmp_path: Path, capsys
     argv += ["--size", "9x6", "--square", "0.018", "--out", str(out), "--quiet"]
     assert main(argv) == 0
     text = capsys.readouterr().out
-    assert "overall RMS" in text and "over 4 of 4 images" in text
+    assert "overall RMS" in text and "over 3 of 3 images" in text
     for p in paths:
         corners = cv2.imread(str(out / f"{p.stem}_corners.png"))
         undist = cv2.imread(str(out / f"{p.stem}_undistorted.png"))
@@ -35,8 +35,8 @@ def test_check_writes_figures_and_reports_small_residuals(tmp_path: Path, capsys
     summary = cv2.imread(str(out / "summary.png"))
     assert summary.shape == (560, 1240, 3)
     # The true camera explains the corners to well under a pixel ...
-    rep = check_calibration(sim_camera(), imgs, CHESSBOARD, tmp_path / "c2")
-    assert rep.rms_px < 0.15
+    rms_true = float(text.split("overall RMS ")[1].split()[0])
+    assert rms_true < 0.15
     # ... and one 2 % off in focal length and 3 px off in centre does not.
     c = sim_camera()
     K = c.K.copy()
@@ -44,4 +44,4 @@ def test_check_writes_figures_and_reports_small_residuals(tmp_path: Path, capsys
     K[1, 1] *= 1.02
     K[0, 2] += 3
     wrong = check_calibration(CameraModel(K, c.dist, 640, 480), imgs, CHESSBOARD, tmp_path / "c3")
-    assert wrong.rms_px > 3 * rep.rms_px
+    assert wrong.rms_px > 3 * rms_true

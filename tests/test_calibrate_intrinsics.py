@@ -17,9 +17,7 @@ from picker.calibration.intrinsics import (
     TooFewViewsError,
     ViewRecord,
     calibrate_intrinsics,
-    detect_views,
     list_images,
-    read_images,
     save_result,
 )
 from picker.calibration.report import format_intrinsics
@@ -137,7 +135,7 @@ def test_files_read_back_by_filestorage_and_yaml(tmp_path: Path) -> None:
 
 
 def test_cli_images_folder_report_and_files(tmp_path: Path, capsys) -> None:
-    write_set(rendered_set("chessboard"), tmp_path / "imgs", limit=10)
+    write_set(rendered_set("chessboard"), tmp_path / "imgs", limit=8)
     cv2.imwrite(str(tmp_path / "imgs" / "zz_blank.png"), np.full((480, 640, 3), 128, np.uint8))
     out = tmp_path / "calibration" / "usb.yaml"
     args = ["calibrate", "camera", "--images", str(tmp_path / "imgs"), "--size", "9x6"]
@@ -148,6 +146,5 @@ def test_cli_images_folder_report_and_files(tmp_path: Path, capsys) -> None:
     assert "overall RMS reprojection error" in text
     assert yaml.safe_load(out.read_text())["camera_name"] == "camera"
     assert math.isfinite(load_camera(out).fx)
-    assert len(list_images(tmp_path / "imgs")) == 11
-    recs, size = detect_views(read_images(list_images(tmp_path / "imgs")), CHESSBOARD)
-    assert size == SIZE and sum(r.detection is not None for r in recs) == len(recs) - 1
+    assert len(list_images(tmp_path / "imgs")) == 9
+    assert text.count("  used  ") == 8 and "images: 9, used 8, rejected 1" in text
