@@ -82,6 +82,13 @@ def cmd_bench_pick(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if args.graph:
+        check_destination(args.graph, (".dot", ".mmd"), what="--graph")
+    # Destinations checked before the rig opens (and before the task's heavy imports).
+    if args.rerun_save:
+        check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
+    if args.figures:
+        check_folder(args.figures, what="--figures")
     from picker.task import launch
     from picker.task.config import Table
 
@@ -89,16 +96,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from picker.fileio import atomic_write_text
         from picker.task.states import graph
 
-        check_destination(args.graph, (".dot", ".mmd"), what="--graph")
         fmt = "dot" if args.graph.endswith(".dot") else "mermaid"
         atomic_write_text(args.graph, graph(fmt))
         print(f"wrote the state diagram ({fmt}) to {args.graph}")
         return 0
-    # Destinations checked before the rig opens: a bad one must not cost a whole run.
-    if args.rerun_save:
-        check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
-    if args.figures:
-        check_folder(args.figures, what="--figures")
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     rig, scene = _open_rig(args)
