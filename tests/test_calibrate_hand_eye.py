@@ -157,3 +157,62 @@ def test_mount_file_replaces_the_urdf_mount(tmp_path: Path) -> None:
         assert calibrated_model(model) is model  # no calibrated mount yet: the URDF's
     with pytest.raises(ConfigError, match="hangs from 'wrist_link'"):
         apply_mount(model, CameraMount("flange", T_cal))
+
+
+class _HandGuidedArm:
+    """Stands in for the real arm in `hand-eye --live`: torque off, and at each Enter the
+    joint readings of the next recorded view (the frames come from a recorded folder)."""
+
+    def __init__(self, qs: list[np.ndarray]) -> None:
+        from picker.dynamixel.servo_map import load_servo_map
+
+        self.servo_map = load_servo_map(data_path("hardware", "arm4.toml"))
+        self._qs = iter(qs)
+        self.torque = True
+
+    def disable(self) -> None:
+        self.torque = False
+
+    def read_positions(self) -> np.ndarray:
+        assert not self.torque, "the arm must be limp while it is moved by hand"
+        return next(self._qs)
+
+    def __enter__(self) -> _HandGuidedArm:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+
+def test_live_hand_eye_path_on_a_recorded_session(
+    tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`hand-eye --live` end to end without hardware: a folder stands in for the camera (the
+    real VideoCapture path), a stand-in arm for the servos; Enter records, q finishes."""
+    import cv2
+
+    import picker.cli.calibrate as cli_calibrate
+
+    sess = rendered_set("chessboard")
+    views = sess.views[:10]
+    folder = tmp_path / "session"
+    folder.mkdir()
+    for i, v in enumerate(views):
+        cv2.imwrite(str(folder / f"frame{i:03d}.png"), v.image)
+    monkeypatch.setattr(
+        cli_calibrate, "open_arm", lambda args: _HandGuidedArm([v.extra["q"] for v in views])
+    )
+    answers = iter([""] * len(views) + ["q"])
+    monkeypatch.setattr("builtins.input", lambda prompt="": next(answers))
+    cam = tmp_path / "sim.yaml"
+    save_opencv_yaml(sim_camera(), cam)
+    out = tmp_path / "mount.yaml"
+    argv = ["calibrate", "hand-eye", "--live", "--device", str(folder), "--calibration", str(cam)]
+    argv += ["--size", "9x6", "--square", "0.018", "--json", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["views"] == len(views)
+    mount = load_mount(out)
+    assert mount.parent == "wrist_link"
+    mm, deg = compare_poses(mount.T_parent_frame, sess.T_parent_camera)
+    assert mm < 1.0 and deg < 0.2, (mm, deg)

@@ -158,7 +158,7 @@ def live_arm_views(
     from picker.kinematics import ArmModel
 
     selector = ViewSelector(board, wanted=10**6, min_distance=0.0)
-    with OpenCVCamera(device) as cam, open_arm() as arm:
+    with OpenCVCamera(device, realtime=False) as cam, open_arm() as arm:
         sm = arm.servo_map
         model = ArmModel(sm.urdf, sm.joint_names)
         parent = model.mount_parent("camera")
