@@ -146,6 +146,46 @@ def test_camera_exponent_without_dot_is_a_number(tmp_path: Path) -> None:
     assert load_camera(p).fx == pytest.approx(683.23)
 
 
+_MOUNT = """parent: wrist_link
+frame: camera
+translation_m: [0.01, 0.0, 0.05]
+rotation_thetau_rad: [0.0, 0.0, 1.5]
+views: 12
+"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "fragment"),
+    [
+        ("[0.01, 0.0, 0.05]", "[.nan, 0.0, 0.05]", "translation_m", "nan"),
+        ("[0.01, 0.0, 0.05]", "[0.01, 0.0]", "translation_m", "list of 3"),
+        ("[0.0, 0.0, 1.5]", "[0.0, 0.0, 1e9]", "rotation_thetau_rad", "1000000000.0"),
+        ("parent: wrist_link\n", "", "parent", "missing"),
+        ("views: 12", "views: 12\nviews: 13", "views", "duplicate key"),
+    ],
+)
+def test_hostile_mount_file(tmp_path: Path, old: str, new: str, key: str, fragment: str) -> None:
+    from picker.calibration.mount import load_mount
+    from picker.errors import ConfigError
+
+    path = tmp_path / "mount.yaml"
+    assert old in _MOUNT
+    path.write_text(_MOUNT.replace(old, new, 1))
+    with pytest.raises(ConfigError) as e:
+        load_mount(path)
+    assert str(path) in str(e.value) and key in str(e.value) and fragment in str(e.value)
+
+
+def test_mount_file_exponent_is_a_number(tmp_path: Path) -> None:
+    from picker.calibration.mount import load_mount
+
+    path = tmp_path / "mount.yaml"
+    path.write_text(_MOUNT.replace("0.01, 0.0, 0.05", "1e-2, 0.0, 5e-2"))
+    m = load_mount(path)
+    assert m.T_parent_frame[:3, 3].tolist() == pytest.approx([0.01, 0.0, 0.05])
+    assert m.info == {"views": 12}
+
+
 def test_debug_shows_the_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "s.toml"
     path.write_text(_SCENE_TEXT.replace("min_gap = 0.012", "min_gap = -1"))

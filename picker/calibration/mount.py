@@ -21,13 +21,15 @@ Example:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from picker.calibration.hand_eye import pose_from_vector, pose_to_vector
+from picker.config import Num, Seq, Str, Table
+from picker.config.yamlfile import read_yaml
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
 from picker.kinematics import ArmModel
@@ -60,6 +62,19 @@ def save_mount(mount: CameraMount, path: str | Path, comment: str = "") -> Path 
     return atomic_write_text(path, "\n".join(lines) + "\n", backup=True)
 
 
+#: A mount file's keys; others (provenance: residuals, views) are kept as ``info``.
+MOUNT_SCHEMA = Table(
+    {
+        "parent": Str(),
+        "frame": Str(default="camera"),
+        # A camera on a desktop arm's wrist sits within a metre of its link.
+        "translation_m": Seq(Num(ge=-1, le=1), length=3),
+        "rotation_thetau_rad": Seq(Num(ge=-2 * math.pi, le=2 * math.pi), length=3),
+    },
+    open=True,
+)
+
+
 def load_mount(path: str | Path) -> CameraMount:
     """Read a mount file.
 
@@ -67,36 +82,13 @@ def load_mount(path: str | Path) -> CameraMount:
         ConfigError: missing file, not YAML, or a missing or malformed key.
     """
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(path, "file not found") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
-        raise ConfigError(path, f"cannot read: {str(e).splitlines()[0]}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(path, "expected a YAML mapping")
-    for key in ("parent", "translation_m", "rotation_thetau_rad"):
-        if key not in data:
-            raise ConfigError(path, "missing", key=key)
-    vals = []
-    for key in ("translation_m", "rotation_thetau_rad"):
-        v = data[key]
-        if (
-            not isinstance(v, list)
-            or len(v) != 3
-            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-        ):
-            raise ConfigError(path, f"must be a list of 3 numbers, got {v!r}", key=key)
-        vals += [float(x) for x in v]
-    info = {
-        k: v
-        for k, v in data.items()
-        if k not in ("parent", "frame", "translation_m", "rotation_thetau_rad")
-    }
+    checked = MOUNT_SCHEMA.check(read_yaml(path), path)
+    vals = [*checked["translation_m"], *checked["rotation_thetau_rad"]]
+    info = {k: v for k, v in checked.items() if k not in MOUNT_SCHEMA.fields}
     return CameraMount(
-        parent=str(data["parent"]),
+        parent=checked["parent"],
         T_parent_frame=pose_from_vector(vals),
-        frame=str(data.get("frame", "camera")),
+        frame=checked["frame"],
         info=info,
     )
 

@@ -424,7 +424,8 @@ class Table(Field):
 
     def check(self, value: Any, path: str | Path, key: str = "") -> Any:
         if not isinstance(value, dict):
-            raise config_error(path, key, f"expected a table [{key}], got {brief(value)}")
+            what = f"a table [{key}]" if key else "a document of keys and tables"
+            raise config_error(path, key, f"expected {what}, got {brief(value)}")
         out: dict[str, Any] = {}
         for name in value:
             if name not in self.fields and not self.open:

@@ -23,12 +23,15 @@ duplicate key 'a' (first on line 1)
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Any
 
 import yaml
 from yaml.constructor import ConstructorError
 
-__all__ = ["StrictLoader"]
+from picker.errors import ConfigError
+
+__all__ = ["StrictLoader", "read_yaml", "yaml_problem"]
 
 # Exponent forms YAML 1.1 leaves as strings: 2e-3, 1E5, -3e+2 (a dotted mantissa is a float).
 _EXP_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
@@ -60,3 +63,35 @@ class StrictLoader(yaml.SafeLoader):
 
 
 StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _EXP_FLOAT, list("-+0123456789."))
+
+
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """``"not valid YAML at line 3, column 1: duplicate key 'a' ..."``: a YAML error as one line."""
+    mark = getattr(e, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+    problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+    return f"not valid YAML{where}: {problem}"
+
+
+def read_yaml(path: str | Path, loader: type[StrictLoader] = StrictLoader) -> Any:
+    """The parsed document of a YAML file (read with ``loader``).
+
+    Raises:
+        ConfigError: the file is missing, unreadable, not UTF-8 or not valid YAML
+            (a repeated key included), naming the file and the line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(path, "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(path, "is a folder, not a file") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(path, f"not a text (UTF-8) file: {e.reason}") from None
+    except OSError as e:
+        raise ConfigError(path, f"cannot read: {e.strerror or e}") from None
+    try:
+        return yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as e:
+        raise ConfigError(path, yaml_problem(e)) from None
