@@ -16,14 +16,13 @@ from _calib_helpers import CHESSBOARD, rendered_set
 from picker.calibration.capture import ViewSelector
 from picker.camera import CameraModel, sim_camera
 from picker.cli import main
+from picker.hardware.camera_probe import check_camera, list_devices
 from picker.hardware.opencv_camera import (
     CameraEndOfStream,
     CameraOpenError,
     CameraTimeoutError,
     OpenCVCamera,
-    check_camera,
     image_sequence_pattern,
-    list_devices,
 )
 from picker.interfaces import Camera
 

@@ -12,7 +12,7 @@ from picker.cli import group
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from picker.hardware.opencv_camera import list_devices
+    from picker.hardware.camera_probe import list_devices
 
     devices = list_devices(args.max_index)
     if args.json:
@@ -29,7 +29,8 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from picker.camera import load_camera
-    from picker.hardware.opencv_camera import OpenCVCamera, check_camera
+    from picker.hardware.camera_probe import check_camera
+    from picker.hardware.opencv_camera import OpenCVCamera
 
     model = load_camera(args.calibration) if args.calibration else None
     with OpenCVCamera(
