@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from picker.config import Matrix, Table
 from picker.errors import ConfigError
 from picker.fiducials import FiducialConfig, extract
 from picker.fileio import atomic_write_text
@@ -61,14 +62,11 @@ def load_taught(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise ConfigError(path, "file not found")
     try:
-        doc = json.loads(path.read_text())
-        px = np.array(doc["s_star_px"], dtype=float)
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(path, f"not valid JSON: {e}") from None
-    except (KeyError, TypeError, ValueError):
-        raise ConfigError(path, "expected a list of 4 [u, v] pixels", key="s_star_px") from None
-    if px.shape != (4, 2) or not np.isfinite(px).all():
-        raise ConfigError(
-            path, f"expected 4 x 2 finite pixels, got shape {px.shape}", key="s_star_px"
-        )
-    return px
+    return np.array(TAUGHT_SCHEMA.check(doc, path)["s_star_px"])
+
+
+#: A taught file: the four pixels, and what ``save_taught`` records beside them.
+TAUGHT_SCHEMA = Table({"s_star_px": Matrix(4, 2)}, open=True)
