@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from picker.calibration.mount import calibrated_model
 from picker.camera import CameraModel, load_camera
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
@@ -58,11 +59,12 @@ def load_models(
         ConfigError: a file is missing or malformed, or the mount does not fit the URDF.
     """
     sm = load_servo_map(resolve(servo_map, "hardware"))
-    model = ArmModel(sm.urdf, sm.joint_names)
-    if mount is not None:
-        from picker.calibration.mount import apply_mount, load_mount
-
-        model = apply_mount(model, load_mount(resolve(mount, "calibration")))
+    # the hand-eye mount in place of the URDF's nominal one: the file given, else
+    # calibration/camera_mount.yaml when it exists
+    model = calibrated_model(
+        ArmModel(sm.urdf, sm.joint_names),
+        None if mount is None else resolve(mount, "calibration"),
+    )
     cam = load_camera(resolve(intrinsics, "calibration"))
     return sm, model, cam
 
@@ -81,7 +83,8 @@ def make_real_rig(
         servo_map: the arm's servo map (``hardware/arm4.toml``).
         camera: the opened camera (``picker.hardware.opencv_camera.OpenCVCamera``).
         intrinsics: its calibration file (OpenCV or ROS YAML).
-        mount: the hand-eye camera mount file (default: the URDF's nominal mount).
+        mount: the hand-eye camera mount file (default: ``calibration/camera_mount.yaml``
+            if it exists, else the URDF's nominal mount).
         port: serial device (default: the servo map's).
 
     Raises:
