@@ -119,7 +119,8 @@ def _is_number(v: Any) -> bool:
 
 
 class Num(Field):
-    """A finite number (float), optionally bounded: ``ge``/``gt`` below, ``le``/``lt`` above.
+    """A finite number (float), optionally bounded: ``ge``/``gt`` below, ``le``/``lt`` above,
+    or one of ``choices``.
 
     NaN and infinities are always rejected: no setting of the project means "unbounded"
     in a file, and a NaN passes every comparison unnoticed.
@@ -134,10 +135,12 @@ class Num(Field):
         gt: float | None = None,
         le: float | None = None,
         lt: float | None = None,
+        choices: tuple[float, ...] | None = None,
         default: Any = REQUIRED,
     ) -> None:
         super().__init__(default=default)
         self.ge, self.gt, self.le, self.lt = ge, gt, le, lt
+        self.choices = choices
 
     def _kind(self) -> str:
         return "an integer" if self.integer else "a number"
@@ -170,6 +173,8 @@ class Num(Field):
         return ""
 
     def describe(self) -> str:
+        if self.choices is not None:
+            return f"one of {', '.join(f'{c:g}' for c in self.choices)}"
         r = self._range()
         if r == "positive":
             return f"a positive {self._kind()[3:]}"
@@ -192,6 +197,8 @@ class Num(Field):
             raise self.fail(path, key, value, "expected a number")
         elif not math.isfinite(value):
             raise self.fail(path, key, value, "expected a finite number")
+        if self.choices is not None and value not in self.choices:
+            raise self.fail(path, key, value)
         if not self.in_range(value):
             raise self.fail(path, key, value, f"must be {self._range()}")
         return int(value) if self.integer else float(value)
