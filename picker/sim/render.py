@@ -150,10 +150,9 @@ def _rays(camera: CameraModel, uv_px: np.ndarray) -> np.ndarray:
     xy = camera.normalize(uv_px)
     bad = ~np.isfinite(xy).all(axis=1)
     if bad.any():
-        k1, k2, _, _, k3 = camera.dist
         r_f = camera.fold_radius
-        s = r_f * r_f
-        r_dmax = r_f * (1 + k1 * s + k2 * s * s + k3 * s**3)
+        # the distorted radius at the fold (any distortion model; tangential terms are tiny)
+        r_dmax = float(np.hypot(*camera.distort(np.array([[r_f, 0.0]]))[0]))
         yd = (uv_px[bad, 1] - camera.cy) / camera.fy
         xd = (uv_px[bad, 0] - camera.cx - camera.skew * yd) / camera.fx
         xy[bad] = np.column_stack([xd, yd]) * (r_f / r_dmax)
