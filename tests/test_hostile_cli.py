@@ -34,6 +34,14 @@ OPTIONS: list[tuple[list[str], tuple[str, ...]]] = [
     (["bench", "pick", "--trials", "0"], ("--trials", "'0'")),
     (["run", "--count", "0"], ("--count", "'0'")),
     (["run", "--seed", "1e3"], ("--seed", "'1e3'")),
+    (["calibrate", "camera", "--sim", "--seed", "-1"], ("--seed", "'-1'")),
+    (["calibrate", "camera", "--sim", "--square", "0"], ("--square", "'0'")),
+    (["calibrate", "camera", "--sim", "--min-views", "0"], ("--min-views", "'0'")),
+    (["calibrate", "hand-eye", "--sim", "--views", "-1"], ("--views", "'-1'")),
+    (["calibrate", "joints", "--margin-deg", "-5"], ("--margin-deg", "'-5'")),
+    (["calibrate", "joints", "--margin-deg", "nan"], ("--margin-deg", "'nan'")),
+    (["camera", "list", "--max-index", "-1"], ("--max-index", "'-1'")),
+    (["camera", "check", "--seconds", "nan"], ("--seconds", "'nan'")),
 ]
 
 
@@ -69,17 +77,34 @@ def _outputs(tmp: Path) -> list[tuple[list[str], tuple[str, ...]]]:
         (["run", "--graph", str(tmp / "g.txt")], ("--graph", ".dot or .mmd")),
         (["run", "--figures", str(file)], ("--figures", "is a file")),
         (["run", "--rerun-save", str(file / "r.rrd")], ("--rerun-save", "is a file")),
+        (
+            ["calibrate", "camera", "--sim", "--views", "8", "--out", str(file / "c.yaml")],
+            ("--out", "is a file"),
+        ),
+        (
+            ["calibrate", "camera", "--sim", "--views", "8", "--out", str(tmp / "c.txt")],
+            ("--out", ".yaml or .yml"),
+        ),
+        (
+            ["calibrate", "hand-eye", "--sim", "--views", "4", "--out", str(file / "m.yaml")],
+            ("--out", "is a file"),
+        ),
+        (
+            ["calibrate", "check", "--calibration", str(tmp / "c.yaml"), "--images", str(tmp)]
+            + ["--out", str(file)],
+            ("--out", "is a file, not a folder"),
+        ),
     ]
 
 
-@pytest.mark.parametrize("case", range(13))
+@pytest.mark.parametrize("case", range(17))
 def test_bad_output_fails_before_work(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], case: int
 ) -> None:
     (tmp_path / "file").write_bytes(b"keep me")
     (tmp_path / "d.png").mkdir()
     cases = _outputs(tmp_path)
-    assert len(cases) == 13
+    assert len(cases) == 17
     argv, fragments = cases[case]
     code, err = run_cli(argv, capsys)
     assert code == 2, err

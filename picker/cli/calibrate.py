@@ -15,6 +15,8 @@ from pathlib import Path
 
 from picker.cli import group
 from picker.cli.hw import add_arm_args, open_arm
+from picker.cli.options import float_range, int_range, positive_float, positive_int, seed
+from picker.fileio import check_destination, check_folder
 
 
 def cmd_joints(args: argparse.Namespace) -> int:
@@ -51,6 +53,14 @@ def _board(args: argparse.Namespace, sim: bool):
     return Board.chessboard(cols, rows, args.square or d_sq)
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Destinations checked before the capture: a bad --out must not cost the views."""
+    if args.out:
+        check_destination(args.out, (".yaml", ".yml"), what="--out")
+    if getattr(args, "save_images", None):
+        check_folder(args.save_images, what="--save-images")
+
+
 def _log(args: argparse.Namespace):
     from picker.cli._calibration_sources import stderr
 
@@ -62,6 +72,7 @@ def cmd_camera(args: argparse.Namespace) -> int:
     from picker.calibration.report import format_intrinsics, format_views
     from picker.cli import _calibration_sources as src
 
+    _check_outputs(args)
     board = _board(args, sim=args.sim)
     log = _log(args)
     truth = None
@@ -121,6 +132,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from picker.calibration.check import check_calibration
     from picker.camera import load_camera
 
+    check_folder(args.out, what="--out")
     board = _board(args, sim=False)
     camera = load_camera(args.calibration)
     report = check_calibration(camera, args.images, board, args.out, log=_log(args))
@@ -138,6 +150,7 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
     from picker.cli import _calibration_sources as src
     from picker.errors import PickerError
 
+    _check_outputs(args)
     board = _board(args, sim=args.sim)
     log = _log(args)
     reference, ref_name = None, ""
@@ -238,12 +251,12 @@ def _board_args(p: argparse.ArgumentParser, default_help: str) -> None:
     )
     p.add_argument(
         "--square",
-        type=float,
+        type=positive_float,
         help="square side [m] (default 0.025; --sim: 0.018)",
     )
     p.add_argument(
         "--marker",
-        type=float,
+        type=positive_float,
         help="ChArUco marker side [m] (default 0.019; --sim: 0.0135)",
     )
     p.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco ArUco dictionary")
@@ -279,9 +292,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         default=5,
         help="distortion coefficients: 5 (plumb_bob) or 8 (rational)",
     )
-    p.add_argument("--views", type=int, default=20, help="views to collect (--live/--sim)")
-    p.add_argument("--min-views", type=int, default=8, help="refuse below this (default 8)")
-    p.add_argument("--seed", type=int, default=1, help="--sim: world and lighting seed")
+    p.add_argument("--views", type=positive_int, default=20, help="views to collect (--live/--sim)")
+    p.add_argument(
+        "--min-views", type=int_range(3), default=8, help="refuse below this (default 8)"
+    )
+    p.add_argument("--seed", type=seed, default=1, help="--sim: world and lighting seed")
     p.add_argument("--save-images", help="--live/--sim: write the kept frames here")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--format", choices=("opencv", "ros"), default="opencv", help="file format")
@@ -333,12 +348,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--parent", help="name of the flange link in the mount file")
     p.add_argument(
         "--max-pnp-rms",
-        type=float,
+        type=positive_float,
         default=2.0,
         help="skip views whose board pose reprojects worse than this [px] (default 2)",
     )
-    p.add_argument("--views", type=int, default=20, help="--sim: views to collect")
-    p.add_argument("--seed", type=int, default=1, help="--sim: world and lighting seed")
+    p.add_argument("--views", type=positive_int, default=20, help="--sim: views to collect")
+    p.add_argument("--seed", type=seed, default=1, help="--sim: world and lighting seed")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="mount file to write, e.g. calibration/camera_mount.yaml")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -351,7 +366,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     add_arm_args(p)
     p.add_argument("--joint", action="append", help="only this joint (repeatable)")
     p.add_argument(
-        "--margin-deg", type=float, default=3.0, help="kept clear of each end (default 3)"
+        "--margin-deg",
+        type=float_range(0, 45),
+        default=3.0,
+        help="kept clear of each end (default 3)",
     )
     p.add_argument("--output", help="write here instead of over the servo map")
     p.set_defaults(func=cmd_joints)

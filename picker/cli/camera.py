@@ -9,6 +9,7 @@ import argparse
 import json
 
 from picker.cli import group
+from picker.cli.options import positive_float, positive_int
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -59,7 +60,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     cam = group(commands, "camera")
     p = cam.add_parser("list", help="camera devices that open, with the modes they accept")
-    p.add_argument("--max-index", type=int, default=8, help="try indices below this (8)")
+    p.add_argument("--max-index", type=positive_int, default=8, help="try indices below this (8)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_list)
     p = cam.add_parser(
@@ -73,11 +74,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         ),
     )
     p.add_argument("--device", default="0", help="index, video file or image folder (0)")
-    p.add_argument("--seconds", type=float, default=5.0, help="how long to read (5)")
-    p.add_argument("--width", type=int, help="requested width [px]")
-    p.add_argument("--height", type=int, help="requested height [px]")
-    p.add_argument("--fps", type=float, help="requested frame rate")
-    p.add_argument("--timeout", type=float, default=2.0, help="no frame for this long: error")
+    p.add_argument("--seconds", type=positive_float, default=5.0, help="how long to read (5)")
+    p.add_argument("--width", type=positive_int, help="requested width [px]")
+    p.add_argument("--height", type=positive_int, help="requested height [px]")
+    p.add_argument("--fps", type=positive_float, help="requested frame rate")
+    p.add_argument(
+        "--timeout", type=positive_float, default=2.0, help="no frame for this long: error"
+    )
     p.add_argument("--calibration", help="camera file whose size the frames must match")
     p.add_argument("--snapshot", default="camera_check.png", help="PNG of the last frame")
     p.add_argument("--json", action="store_true", help="print one JSON object")
