@@ -78,7 +78,8 @@ def did_you_mean(name: str, known: list[str] | set[str] | tuple[str, ...]) -> st
     >>> did_you_mean("max_velocty", ["max_velocity", "max_acceleration"])
     " (did you mean 'max_velocity'?)"
     """
-    close = difflib.get_close_matches(name, sorted(known), n=1, cutoff=0.6)
+    # 0.7: "turtel" -> "turtle", "onstop" -> "on_stop", but not "AX-12" -> "MX-28".
+    close = difflib.get_close_matches(name, sorted(known), n=1, cutoff=0.7)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
@@ -174,7 +175,7 @@ class Num(Field):
 
     def describe(self) -> str:
         if self.choices is not None:
-            return f"one of {', '.join(f'{c:g}' for c in self.choices)}"
+            return f"one of {', '.join(str(c) if self.integer else f'{c:g}' for c in self.choices)}"
         r = self._range()
         if r == "positive":
             return f"a positive {self._kind()[3:]}"
