@@ -155,8 +155,8 @@ def test_bench_bus_prints_the_json_keys(capsys) -> None:
     [
         # P1: SYNC_WRITE 23 + BULK_READ 22 + 5 status packets of 6 + 17 (goal .. moving)
         (ARM4, 23 + 22 + 5 * (6 + 17)),
-        # P2: SYNC_WRITE 14 + 6 x 5, SYNC_READ 14 + 6 x 1, 6 x (11 + 77: hw error .. temp)
-        (ARM5, 44 + 20 + 6 * (11 + 77)),
+        # P2: SYNC_WRITE 14 + 6 x 5, SYNC_READ 14 + 6 x 1, 6 x (11 + 31: goal .. temperature)
+        (ARM5, 44 + 20 + 6 * (11 + 31)),
     ],
     ids=["arm4", "arm5"],
 )

@@ -267,7 +267,9 @@ class DynamixelArm:
         """One group read of every servo's read-back span; decodes alarms by name."""
         layouts = layouts or self._servos
         replies = self.bus.read_spans({sid: s.span for sid, s in layouts.items()})
-        rb = decode_readback(layouts, replies)
+        rb = decode_readback(
+            layouts, replies, lambda sid, name: self.bus.read(sid, layouts[sid].table[name])
+        )
         self._last = rb
         alarms = rb.alarms()
         if alarms:

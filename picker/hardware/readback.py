@@ -1,16 +1,20 @@
 """What the driver reads from every servo each cycle, how it decodes it, what it reports.
 
 One group read per cycle fetches, from each servo, the span of its control table from the
-lowest to the highest register in :data:`READBACK_REGISTERS` (those the model has; on the
-MX-28 the span grows by the 3 bytes up to ``moving`` on Protocol 1.0 and not at all on
-2.0); ``status()`` reads :data:`STATUS_REGISTERS`, the same plus ``torque_enable``. The
+lowest to the highest register in :data:`READBACK_REGISTERS` (those the model has): on the
+MX-28 (Protocol 1.0) addresses 30..46, goal position to the moving flag, 17 bytes. Alarms
+come with every status packet: Protocol 1.0 carries them in its error byte; Protocol 2.0
+sets only the alert bit there, and the Hardware Error Status register (address 70, far
+below the rest of the span at 116..146, 31 bytes) is read on its own when that bit is set,
+so a fault-free cycle does not carry the 46 bytes between. ``status()`` reads
+:data:`STATUS_REGISTERS`, the same plus ``torque_enable`` and Hardware Error Status. The
 span is decoded by register name from the model's control table, so no model is special
 here; loads become signed fractions through :mod:`picker.dynamixel.units`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from picker.dynamixel.control_table import (
@@ -35,11 +39,10 @@ READBACK_REGISTERS = (
     "present_position",
     "present_load",
     "present_temperature",
-    "hardware_error_status",
     "moving",
 )
-#: Registers ``status()`` reads: the cycle's and whether torque is on.
-STATUS_REGISTERS = (*READBACK_REGISTERS, "torque_enable")
+#: Registers ``status()`` reads: the cycle's, whether torque is on, the P2 error register.
+STATUS_REGISTERS = (*READBACK_REGISTERS, "torque_enable", "hardware_error_status")
 
 
 @dataclass
@@ -96,8 +99,18 @@ class Readback:
         return out
 
 
-def decode_readback(servos: Mapping[int, ServoLayout], replies: Mapping[int, Reply]) -> Readback:
-    """Decode every servo's reply to its span (loads in each joint's sense)."""
+def decode_readback(
+    servos: Mapping[int, ServoLayout],
+    replies: Mapping[int, Reply],
+    read_register: Callable[[int, str], int] | None = None,
+) -> Readback:
+    """Decode every servo's reply to its span (loads in each joint's sense).
+
+    Args:
+        read_register: ``(servo ID, register name) -> value``, a READ now; asked for the
+            Hardware Error Status of a Protocol 2.0 servo whose status packet carries the
+            alert bit when the span does not hold the register.
+    """
     rb = Readback()
     for sid, s in servos.items():
         r = replies[sid]
@@ -117,15 +130,24 @@ def decode_readback(servos: Mapping[int, ServoLayout], replies: Mapping[int, Rep
             if raw_load is None
             else s.cfg.direction * load_fraction(s.table["present_load"], raw_load)
         )
-        hw = s.field(r.data, "hardware_error_status")
-        if hw is not None:  # Protocol 2.0: the register; the alert bit just flags it
-            names = decode_errors(s.table.protocol, hw)
-        else:  # Protocol 1.0: the status packet's error byte
-            names = decode_errors(s.table.protocol, r.error)
-        if not hw and r.error & ALERT_BIT_P2 and s.table.protocol >= 2:
-            names = ("alert",)
-        rb.errors[sid] = names
+        rb.errors[sid] = _errors(sid, s, r, read_register)
     return rb
+
+
+def _errors(
+    sid: int, s: ServoLayout, r: Reply, read_register: Callable[[int, str], int] | None
+) -> tuple[str, ...]:
+    if s.table.protocol < 2:  # Protocol 1.0: the status packet's error byte
+        return decode_errors(1.0, r.error)
+    alert = bool(r.error & ALERT_BIT_P2)  # Protocol 2.0: the alert bit flags the register
+    if s.span_has("hardware_error_status"):
+        hw = s.field(r.data, "hardware_error_status") or 0
+    elif alert and read_register is not None and s.table.has("hardware_error_status"):
+        hw = read_register(sid, "hardware_error_status")
+    else:
+        hw = 0
+    names = decode_errors(2.0, hw)
+    return names or (("alert",) if alert else ())
 
 
 def servo_statuses(
