@@ -59,6 +59,15 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     t.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     t.add_argument("--max-steps", type=_positive_int, default=None)
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    t.add_argument("--head-lr-scale", type=float, default=0.1, help="box head lr / lr")
+    t.add_argument("--init", default=None, help="start from weights (folder or checkpoint.pt)")
+    t.add_argument(
+        "--reset-head", action="store_true", help="with --init: keep backbone and RPN only"
+    )
+    t.add_argument("--cls-weight", type=float, default=1.0, help="box classifier loss weight")
+    t.add_argument(
+        "--box-positive-fraction", type=float, default=0.25, help="block share of head RoIs"
+    )
     t.set_defaults(func=cmd_train)
 
     e = g.add_parser(
@@ -133,6 +142,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         threads=args.threads,
         device=args.device,
         max_steps=args.max_steps,
+        head_lr_scale=args.head_lr_scale,
+        init=args.init,
+        reset_head=args.reset_head,
+        cls_weight=args.cls_weight,
+        box_positive_fraction=args.box_positive_fraction,
     )
     card = train(args.data, args.out, opts, resume=args.resume)
     print(json.dumps({"out": args.out, "validation": card.get("validation")}))

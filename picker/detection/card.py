@@ -123,6 +123,7 @@ def render_readme(card: dict[str, Any]) -> str:
     if tr:
         lines += [
             f"- weights: `{tr.get('command')}` (seed {tr.get('seed')})",
+            *[f"- resumed with: `{c}`" for c in tr.get("resumed_with", [])],
             f"- training: {tr.get('steps')} steps, {tr.get('epochs_done')} epochs, "
             f"{tr.get('images_seen')} images, {tr.get('seconds', 0) / 60:.1f} min on "
             f"{tr.get('hardware')}",

@@ -54,6 +54,11 @@ class TrainOptions:
     eval_every: int = 250  # steps
     checkpoint_minutes: float = 3.0
     bn_images: int = 64  # training images that re-estimate BatchNorm statistics
+    head_lr_scale: float = 0.1  # the box head's learning rate, relative to ``lr``
+    init: str | None = None  # start from these weights (model folder or checkpoint.pt)
+    reset_head: bool = False  # with ``init``: keep the backbone and RPN, a new box head
+    cls_weight: float = 1.0  # weight of the box classifier's loss
+    box_positive_fraction: float = 0.25  # share of block RoIs in the box head's sample
     threads: int = 2
     device: str | None = None  # None: CUDA when present, else CPU
     max_steps: int | None = None  # stop early (smoke tests, time boxes)
@@ -124,8 +129,21 @@ def train(
         val_set.images = val_set.images[: opts.val_max]
     torch.manual_seed(opts.seed)
     model = build_model(cfg).to(device)
-    params = [p for p in model.parameters() if p.requires_grad]
-    optim = torch.optim.AdamW(params, lr=opts.lr, weight_decay=opts.weight_decay)
+    model.roi_heads.fg_bg_sampler.positive_fraction = opts.box_positive_fraction
+    if ckpt is None and opts.init:
+        _init_from(model, cfg, opts)
+    # Adam moves every weight by about lr per step whatever its gradient; in the box head's
+    # 6272-input layer that shifts pre-activations by up to ~10 per step at lr 2e-3 and
+    # leaves most ReLUs dead (seen: 1.4 % of fc6 active, class scores uniform), so the
+    # head learns at a tenth of the rate.
+    head = [p for n, p in model.named_parameters() if n.startswith("roi_heads.")]
+    rest = [p for n, p in model.named_parameters() if not n.startswith("roi_heads.")]
+    params = head + rest
+    optim = torch.optim.AdamW(
+        [{"params": rest, "scale": 1.0}, {"params": head, "scale": opts.head_lr_scale}],
+        lr=opts.lr,
+        weight_decay=opts.weight_decay,
+    )
     per_epoch = max(len(train_set) // opts.batch_size, 1)
     total = opts.epochs * per_epoch
     step, seconds, last_eval = 0, 0.0, None
@@ -137,6 +155,10 @@ def train(
     stop = total if opts.max_steps is None else min(total, opts.max_steps)
     command = command or shlex.join(["picker", *sys.argv[1:]])
     card = _card(cfg, data, opts, command, model, out)
+    if opts.init and ckpt is None:
+        init_dir = Path(opts.init) if Path(opts.init).is_dir() else Path(opts.init).parent
+        if (init_dir / "model.json").is_file():  # how the initial weights were made
+            card["training"]["init_training"] = read_card(init_dir).get("training")
     if ckpt is not None and (out / "model.json").is_file():
         # a resumed run keeps the command that started it and lists the resumes
         before = read_card(out).get("training", {})
@@ -159,9 +181,11 @@ def train(
             images.append(t.to(device))
             targets.append({k: v.to(device) for k, v in tg.items()})
         for g in optim.param_groups:
-            g["lr"] = opts.lr * _lr_factor(step, total, opts.warmup_steps)
+            g["lr"] = opts.lr * g["scale"] * _lr_factor(step, total, opts.warmup_steps)
         loss_dict = model(images, targets)
-        loss = sum(loss_dict.values())
+        loss = sum(
+            v * (opts.cls_weight if k == "loss_classifier" else 1.0) for k, v in loss_dict.items()
+        )
         optim.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 10.0)
@@ -198,6 +222,28 @@ def train(
     card = read_card(out) if (out / "model.json").is_file() else card
     card["loss_history"] = {"first": losses[:20], "last": losses[-20:]}
     return card
+
+
+def _init_from(model, cfg: ModelConfig, opts: TrainOptions) -> None:
+    """Load ``opts.init`` (a model folder, model.pt or checkpoint.pt) into ``model``;
+    with ``reset_head`` the box head keeps its fresh initialisation.
+
+    Raises:
+        ModelCardError: the weights are of other classes or input size.
+    """
+    from picker.detection.errors import ModelCardError
+
+    p = Path(opts.init)
+    if p.is_dir():
+        p = p / WEIGHTS
+    blob = torch.load(p, map_location="cpu", weights_only=False)
+    state = blob.get("state_dict", blob.get("model"))
+    other = ModelConfig.from_dict(blob["config"])
+    if (other.classes, other.input_size) != (cfg.classes, cfg.input_size):
+        raise ModelCardError(p, f"initial weights are for {other.classes} {other.input_size}")
+    if opts.reset_head:
+        state = {k: v for k, v in state.items() if not k.startswith("roi_heads.")}
+    model.load_state_dict(state, strict=not opts.reset_head)
 
 
 def _recalibrate(model, train_set: LabelledSet, cfg: ModelConfig, opts: TrainOptions) -> None:
@@ -252,6 +298,11 @@ def _card(cfg: ModelConfig, data: LabelledSet, opts: TrainOptions, command, mode
             "epochs": opts.epochs,
             "batch_size": opts.batch_size,
             "lr": opts.lr,
+            "head_lr_scale": opts.head_lr_scale,
+            "init": opts.init,
+            "reset_head": opts.reset_head,
+            "cls_weight": opts.cls_weight,
+            "box_positive_fraction": opts.box_positive_fraction,
             "threads": opts.threads,
             "torch": torch.__version__,
         },
