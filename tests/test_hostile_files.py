@@ -39,10 +39,18 @@ def _command(kind: str, path: Path, tmp: Path) -> list[str]:
         "fiducials": ["bench", "fiducials", "--frames", "1", "--config", str(path)],
         "scenario": ["servo", "sim", "--scenario", str(path)],
         "camera": ["camera", "check", "--calibration", str(path), "--device", "99"],
+        "detector": ["detector", "dataset", "--scene", str(path), "--out", str(tmp / "d")]
+        + ["--n", "1"],
     }[kind]
 
 
-_BASE = {"scene": SCENE, "fiducials": FIDUCIALS, "scenario": SCENARIO, "camera": CAMERA}
+_BASE = {
+    "scene": SCENE,
+    "fiducials": FIDUCIALS,
+    "scenario": SCENARIO,
+    "camera": CAMERA,
+    "detector": SCENE,  # its [detector] table
+}
 
 # (kind, old, new, key named, fragment of the message that shows the value or the fix)
 CASES: list[tuple[str, str, str, str, str]] = [
@@ -92,6 +100,10 @@ CASES: list[tuple[str, str, str, str, str]] = [
     ("scenario", "slope0 = 30.0", "slope_0 = 30.0", "law.gain.slope_0", "did you mean 'slope0'"),
     ("scenario", "[stop]", "[stopp]", "stopp", "did you mean 'stop'"),
     ("scenario", 'depth = "true"', 'depth = "ture"', "law.depth", "did you mean 'true'"),
+    # the scene's [detector] table (the detector's randomisation ranges)
+    ("detector", "tilt_deg = 8.0 ", "tilt_deg = nan ", "detector.tilt_deg", "nan"),
+    ("detector", "region_x = [0.11, 0.29]", "region_x = [0.11, inf]", "detector.region_x", "inf"),
+    ("detector", "greyscale_p = 0.1", "greyscale_p = 2", "detector.greyscale_p", "got 2"),
     # camera YAML
     ("camera", "image_width: 640", "image_width: -640", "image_width", "-640"),
     (
@@ -129,7 +141,7 @@ def test_hostile_file_is_a_clear_error(
     assert "Traceback" not in err
     assert str(path) in err and key in err and fragment in err, err
     assert err.count("\n") == 1, err  # one line
-    assert not (tmp_path / "f.png").exists()
+    assert not (tmp_path / "f.png").exists() and not (tmp_path / "d").exists()
 
 
 def test_shipped_files_load(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

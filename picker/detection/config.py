@@ -7,6 +7,7 @@ Lengths in m, angles in degrees in the file, image sizes in px as (w, h).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -71,13 +72,15 @@ def _check(path: Path, key: str, value: Any, default: Any) -> Any:
         if not ok:
             what = "integers" if kind is int else "numbers"
             raise ConfigError(path, f"expected [a, b] with {what}, got {value!r}", key=where)
+        if not all(math.isfinite(v) for v in value):  # NaN passes every comparison below
+            raise ConfigError(path, f"expected finite numbers, got {value!r}", key=where)
         if key != "image_size" and value[0] > value[1]:
             raise ConfigError(path, f"expected [min, max], got {value!r}", key=where)
         if key in _INTEGER_PAIRS and value[0] < (1 if key == "image_size" else 0):
             raise ConfigError(path, f"expected non-negative values, got {value!r}", key=where)
         return tuple(int(v) for v in value) if kind is int else tuple(float(v) for v in value)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(path, f"expected a number, got {value!r}", key=where)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(path, f"expected a finite number, got {value!r}", key=where)
     if key in _PROBABILITIES and not 0.0 <= value <= 1.0:
         raise ConfigError(path, f"expected a probability in [0, 1], got {value!r}", key=where)
     if value < 0:
