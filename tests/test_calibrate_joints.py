@@ -60,7 +60,7 @@ def test_calibrate_joints_writes_offsets_and_limits_with_backup(tmp_path) -> Non
     servo_map = load_servo_map(path)
     margin = 0.05
     with ServoBusEmulator(servo_map) as emu:
-        arm = DynamixelArm(servo_map, port=emu.port)
+        arm = DynamixelArm(servo_map, port=emu.port, latency_ms=100.0)  # a loaded machine
         arm.open()
         arm.enable()  # calibration must switch torque off itself
         hand = Hand(emu, servo_map)
@@ -93,7 +93,10 @@ def test_calibrate_one_joint_leaves_the_others(tmp_path) -> None:
     path = tmp_path / "arm4.toml"
     shutil.copy(data_path("hardware", "arm4.toml"), path)
     servo_map = load_servo_map(path)
-    with ServoBusEmulator(servo_map) as emu, DynamixelArm(servo_map, port=emu.port) as arm:
+    with (
+        ServoBusEmulator(servo_map) as emu,
+        DynamixelArm(servo_map, port=emu.port, latency_ms=100.0) as arm,
+    ):
         results = calibrate_joints(arm, Hand(emu, servo_map), joints=["elbow"])
     new, _ = write_calibration(servo_map, results)
     assert [r.name for r in results] == ["elbow"]

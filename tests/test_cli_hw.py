@@ -17,11 +17,13 @@ from picker.sim.servo_bus import ServoBusEmulator
 
 ARM4 = data_path("hardware", "arm4.toml")
 ARM5 = data_path("hardware", "arm5.toml")
+#: A status timeout of 202 ms: the tools answer in time on a machine with its cores saturated.
+LATENCY = ["--latency-ms", "100"]
 
 
 def test_hw_scan_lists_ids_and_models(capsys) -> None:
     with ServoBusEmulator(load_servo_map(ARM5)) as emu:
-        rc = main(["hw", "scan", "--port", emu.port, "--ids", "1-8", "--protocol", "2.0"])
+        rc = main(["hw", "scan", "--port", emu.port, "--ids", "1-8", "--protocol", "2.0", *LATENCY])
     out = capsys.readouterr().out
     assert rc == 0
     rows = [line.split() for line in out.splitlines()[1:]]
@@ -32,7 +34,20 @@ def test_hw_scan_lists_ids_and_models(capsys) -> None:
 
 def test_hw_scan_json_and_other_protocol(capsys) -> None:
     with ServoBusEmulator(load_servo_map(ARM4)) as emu:
-        rc = main(["hw", "scan", "--port", emu.port, "--ids", "4-6", "--json", "--protocol", "1.0"])
+        rc = main(
+            [
+                "hw",
+                "scan",
+                "--port",
+                emu.port,
+                "--ids",
+                "4-6",
+                "--json",
+                "--protocol",
+                "1.0",
+                *LATENCY,
+            ]
+        )
     found = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert [(f["servo_id"], f["model_number"], f["model"], f["protocol"]) for f in found] == [
@@ -54,7 +69,9 @@ def test_hw_status_once_prints_every_servo(capsys) -> None:
     start = {1: 2048 + 512}  # waist at +45 deg
     with ServoBusEmulator(servo_map, initial_ticks=start) as emu:
         emu.servos[3].inject_alarm("overheating")
-        rc = main(["hw", "status", "--once", "--servo-map", str(ARM4), "--port", emu.port])
+        rc = main(
+            ["hw", "status", "--once", "--servo-map", str(ARM4), "--port", emu.port, *LATENCY]
+        )
         # A read-only tool: it changed nothing on the servos.
         assert all(s.read("torque_enable") == 0 for s in emu.servos.values())
     out = capsys.readouterr().out
@@ -70,7 +87,7 @@ def test_hw_status_once_prints_every_servo(capsys) -> None:
 def test_hw_jog_and_torque(capsys, tmp_path) -> None:
     servo_map = load_servo_map(ARM4)
     with ServoBusEmulator(servo_map) as emu:
-        base = ["--servo-map", str(ARM4), "--port", emu.port]
+        base = ["--servo-map", str(ARM4), "--port", emu.port, *LATENCY]
         assert (
             main(["hw", "jog", "--joint", "elbow", "--deg", "20", "--tol-deg", "0.3", *base]) == 0
         )
@@ -113,6 +130,7 @@ def test_calibrate_joints_cli(monkeypatch, capsys, tmp_path) -> None:
                 str(path),
                 "--port",
                 emu.port,
+                *LATENCY,
             ]
         )
     out = capsys.readouterr().out
@@ -130,7 +148,19 @@ def test_calibrate_joints_cli(monkeypatch, capsys, tmp_path) -> None:
 @pytest.mark.realtime  # the benchmark times real cycles over a pty
 def test_bench_bus_prints_the_json_keys(capsys) -> None:
     rc = main(
-        ["bench", "bus", "--cycles", "150", "--drop", "0.02", "--corrupt", "0.02", "--seed", "1"]
+        [
+            "bench",
+            "bus",
+            "--cycles",
+            "150",
+            "--drop",
+            "0.02",
+            "--corrupt",
+            "0.02",
+            "--seed",
+            "1",
+            *LATENCY,
+        ]
     )
     report = json.loads(capsys.readouterr().out)
     assert rc == 0
@@ -161,7 +191,7 @@ def test_bench_bus_prints_the_json_keys(capsys) -> None:
     ids=["arm4", "arm5"],
 )
 def test_bench_bus_baseline_is_the_wire_time_of_its_packets(capsys, servo_map, wire_bytes) -> None:
-    rc = main(["bench", "bus", "--cycles", "30", "--servo-map", str(servo_map)])
+    rc = main(["bench", "bus", "--cycles", "30", "--servo-map", str(servo_map), *LATENCY])
     report = json.loads(capsys.readouterr().out)
     assert rc == 0 and report["retries"] == 0
     assert report["baud"] == 1_000_000

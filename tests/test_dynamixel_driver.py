@@ -1,8 +1,9 @@
 """The Dynamixel driver against the emulated bus, over a real pseudo-terminal.
 
-Everything here goes through the official SDK and pyserial to ``picker.sim.servo_bus``
-answering on a pty (or, for the fault counts, on its in-process ``emu://`` port, where no
-answer is ever late), so the bytes on the line are the ones the real arm would see. Time is
+Everything here goes through the official SDK and pyserial to ``picker.sim.servo_bus``,
+answering on its in-process ``emu://`` port (most tests: no thread, so no answer is ever
+late, however loaded the machine) or on a real pty (the safe start), so the bytes on the
+line are the ones the real arm would see. Time is
 the emulator's stepped clock (``SimClock``), shared with the driver: the servos move only
 as the test's clock runs, so positions and speeds are exact, whatever the machine's load. Assertions
 check the emulated servos' registers as well as what the driver reports, so a driver that
@@ -39,6 +40,12 @@ MAPS = pytest.mark.parametrize("servo_map", [ARM4, ARM5], ids=["arm4-P1", "arm5-
 TIMEOUT_TEXT = "[TxRxResult] There is no status packet!"
 CORRUPT_TEXT = "[TxRxResult] Incorrect status packet!"
 TICK = 2 * math.pi / 4096
+#: Most tests run on the emulator's in-process port: the SDK and pyserial as on a pty, but no
+#: thread, so no answer is late however loaded the machine is.
+LINK = "local"
+#: USB latency allowance for the tests on a real pty: a status timeout of 202 ms, so a
+#: machine with its cores saturated still answers in time.
+LATENCY_MS = 100.0
 
 
 def ticks(emu: ServoBusEmulator, name: str = "present_position") -> dict[int, int]:
@@ -57,10 +64,10 @@ def test_enable_does_not_move_the_arm(servo_map) -> None:
     """Goal = present before torque on: a stale goal in the servo must not make it jump."""
     start = {s.id: 1500 + 150 * s.id for s in servo_map.servos}
     clock = SimClock()
-    with ServoBusEmulator(servo_map, initial_ticks=start, clock=clock) as emu:
+    with ServoBusEmulator(servo_map, initial_ticks=start, clock=clock) as emu:  # on a pty
         for s in emu.servos.values():
             s.write("goal_position", 3000)  # what a naive torque-on would run to
-        with DynamixelArm(servo_map, port=emu.port, clock=clock) as arm:
+        with DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm:
             assert not arm.torque_enabled
             arm.enable()
             assert all(s.read("torque_enable") == 1 for s in emu.servos.values())
@@ -80,9 +87,9 @@ def test_enable_does_not_move_the_arm(servo_map) -> None:
 @MAPS
 def test_enable_sets_return_delay_and_motion_profile(servo_map) -> None:
     """Velocity and acceleration limits in the servos' own units, from the control tables."""
-    with ServoBusEmulator(servo_map) as emu:
+    with ServoBusEmulator(servo_map) as emu:  # on a pty
         assert all(s.read("return_delay_time") == 250 for s in emu.servos.values())
-        with DynamixelArm(servo_map, port=emu.port) as arm:
+        with DynamixelArm(servo_map, port=emu.port, latency_ms=LATENCY_MS) as arm:
             arm.enable()
         for s in servo_map.servos:
             e = emu.servos[s.id]
@@ -101,10 +108,10 @@ def test_enable_sets_return_delay_and_motion_profile(servo_map) -> None:
 def test_missing_and_wrong_servos_are_listed_before_anything_moves() -> None:
     servos = [EmulatedServo(s.id, s.model) for s in ARM5.servos]
     servos[1] = EmulatedServo(2, "XM430-W350")  # model number 1020, the map says 30
-    with ServoBusEmulator(servos) as emu:
+    with ServoBusEmulator(servos, transport=LINK) as emu:
         emu.servos[4].silent = True
         emu.servos[6].silent = True
-        arm = DynamixelArm(ARM5, port=emu.port)
+        arm = DynamixelArm(ARM5, port=emu.port, latency_ms=1.0)  # silence is expected
         with pytest.raises(ServoSetupError) as ei:
             arm.open()
         e = ei.value
@@ -142,8 +149,8 @@ def test_moves_to_commanded_angles(servo_map) -> None:
     q = q_target(servo_map)
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         reached = arm.move_to(q, tol=0.005, timeout=5.0)
@@ -163,8 +170,8 @@ def test_gripper_goes_with_the_sync_write(servo_map) -> None:
     g = servo_map.gripper
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         arm.set_gripper(g.max_opening)
@@ -187,8 +194,8 @@ def test_commands_are_clamped_to_the_limits(servo_map) -> None:
         inside[j.id] = hi if (f > 0) == (j.direction > 0) else lo
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         arm.command_positions(far)
@@ -207,8 +214,8 @@ def test_one_far_command_is_run_at_the_velocity_limit(servo_map) -> None:
     target = q_target(servo_map, (1.5, -1.2, 1.5, 1.2, 1.5))
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         start_t = arm.clock.now()
@@ -235,7 +242,7 @@ def test_one_far_command_is_run_at_the_velocity_limit(servo_map) -> None:
 def test_host_side_step_limit() -> None:
     """With max_step_dt set, one command moves the goal by at most max_velocity * max_step_dt."""
     with (
-        ServoBusEmulator(ARM4, clock=(clock := SimClock())) as emu,
+        ServoBusEmulator(ARM4, clock=(clock := SimClock()), transport=LINK) as emu,
         DynamixelArm(ARM4, port=emu.port, max_step_dt=0.05, clock=clock) as arm,
     ):
         arm.enable()
@@ -255,8 +262,8 @@ def test_host_side_step_limit() -> None:
 def test_status_reports_temperature_load_and_errors(servo_map) -> None:
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         emu.servos[1].write("present_temperature", 57)
@@ -278,8 +285,8 @@ def test_overload_alarm_stops_the_arm(servo_map) -> None:
     q = q_target(servo_map)
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         arm.move_to(q * 0.2, tol=0.01)
@@ -311,8 +318,8 @@ def test_alarm_with_on_stop_disable_drops_torque() -> None:
     servo_map = replace(ARM5, on_stop="disable")
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         emu.servos[5].inject_alarm("electrical_shock")
@@ -326,10 +333,10 @@ def test_ctrl_c_stops_as_the_servo_map_says(on_stop: str) -> None:
     servo_map = replace(ARM4, on_stop=on_stop)
     q = np.array([1.5, -1.5, 1.5, 1.5])  # 0.6 s away or more at max_velocity
     clock = SimClock()
-    with ServoBusEmulator(servo_map, clock=clock) as emu:
+    with ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu:
         with (
             pytest.raises(KeyboardInterrupt),
-            DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+            DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
         ):
             arm.enable()
             for _ in range(5):  # moving when the interrupt comes
@@ -354,7 +361,7 @@ def test_ctrl_c_stops_as_the_servo_map_says(on_stop: str) -> None:
 def test_read_only_session_changes_nothing() -> None:
     """A session that never enabled (``hw status``) leaves torque and goals alone on close."""
     servo_map = replace(ARM4, on_stop="disable")
-    with ServoBusEmulator(servo_map) as emu:
+    with ServoBusEmulator(servo_map, transport=LINK) as emu:
         with DynamixelArm(servo_map, port=emu.port) as arm:
             arm.enable()
             arm.detach()
@@ -449,7 +456,7 @@ def test_bus_error_names_servo_instruction_result_and_retries() -> None:
 
 def test_rejected_write_is_not_retried() -> None:
     """A servo refusing an instruction is a bug or a bad value, not line noise."""
-    with ServoBusEmulator(ARM5) as emu:
+    with ServoBusEmulator(ARM5, transport=LINK) as emu:
         bus = DynamixelBus(emu.port, 1_000_000, 2.0, retries=3)
         bus.open()
         try:
@@ -472,8 +479,8 @@ def test_rejected_write_is_not_retried() -> None:
 def test_contract_errors_are_the_typed_ones(servo_map) -> None:
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         assert isinstance(arm, Arm)
         with pytest.raises(ArmNotEnabledError, match="call enable"):
@@ -499,8 +506,8 @@ def test_contract_errors_are_the_typed_ones(servo_map) -> None:
 def test_is_moving_follows_the_servos_moving_flag(servo_map) -> None:
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         assert not arm.is_moving()
@@ -521,8 +528,8 @@ def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
     g = servo_map.gripper
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         arm.enable()
         arm.set_gripper(g.max_opening)
@@ -566,8 +573,8 @@ def test_gripper_feedback_free_and_on_an_obstacle(servo_map) -> None:
 def test_status_reads_torque_per_servo(servo_map) -> None:
     clock = SimClock()
     with (
-        ServoBusEmulator(servo_map, clock=clock) as emu,
-        DynamixelArm(servo_map, port=emu.port, clock=clock) as arm,
+        ServoBusEmulator(servo_map, clock=clock, transport=LINK) as emu,
+        DynamixelArm(servo_map, port=emu.port, clock=clock, latency_ms=LATENCY_MS) as arm,
     ):
         assert {s.torque_enabled for s in arm.status().servos} == {False}
         arm.enable()

@@ -27,7 +27,7 @@ def wait_until_reached(rig, q, timeout=6.0, tol=3e-3) -> np.ndarray:
 
 @pytest.mark.parametrize("arm", ["arm4", "arm5"])
 def test_driver_moves_what_the_camera_sees(arm: str) -> None:
-    with make_hil_rig(None, 1, arm=arm, latency_ms=40.0) as rig:
+    with make_hil_rig(None, 1, arm=arm, latency_ms=100.0) as rig:
         # safe start: the emulated arm is still in the survey pose it started in
         np.testing.assert_allclose(rig.arm.read_positions(), rig.q_home, atol=2e-3)
         before, truth0 = rig.camera.read_with_truth()
@@ -47,7 +47,7 @@ def test_driver_moves_what_the_camera_sees(arm: str) -> None:
 
 
 def test_grasp_through_the_driver() -> None:
-    with make_hil_rig(None, 2, arm="arm4", latency_ms=40.0) as rig:
+    with make_hil_rig(None, 2, arm="arm4", latency_ms=100.0) as rig:
         b = rig.world.blocks[0]
         x, y, z = b.T_world_block[:3, 3]
         q = reach_camera_pose(
