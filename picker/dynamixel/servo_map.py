@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -118,16 +119,21 @@ class JointServo:
 
         Rounding a limit to its nearest tick may cross it by half a tick; these do not.
         """
-        a, b = (
-            self.zero_offset_ticks + self.direction * q / self.tick_rad for q in self.limits_rad
-        )
-        lo, hi = min(a, b), max(a, b)
-        return math.ceil(lo - 1e-9), math.floor(hi + 1e-9)
+        return _limit_ticks(self.zero_offset_ticks, self.direction, self.limits_rad, self.tick_rad)
 
     def goal_ticks(self, q: float) -> int:
         """The goal tick for joint angle ``q`` [rad]: nearest, kept within the limits."""
         lo, hi = self.limit_ticks()
         return min(max(self.rad_to_ticks(q), lo), hi)
+
+
+@cache  # every control cycle asks, for every joint
+def _limit_ticks(
+    zero: int, direction: int, limits_rad: tuple[float, float], tick: float
+) -> tuple[int, int]:
+    a, b = (zero + direction * q / tick for q in limits_rad)
+    lo, hi = min(a, b), max(a, b)
+    return math.ceil(lo - 1e-9), math.floor(hi + 1e-9)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from picker.dynamixel.control_table import (
     ALERT_BIT_P2,
     ControlTable,
+    Register,
     control_table,
     decode_errors,
 )
@@ -52,6 +53,16 @@ class ServoLayout:
     cfg: JointServo
     table: ControlTable
     span: tuple[int, int]  # (start address, length)
+    #: Register name -> (offset in the span, register), for those within it.
+    fields: dict[str, tuple[int, Register]] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        start, length = self.span
+        self.fields = {
+            r.name: (r.addr - start, r)
+            for r in self.table.registers.values()
+            if start <= r.addr and r.end <= start + length
+        }
 
     @classmethod
     def of(cls, cfg: JointServo, registers: tuple[str, ...] = READBACK_REGISTERS) -> ServoLayout:
@@ -63,17 +74,14 @@ class ServoLayout:
 
     def span_has(self, name: str) -> bool:
         """Whether register ``name`` lies within the span read."""
-        if not self.table.has(name):
-            return False
-        reg = self.table[name]
-        return self.span[0] <= reg.addr and reg.end <= self.span[0] + self.span[1]
+        return name in self.fields
 
     def field(self, data: bytes, name: str) -> int | None:
-        """Register ``name`` decoded from a reply to the span; None if the model lacks it."""
-        if not self.table.has(name):
+        """Register ``name`` decoded from a reply to the span; None if the span lacks it."""
+        hit = self.fields.get(name)
+        if hit is None:
             return None
-        reg = self.table[name]
-        off = reg.addr - self.span[0]
+        off, reg = hit
         return reg.decode(data[off : off + reg.size])
 
 
@@ -119,7 +127,7 @@ def decode_readback(
         moving = s.field(r.data, "moving")
         # Without the register: still on its way while more than a tick from the goal.
         rb.moving[sid] = abs(rb.ticks[sid] - rb.goal[sid]) > 1 if moving is None else moving == 1
-        torque = s.field(r.data, "torque_enable") if s.span_has("torque_enable") else None
+        torque = s.field(r.data, "torque_enable")
         if torque is not None:
             rb.torque[sid] = torque == 1
         temp = s.field(r.data, "present_temperature")
