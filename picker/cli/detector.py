@@ -70,6 +70,19 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     t.set_defaults(func=cmd_train)
 
+    q = g.add_parser(
+        "pretrain",
+        help="pre-train the backbone as a classifier on block crops (an --init for train)",
+    )
+    q.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
+    q.add_argument("--out", required=True, help="weights file to write")
+    q.add_argument("--steps", type=_positive_int, default=600)
+    q.add_argument("--batch-size", type=_positive_int, default=64)
+    q.add_argument("--lr", type=float, default=2e-3)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--threads", type=_positive_int, default=2)
+    q.set_defaults(func=cmd_pretrain)
+
     e = g.add_parser(
         "eval",
         help="COCO mAP, per-class AP and class confusion of weights on a dataset",
@@ -150,6 +163,23 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     card = train(args.data, args.out, opts, resume=args.resume)
     print(json.dumps({"out": args.out, "validation": card.get("validation")}))
+    return 0
+
+
+def cmd_pretrain(args: argparse.Namespace) -> int:
+    import shlex
+
+    from picker.detection.pretrain import PretrainOptions, pretrain
+
+    opts = PretrainOptions(
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        threads=args.threads,
+    )
+    command = shlex.join(["picker", *sys.argv[1:]])
+    print(json.dumps(pretrain(args.data, args.out, opts, command)))
     return 0
 
 

@@ -130,8 +130,7 @@ def train(
     torch.manual_seed(opts.seed)
     model = build_model(cfg).to(device)
     model.roi_heads.fg_bg_sampler.positive_fraction = opts.box_positive_fraction
-    if ckpt is None and opts.init:
-        _init_from(model, cfg, opts)
+    init_report = _init_from(model, cfg, opts) if ckpt is None and opts.init else None
     # Adam moves every weight by about lr per step whatever its gradient; in the box head's
     # 6272-input layer that shifts pre-activations by up to ~10 per step at lr 2e-3 and
     # leaves most ReLUs dead (seen: 1.4 % of fc6 active, class scores uniform), so the
@@ -159,6 +158,8 @@ def train(
         init_dir = Path(opts.init) if Path(opts.init).is_dir() else Path(opts.init).parent
         if (init_dir / "model.json").is_file():  # how the initial weights were made
             card["training"]["init_training"] = read_card(init_dir).get("training")
+    if init_report:
+        card["training"]["init_pretrain"] = init_report
     if ckpt is not None and (out / "model.json").is_file():
         # a resumed run keeps the command that started it and lists the resumes
         before = read_card(out).get("training", {})
@@ -224,7 +225,7 @@ def train(
     return card
 
 
-def _init_from(model, cfg: ModelConfig, opts: TrainOptions) -> None:
+def _init_from(model, cfg: ModelConfig, opts: TrainOptions) -> dict | None:
     """Load ``opts.init`` (a model folder, model.pt or checkpoint.pt) into ``model``;
     with ``reset_head`` the box head keeps its fresh initialisation.
 
@@ -243,7 +244,11 @@ def _init_from(model, cfg: ModelConfig, opts: TrainOptions) -> None:
         raise ModelCardError(p, f"initial weights are for {other.classes} {other.input_size}")
     if opts.reset_head:
         state = {k: v for k, v in state.items() if not k.startswith("roi_heads.")}
-    model.load_state_dict(state, strict=not opts.reset_head)
+    # a pre-trained backbone (picker detector pretrain) fills only backbone.body
+    result = model.load_state_dict(state, strict=False)
+    if result.unexpected_keys:
+        raise ModelCardError(p, f"weights do not fit: {result.unexpected_keys[:3]}...")
+    return blob.get("pretrain")
 
 
 def _recalibrate(model, train_set: LabelledSet, cfg: ModelConfig, opts: TrainOptions) -> None:
