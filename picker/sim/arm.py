@@ -89,7 +89,7 @@ class SimArm:
         g = servo_map.gripper
         self._opening = g.max_opening
         self._opening_goal = g.max_opening
-        span_rad = abs(g.open_ticks - g.closed_ticks) * 2 * math.pi / g.resolution
+        span_rad = abs(g.open_ticks - g.closed_ticks) * g.tick_rad
         self._opening_speed = g.max_velocity * g.max_opening / span_rad
         self._grasp = Grasp(world, grasp) if world is not None else None
         self._t = clock.now()
@@ -131,7 +131,7 @@ class SimArm:
         # A Dynamixel takes integer goal ticks: the shaft can only be sent to the tick grid.
         goal = self._quantise(np.clip(q, self._lo, self._hi))
         # Rounding to a tick may cross a limit; the tick just inside it is used instead.
-        tick = np.array([2 * math.pi / j.resolution for j in self.servo_map.joints])
+        tick = np.array([j.tick_rad for j in self.servo_map.joints])
         goal = np.where(goal > self._hi, goal - tick, goal)
         self._goal = np.where(goal < self._lo, goal + tick, goal)
 
@@ -195,7 +195,7 @@ class SimArm:
     def is_moving(self) -> bool:
         """A joint or the gripper is still travelling towards its goal."""
         self._advance()
-        tick = np.array([2 * math.pi / j.resolution for j in self.servo_map.joints])
+        tick = np.array([j.tick_rad for j in self.servo_map.joints])
         arm = bool(np.any(np.abs(self._goal - self._q) > 0.5 * tick) or np.any(self._ref_v))
         return arm or self._gripper_moving()
 

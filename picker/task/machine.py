@@ -194,7 +194,7 @@ class PickAndPlace(StateMachine):
         aligner = Aligner(
             self.rig.arm, self.camera, self.rig.clock, self.rig.model, self.rig.camera_model,
             max_velocity=np.array([j.max_velocity for j in self.rig.servo_map.joints]),
-            tick_rad=np.array([2 * math.pi / j.resolution for j in self.rig.servo_map.joints]),
+            tick_rad=np.array([j.tick_rad for j in self.rig.servo_map.joints]),
             config=cfg, fiducials=self.fiducials, measure=self.measure,
             on_frame=self._on_align_frame,
         )  # fmt: skip

@@ -178,7 +178,7 @@ class Aligner:
             rig.model,
             rig.camera_model,
             max_velocity=np.array([j.max_velocity for j in joints]),
-            tick_rad=np.array([2 * math.pi / j.resolution for j in joints]),
+            tick_rad=np.array([j.tick_rad for j in joints]),
             config=config,
             fiducials=fiducials,
             measure=measure,
