@@ -60,7 +60,7 @@ def load_taught(path: str | Path) -> np.ndarray:
     """s* pixels (4 x 2) from a file written by ``picker servo teach``."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(path, "file not found")
+        raise ConfigError(path, "is a folder, not a file" if path.is_dir() else "file not found")
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
