@@ -63,3 +63,21 @@ def test_loss_falls_and_resume_is_exact(tiny: Path, tmp_path: Path) -> None:
     card2 = json.loads((tmp_path / "resumed" / "model.json").read_text())
     assert card2["training"]["steps"] == 6
     assert len(card2["training"]["resumed_with"]) == 1
+
+
+def test_pretrained_backbone_initialises_training(tiny: Path, tmp_path: Path) -> None:
+    from picker.detection.pretrain import PretrainOptions, pretrain
+
+    report = pretrain(
+        [tiny],
+        tmp_path / "pre.pt",
+        PretrainOptions(steps=2, batch_size=8, threads=1, progress=False),
+    )
+    assert report["crops"] >= 8 and report["steps"] == 2
+    pre = torch.load(tmp_path / "pre.pt", weights_only=False)["state_dict"]
+    key = "backbone.body.0.0.weight"  # the stem convolution
+    assert key in pre and not any(k.startswith("roi_heads") for k in pre)
+    card = train([tiny], tmp_path / "m", _opts(epochs=1, lr=0.0, init=str(tmp_path / "pre.pt")))
+    _, w = load_weights(tmp_path / "m")
+    assert torch.equal(w[key], pre[key])
+    assert card["training"]["init"] == str(tmp_path / "pre.pt")

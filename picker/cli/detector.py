@@ -81,6 +81,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     q.add_argument("--lr", type=float, default=2e-3)
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--threads", type=_positive_int, default=2)
+    q.add_argument("--init", default=None, help="start from a detector's backbone")
     q.set_defaults(func=cmd_pretrain)
 
     e = g.add_parser(
@@ -177,6 +178,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
         lr=args.lr,
         seed=args.seed,
         threads=args.threads,
+        init=args.init,
     )
     command = shlex.join(["picker", *sys.argv[1:]])
     print(json.dumps(pretrain(args.data, args.out, opts, command)))

@@ -41,6 +41,7 @@ class PretrainOptions:
     threads: int = 2
     background_per_image: int = 1
     progress: bool = True
+    init: str | None = None  # start from a detector's backbone (model.pt or checkpoint.pt)
 
 
 def extract_crops(
@@ -150,6 +151,13 @@ def pretrain(
     val = np.arange(n) % 10 == 9
     tr_idx, va_idx = np.flatnonzero(~val), np.flatnonzero(val)
     model = CropClassifier(len(data.classes))
+    if opts.init:
+        blob = torch.load(opts.init, map_location="cpu", weights_only=False)
+        state = blob.get("state_dict", blob.get("model"))
+        pre = "backbone.body."
+        model.features.load_state_dict(
+            {k[len(pre) :]: v for k, v in state.items() if k.startswith(pre)}
+        )
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=1e-4)
     rng = np.random.default_rng([opts.seed, 5])
     bar = Progress(opts.steps, "pretrain", unit="step") if opts.progress else None
@@ -195,6 +203,7 @@ def pretrain(
         "seconds": round(time.perf_counter() - t0, 1),
         "command": command,
         "seed": opts.seed,
+        "init": opts.init,
     }
     buf = io.BytesIO()
     torch.save({"config": cfg.as_dict(), "state_dict": state, "pretrain": report}, buf)
