@@ -25,6 +25,9 @@ from picker.fileio import atomic_write_text
 
 __all__ = ["load_camera", "save_opencv_yaml", "save_ros_yaml", "sim_camera"]
 
+#: The largest distortion coefficient accepted (magnitude).
+_MAX_DISTORTION = 1e4
+
 #: ROS distortion_model names by number of coefficients.
 ROS_MODELS = {5: "plumb_bob", 8: "rational_polynomial"}
 
@@ -165,6 +168,13 @@ def load_camera(path: str | Path, expect_size: tuple[int, int] | None = None) ->
     if fmt == "ros" and data.get("distortion_model") == "rational_polynomial" and D.size != 8:
         raise ConfigError(
             path, f"rational_polynomial needs 8 values, got {D.size}", key="distortion_coefficients"
+        )
+    if np.isfinite(D).all() and np.abs(D).max() > _MAX_DISTORTION:
+        # Past any lens; such values overflow the lens-fold computation later.
+        raise ConfigError(
+            path,
+            f"coefficients beyond +-{_MAX_DISTORTION:g}: {D.ravel().tolist()}",
+            key="distortion_coefficients",
         )
     dist = np.zeros(8 if D.size == 8 else 5)
     dist[: D.size] = D.ravel()

@@ -92,7 +92,14 @@ SCENARIO_SCHEMA = Table(
             {
                 "K": Matrix(3, 3),
                 "image_size": Pair(Int(gt=0), ordered=False, names=("width", "height")),
-                "dist": Seq(Num(), min_len=4, max_len=5, what="[k1, k2, p1, p2(, k3)]", default=()),
+                # |k| <= 1e4: far past any lens, and where the fold radius still computes.
+                "dist": Seq(
+                    Num(ge=-1e4, le=1e4),
+                    min_len=4,
+                    max_len=5,
+                    what="[k1, k2, p1, p2(, k3)]",
+                    default=(),
+                ),
             }
         ),
         "scene": Table({"points": Matrix(None, 3)}),
