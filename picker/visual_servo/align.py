@@ -155,6 +155,7 @@ class Aligner:
         self.side = self.cfg.square_side
         self.qdot_max = self.cfg.qdot_fraction * np.asarray(max_velocity, float)
         self.tick = np.asarray(tick_rad, float)
+        self._centroid_camera = camera_model if self.cfg.undistort_centroids else None
         self.measure = measure
         self.on_frame = on_frame
         self._loop: _Loop | None = None
@@ -195,7 +196,7 @@ class Aligner:
         self, frame: Frame, choose: Callable[[list[Corners]], Corners] | None = None
     ) -> Corners:
         """The block to align on: the complete square nearest the image centre (or ``choose``)."""
-        blobs = extract_blobs(frame.image, self.fcfg, camera=self.camera_model)
+        blobs = extract_blobs(frame.image, self.fcfg, camera=self._centroid_camera)
         squares = group_squares(blobs, self.fcfg)
         if not squares:
             raise AlignError("no complete fiducial square (4 red corners) in view")
@@ -322,7 +323,8 @@ class Aligner:
         pred = lp.tracker.predicted_px
         m = cfg.roi_margin_px
         roi = (*(pred.min(axis=0) - m), *(pred.max(axis=0) + m))
-        track = lp.tracker.update(extract_blobs(frame.image, self.fcfg, roi, self.camera_model))
+        blobs = extract_blobs(frame.image, self.fcfg, roi, self._centroid_camera)
+        track = lp.tracker.update(blobs)
         q_meas = self.arm.read_positions()
         if not track.ok:
             lp.lost_run += 1

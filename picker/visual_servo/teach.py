@@ -22,7 +22,12 @@ def teach(camera: Camera, cfg: FiducialConfig) -> np.ndarray:
     """
     from picker.visual_servo.align import AlignError
 
-    square = extract(camera.read().image, cfg, camera=camera.model)
+    # measured as the alignment loop measures (AlignConfig.undistort_centroids), so that
+    # the taught s* and the features it is compared with agree
+    from picker.visual_servo.align_result import AlignConfig
+
+    lens = camera.model if AlignConfig().undistort_centroids else None
+    square = extract(camera.read().image, cfg, camera=lens)
     if square is None:
         raise AlignError("teach: no complete fiducial square (4 red corners) in view")
     return square.corners_px
