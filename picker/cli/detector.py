@@ -55,7 +55,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--val-fraction", type=float, default=0.05)
     t.add_argument("--eval-every", type=_positive_int, default=250, help="steps")
-    t.add_argument("--threads", type=_positive_int, default=2, help="CPU threads")
+    t.add_argument("--threads", type=_positive_int, default=1, help="CPU threads (%(default)s)")
     t.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     t.add_argument("--max-steps", type=_positive_int, default=None)
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
@@ -80,7 +80,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     q.add_argument("--batch-size", type=_positive_int, default=64)
     q.add_argument("--lr", type=float, default=2e-3)
     q.add_argument("--seed", type=int, default=0)
-    q.add_argument("--threads", type=_positive_int, default=2)
+    q.add_argument("--threads", type=_positive_int, default=1)
     q.add_argument("--init", default=None, help="start from a detector's backbone")
     q.set_defaults(func=cmd_pretrain)
 
@@ -92,7 +92,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     e.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--out", default=None, help="write the worst images here")
-    e.add_argument("--threads", type=_positive_int, default=2)
+    e.add_argument("--threads", type=_positive_int, default=1)
     e.add_argument(
         "--record",
         action="store_true",

@@ -128,6 +128,10 @@ def render_readme(card: dict[str, Any]) -> str:
             f"{tr.get('images_seen')} images, {tr.get('seconds', 0) / 60:.1f} min on "
             f"{tr.get('hardware')}",
         ]
+    history = card.get("history") or []
+    if history:
+        lines += ["", "The full chain of commands, in order:", ""]
+        lines += [f"{i + 1}. `{c}`" for i, c in enumerate(history)]
     lines += ["", "## Evaluation", ""]
     if ev:
         lines.append(f"On `{ev.get('data')}` ({ev.get('images')} images, {ev.get('boxes')} boxes):")

@@ -38,7 +38,7 @@ class PretrainOptions:
     batch_size: int = 64
     lr: float = 2e-3
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # on a loaded, shared 2-core machine 2 threads ran 0.3 steps/s, 1 ran 5.8
     background_per_image: int = 1
     progress: bool = True
     init: str | None = None  # start from a detector's backbone (model.pt or checkpoint.pt)

@@ -59,7 +59,7 @@ class TrainOptions:
     reset_head: bool = False  # with ``init``: keep the backbone and RPN, a new box head
     cls_weight: float = 1.0  # weight of the box classifier's loss
     box_positive_fraction: float = 0.25  # share of block RoIs in the box head's sample
-    threads: int = 2
+    threads: int = 1  # on a loaded, shared 2-core machine 2 threads ran 0.3 steps/s, 1 ran 5.8
     device: str | None = None  # None: CUDA when present, else CPU
     max_steps: int | None = None  # stop early (smoke tests, time boxes)
     input_size: tuple[int, int] | None = None  # default: the dataset's image size
