@@ -21,6 +21,8 @@ class TaskConfig:
     detect_min_score: float = 0.6
     approach_height: float = 0.20  # camera above the block's top face before aligning [m]
     pregrasp_clearance: float = 0.05  # tool above the grasp pose before the descent [m]
+    align_tol_px: float = 1.0  # RMS error that counts as aligned (0.35 mm at 0.24 m)
+    look_height: float = 0.10  # camera above the block's top for the grasp's last look [m]
     lift_height: float = 0.09  # tool above the table while carrying [m]
     place_clearance: float = 0.008  # block bottom above the bin floor at release [m]
     descent_steps: int = 5  # Cartesian waypoints of a vertical descent or rise

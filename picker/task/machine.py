@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from picker.errors import UnreachableError
-from picker.fiducials import load_config
+from picker.fiducials import extract_blobs, group_squares, load_config
 from picker.interfaces import Frame, Rig
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import tool_yaw
@@ -29,7 +29,14 @@ from picker.task.runner import BlockDetector, StateMachine, TaskListener
 from picker.task.states import Event, State
 from picker.task.targeting import bin_slot, choose_near, grasp_pose, label_at
 from picker.task.watchdog import FreshFrames
-from picker.visual_servo.align import AlignConfig, Aligner, AlignError, AlignOutcome, AlignResult
+from picker.visual_servo.align import (
+    AlignConfig,
+    Aligner,
+    AlignError,
+    AlignOutcome,
+    AlignResult,
+    AlignStep,
+)
 
 E = Event
 
@@ -190,6 +197,7 @@ class PickAndPlace(StateMachine):
         cfg = AlignConfig(
             square_side=self.table.square_side,
             lost_frames_max=max(1, round(self.cfg.reacquire_s / AlignConfig().dt)),
+            tol_px=self.cfg.align_tol_px,
         )
         aligner = Aligner(
             self.rig.arm, self.camera, self.rig.clock, self.rig.model, self.rig.camera_model,
@@ -212,7 +220,10 @@ class PickAndPlace(StateMachine):
 
             out = self.figures / f"align_{b.name}_{b.attempts}.png"
             self.report.figures.append(str(save_alignment_png(r, out)))
-        if r.outcome is AlignOutcome.ALIGNED:
+        near = r.outcome is AlignOutcome.TIMEOUT and r.final_error_px <= 2 * self.cfg.align_tol_px
+        if near:  # the grasp needs a millimetre, not the last tenth of a pixel
+            self.report.events.append(f"{b.name}: aligned to {r.final_error_px:.2f} px (timeout)")
+        if r.outcome is AlignOutcome.ALIGNED or near:
             unwanted = self._confirm_class(r)
             if unwanted is not None:
                 self._fail(unwanted)
@@ -265,12 +276,44 @@ class PickAndPlace(StateMachine):
             clock.sleep(0.02)
         clock.sleep(0.05)
 
+    def _look_closer(self, T_grasp: np.ndarray) -> np.ndarray:
+        """The grasp pose again, from the camera ``look_height`` above the block.
+
+        A camera-mount error of angle a moves the block's estimate by about ``a * h`` (h the
+        camera's height above it): from 0.10 m instead of the 0.20-0.24 m of s*, the error
+        that reaches the fingers is 2-2.4 times smaller. Keeps ``T_grasp`` if the square is
+        not found (or the pose not reached).
+        """
+        side = self.table.block_side
+        xy = (float(T_grasp[0, 3]), float(T_grasp[1, 3]))
+        try:
+            q = self.mover.solve_camera_above(np.array(xy), side + self.cfg.look_height, self._q())
+            self.mover.move(q, "look closer")
+        except UnreachableError:
+            return T_grasp
+        frame = self._read()
+        q = self._q()
+        squares = group_squares(
+            extract_blobs(frame.image, self.fiducials, camera=self.rig.camera_model),
+            self.fiducials,
+        )
+        if not squares:
+            return T_grasp
+        try:
+            sq = choose_near(self.rig.model, self.rig.camera_model, q, xy, side)(squares)
+        except AlignError:
+            return T_grasp
+        step = AlignStep(self.rig.clock.now(), sq.corners_px, 0.0, q, np.zeros_like(q))
+        return grasp_pose(self.rig.model, self.rig.camera_model, step, side)
+
     def _grasp(self) -> Event:
         b = self._current
         assert b is not None
         side, g = self.table.block_side, self.rig.servo_map.gripper
         assert self._aligned is not None
-        T_grasp = grasp_pose(self.rig.model, self.rig.camera_model, self._aligned.steps[-1], side)
+        T_grasp = self._look_closer(
+            grasp_pose(self.rig.model, self.rig.camera_model, self._aligned.steps[-1], side)
+        )
         T_pre = T_grasp.copy()
         T_pre[2, 3] = side + self.cfg.pregrasp_clearance
         self.rig.arm.set_gripper(g.max_opening)
@@ -284,8 +327,10 @@ class PickAndPlace(StateMachine):
         jaw = tool_yaw(self.rig.model.fk(path[-1], "tool"))
         block_yaw = math.atan2(T_grasp[1, 0], T_grasp[0, 0])
         off = abs(wrap_quarter(block_yaw - jaw))
-        if off > self.cfg.yaw_tolerance:
-            self._fail(f"block turned {math.degrees(off):.0f} deg from the jaws")
+        if off > self.cfg.yaw_tolerance:  # known only now, from the aligned view
+            b.outcome = "infeasible"
+            b.reason = f"block turned {math.degrees(off):.0f} deg from the jaws (seen when aligned)"
+            self._why = b.reason
             return E.FAILED
         self.mover.follow(path, "descend to grasp")
         self.rig.arm.set_gripper(max(0.0, side - self.cfg.squeeze))
