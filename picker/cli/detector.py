@@ -60,7 +60,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     t.add_argument("--max-steps", type=_positive_int, default=None)
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     t.add_argument("--head-lr-scale", type=float, default=0.1, help="box head lr / lr")
-    t.add_argument("--init", default=None, help="start from weights (folder or checkpoint.pt)")
+    t.add_argument("--init", nargs="+", default=None, help="start from weights (loaded in order)")
     t.add_argument(
         "--reset-head", action="store_true", help="with --init: keep backbone and RPN only"
     )

@@ -103,8 +103,9 @@ def render_readme(card: dict[str, Any]) -> str:
     lines = [
         f"# {card.get('name', 'detector')}: picker block detector",
         "",
-        "Faster R-CNN (torchvision) on a MobileNetV3-small FPN, trained from scratch "
-        "(no pretrained weights) by `picker detector train`.",
+        "Faster R-CNN (torchvision) on a MobileNetV3-small FPN, trained from random "
+        "initialisation on this project's own synthetic images by `picker detector train` "
+        "(and `picker detector pretrain` where the card says so); no downloaded weights.",
         "",
         f"- classes: {', '.join(card['classes'])}",
         f"- input size: {card['input_size'][0]}x{card['input_size'][1]} px "
@@ -132,6 +133,8 @@ def render_readme(card: dict[str, Any]) -> str:
     if history:
         lines += ["", "The full chain of commands, in order:", ""]
         lines += [f"{i + 1}. `{c}`" for i, c in enumerate(history)]
+    if card.get("training_note"):
+        lines += ["", str(card["training_note"])]
     lines += ["", "## Evaluation", ""]
     if ev:
         lines.append(f"On `{ev.get('data')}` ({ev.get('images')} images, {ev.get('boxes')} boxes):")

@@ -55,7 +55,8 @@ class TrainOptions:
     checkpoint_minutes: float = 3.0
     bn_images: int = 64  # training images that re-estimate BatchNorm statistics
     head_lr_scale: float = 0.1  # the box head's learning rate, relative to ``lr``
-    init: str | None = None  # start from these weights (model folder or checkpoint.pt)
+    init: str | list[str] | None = None  # start from these weights (model folder,
+    # model.pt, checkpoint.pt or a pre-trained backbone); several are loaded in order
     reset_head: bool = False  # with ``init``: keep the backbone and RPN, a new box head
     cls_weight: float = 1.0  # weight of the box classifier's loss
     box_positive_fraction: float = 0.25  # share of block RoIs in the box head's sample
@@ -69,7 +70,15 @@ class TrainOptions:
 def _hardware(device: torch.device) -> str:
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
-    return f"CPU ({platform.processor() or platform.machine()}), {torch.get_num_threads()} threads"
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"CPU ({name}), {torch.get_num_threads()} threads"
 
 
 def _lr_factor(step: int, total: int, warmup: int) -> float:
@@ -130,7 +139,11 @@ def train(
     torch.manual_seed(opts.seed)
     model = build_model(cfg).to(device)
     model.roi_heads.fg_bg_sampler.positive_fraction = opts.box_positive_fraction
-    init_report = _init_from(model, cfg, opts) if ckpt is None and opts.init else None
+    init_report = None
+    if ckpt is None and opts.init:
+        inits = [opts.init] if isinstance(opts.init, str) else list(opts.init)
+        for path in inits:
+            init_report = _init_from(model, cfg, path, opts.reset_head) or init_report
     # Adam moves every weight by about lr per step whatever its gradient; in the box head's
     # 6272-input layer that shifts pre-activations by up to ~10 per step at lr 2e-3 and
     # leaves most ReLUs dead (seen: 1.4 % of fc6 active, class scores uniform), so the
@@ -155,7 +168,8 @@ def train(
     command = command or shlex.join(["picker", *sys.argv[1:]])
     card = _card(cfg, data, opts, command, model, out)
     if opts.init and ckpt is None:
-        init_dir = Path(opts.init) if Path(opts.init).is_dir() else Path(opts.init).parent
+        first = opts.init if isinstance(opts.init, str) else opts.init[0]
+        init_dir = Path(first) if Path(first).is_dir() else Path(first).parent
         if (init_dir / "model.json").is_file():  # how the initial weights were made
             card["training"]["init_training"] = read_card(init_dir).get("training")
     if init_report:
@@ -225,7 +239,7 @@ def train(
     return card
 
 
-def _init_from(model, cfg: ModelConfig, opts: TrainOptions) -> dict | None:
+def _init_from(model, cfg: ModelConfig, path: str, reset_head: bool) -> dict | None:
     """Load ``opts.init`` (a model folder, model.pt or checkpoint.pt) into ``model``;
     with ``reset_head`` the box head keeps its fresh initialisation.
 
@@ -234,7 +248,7 @@ def _init_from(model, cfg: ModelConfig, opts: TrainOptions) -> dict | None:
     """
     from picker.detection.errors import ModelCardError
 
-    p = Path(opts.init)
+    p = Path(path)
     if p.is_dir():
         p = p / WEIGHTS
     blob = torch.load(p, map_location="cpu", weights_only=False)
@@ -242,7 +256,7 @@ def _init_from(model, cfg: ModelConfig, opts: TrainOptions) -> dict | None:
     other = ModelConfig.from_dict(blob["config"])
     if (other.classes, other.input_size) != (cfg.classes, cfg.input_size):
         raise ModelCardError(p, f"initial weights are for {other.classes} {other.input_size}")
-    if opts.reset_head:
+    if reset_head:
         state = {k: v for k, v in state.items() if not k.startswith("roi_heads.")}
     # a pre-trained backbone (picker detector pretrain) fills only backbone.body
     result = model.load_state_dict(state, strict=False)
