@@ -140,7 +140,7 @@ def test_synthetic_samples_are_deterministic_and_labelled() -> None:
         assert set(s.labels) <= {"cat", "fish", "bird", "turtle"}
         assert np.all(s.boxes[:, :2] >= 0) and np.all(s.boxes[:, 2] <= 320)
         assert np.all(s.boxes[:, 3] <= 240) and np.all(s.boxes[:, 2:] > s.boxes[:, :2])
-    assert sum(counts) >= 12  # about two labelled blocks per image on average
+    assert sum(counts) >= 8  # labelled blocks in most images (0-6 blocks, some cut or hidden)
     assert not np.array_equal(synth.sample(3, 6).image, a.image)
 
 

@@ -8,11 +8,13 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from picker.detection.detector import Detection, Detector
 from picker.detection.errors import ModelCardError
+from picker.detection.evaluate import iou_matrix
 from picker.detection.make_dataset import render_dataset
 from picker.paths import data_path
 
@@ -68,19 +70,23 @@ def test_detect_returns_boxes_in_frame_pixels() -> None:
     rand = replace(load_randomisation(path), image_size=(640, 480), block_count=(3, 3))
     synth = SynthRenderer(load_scene(path), rand)
     det = Detector.load(SHIPPED)
-    hits = 0
-    for i in range(4):
+    n = located = right = 0
+    for i in range(6):
         s = synth.sample(FRESH_SEED, i)
         dets = det.detect(s.image)
         assert all(isinstance(d, Detection) and d.score >= 0.5 for d in dets)
+        boxes = np.array([d.box_px for d in dets], float).reshape(-1, 4)
         for box, label, ignore in zip(s.boxes, s.labels, s.ignore, strict=True):
             if ignore:
                 continue
-            near = [
-                d for d in dets if max(abs(a - b) for a, b in zip(d.box_px, box, strict=True)) < 12
-            ]
-            hits += any(d.label == label for d in near)
-    assert hits >= 6
+            n += 1
+            iou = iou_matrix(box[None, :], boxes)[0]
+            if len(iou) and iou.max() >= 0.5:  # boxes in 640x480 frame pixels
+                located += 1
+                right += dets[int(iou.argmax())].label == label
+    assert n >= 8
+    assert located >= 0.8 * n, (located, n)
+    assert right >= 0.5 * n, (right, n)
 
 
 def _copy(tmp_path: Path) -> Path:

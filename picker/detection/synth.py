@@ -169,17 +169,19 @@ class SynthRenderer:
         self._mx, self._my = cv2.convertMaps(self.renderer._map1, self.renderer._map2, cv2.CV_32FC1)
         cw, ch = self.renderer.canvas_size
         self._mask = np.zeros((ch, cw), np.uint8)
+        # Sensor pixels past the lens model's fold see no ray of the model (the renderer
+        # fills them somehow); labels use only the pixels the model images.
         h, w = self._mx.shape
-        border = np.concatenate(
-            [
-                np.column_stack([self._mx[0, :], self._my[0, :]]),
-                np.column_stack([self._mx[:, -1], self._my[:, -1]]),
-                np.column_stack([self._mx[-1, ::-1], self._my[-1, ::-1]]),
-                np.column_stack([self._mx[::-1, 0], self._my[::-1, 0]]),
-            ]
-        )
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        xy = self.camera.normalize(np.column_stack([u.ravel(), v.ravel()]))
+        self._valid = np.isfinite(xy).all(axis=1).reshape(h, w)
         self._footprint = np.zeros((ch, cw), np.uint8)
-        cv2.fillPoly(self._footprint, [np.int32(np.round(border))], 255)
+        cols = np.clip(np.round(self._mx[self._valid]).astype(int), 0, cw - 1)
+        rows = np.clip(np.round(self._my[self._valid]).astype(int), 0, ch - 1)
+        self._footprint[rows, cols] = 255
+        self._footprint = cv2.morphologyEx(
+            self._footprint, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)
+        )
         self.lighting = LightingSpec(
             intensity=rand.intensity,
             color_jitter=rand.color_cast,
@@ -326,7 +328,7 @@ class SynthRenderer:
         seen = int(np.count_nonzero(roi & self._footprint[y0:y1, x0:x1]))
         if seen == 0:
             return None
-        sensor = cv2.remap(self._mask, self._mx, self._my, cv2.INTER_LINEAR) >= 128
+        sensor = (cv2.remap(self._mask, self._mx, self._my, cv2.INTER_LINEAR) >= 128) & self._valid
         ys, xs = np.nonzero(sensor)
         if len(xs) == 0:
             return None
