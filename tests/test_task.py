@@ -116,7 +116,8 @@ class TestSorting:
         infeasible = [b for b in report.blocks if b.outcome == "infeasible"]
         assert len(placed) + len(infeasible) == len(rig.world.blocks)
         assert sum(_placed_right(rig)) == len(placed)
-        assert all(b.final_rms_px is not None and b.final_rms_px <= 0.5 for b in placed)
+        tol = TaskConfig().align_tol_px
+        assert all(b.final_rms_px is not None and b.final_rms_px <= 2 * tol for b in placed)
         assert report.order and report.travel_m > 0
         np.testing.assert_allclose(rig.arm.read_positions(), rig.q_home, atol=0.01)  # home
 

@@ -60,7 +60,7 @@ def check_block(
     jaw = yaw
     for name, T in poses.items():
         try:
-            q = mover.solve_tool(T, q)
+            T, q = mover.quarter_pose(T, q)
             mover.check(q, name)
         except UnreachableError as e:
             return Feasibility(False, f"{name} pose out of reach (residual {e.residual:.3f})")

@@ -22,7 +22,7 @@ from picker.interfaces import Frame, Rig
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import tool_yaw
 from picker.task.locate import Sighting, locate, wrap_quarter
-from picker.task.motion import Mover, tool_down
+from picker.task.motion import Mover, UnsafeCommandError, tool_down
 from picker.task.plan import new_name, plan_blocks
 from picker.task.report import BlockReport, RunReport
 from picker.task.runner import BlockDetector, StateMachine, TaskListener
@@ -318,7 +318,8 @@ class PickAndPlace(StateMachine):
         T_pre[2, 3] = side + self.cfg.pregrasp_clearance
         self.rig.arm.set_gripper(g.max_opening)
         try:
-            q_pre = self.mover.solve_tool(T_pre, self._q())
+            T_pre, q_pre = self.mover.quarter_pose(T_pre, self._q())
+            T_grasp[:3, :3] = T_pre[:3, :3]
             self.mover.move(q_pre, "pre-grasp")
             path = self.mover.line(T_pre, T_grasp, q_pre)
         except UnreachableError as e:
@@ -383,7 +384,12 @@ class PickAndPlace(StateMachine):
         c = bin_slot(self.table.bin(b.bin), self.table.block_side, self._filled.get(b.bin, 0))
         yaw = tool_yaw(self.rig.model.fk(self._q(), "tool"))
         T = tool_down(c[0], c[1], self.cfg.lift_height, yaw)
-        self.mover.move(self.mover.solve_tool(T, self._q()), f"to {b.bin}")
+        try:
+            _, q = self.mover.quarter_pose(T, self._q())
+        except UnreachableError as e:
+            # the check before the grasp found it reachable: a fault of the plan, not the arm
+            raise UnsafeCommandError(f"the bin is out of reach from here: {e}") from None
+        self.mover.move(q, f"to {b.bin}")
         return E.OK if self._still_held() else self._dropped(f"on the way to {b.bin}")
 
     def _place(self) -> Event:

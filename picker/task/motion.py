@@ -104,6 +104,31 @@ class Mover:
             T = make_T(rot_z(yaw) @ R_TOOL_DOWN, T[:3, 3])
         return reach_camera_pose(self.model, T, None, q0, "tool", full=not self.yaw_free)
 
+    def quarter_pose(
+        self, T_base_tool: np.ndarray, q0: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The tool pose turned by a quarter turn or two if need be, and its joint angles.
+
+        A cube looks the same turned by 90 deg about the vertical, so any of the four jaw
+        yaws grasps or places it; with a wrist roll, the one nearest the given yaw that the
+        joint limits allow is taken (a 4-joint arm has only the one its waist gives).
+
+        Raises:
+            UnreachableError: none of the four is reachable.
+        """
+        T = np.asarray(T_base_tool, float)
+        if self.yaw_free:
+            return T, self.solve_tool(T, q0)
+        err: UnreachableError | None = None
+        for k in (0, 1, -1, 2):
+            T_k = make_T(rot_z(k * np.pi / 2) @ T[:3, :3], T[:3, 3])
+            try:
+                return T_k, self.solve_tool(T_k, q0)
+            except UnreachableError as e:
+                err = e
+        assert err is not None
+        raise err
+
     def solve_camera_above(self, xy: np.ndarray, height: float, q0: np.ndarray) -> np.ndarray:
         """Joint angles for the camera ``height`` [m] above the table point ``xy``, looking
         down (best effort for a 4-joint arm)."""
