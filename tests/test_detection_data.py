@@ -102,9 +102,7 @@ def test_merge_matches_classes_by_name_and_refuses_unknown_classes(tmp_path: Pat
     write_coco(tmp_path / "merged" / "annotations.json", merged)
     again = load_dataset(tmp_path / "merged")
     assert again.classes == merged.classes
-    assert [im.path.resolve() for im in again.images] == [
-        im.path.resolve() for im in merged.images
-    ]
+    assert [im.path.resolve() for im in again.images] == [im.path.resolve() for im in merged.images]
     assert all(im.path.exists() for im in again.images)
     with pytest.raises(DatasetError, match=r"\['turtle'\] are not in the model's classes"):
         check_classes(merged, ("cat", "fish", "bird"), tmp_path / "coco")
