@@ -151,8 +151,12 @@ def _rays(camera: CameraModel, uv_px: np.ndarray) -> np.ndarray:
     bad = ~np.isfinite(xy).all(axis=1)
     if bad.any():
         r_f = camera.fold_radius
-        # the distorted radius at the fold (any distortion model; tangential terms are tiny)
-        r_dmax = float(np.hypot(*camera.distort(np.array([[r_f, 0.0]]))[0]))
+        # the radial factor at the fold, for the 5- and the 8-coefficient (rational) model
+        d = list(camera.dist) + [0.0] * (8 - len(camera.dist))
+        k1, k2, _, _, k3, k4, k5, k6 = d
+        s = r_f * r_f
+        radial = (1 + k1 * s + k2 * s * s + k3 * s**3) / (1 + k4 * s + k5 * s * s + k6 * s**3)
+        r_dmax = r_f * radial
         yd = (uv_px[bad, 1] - camera.cy) / camera.fy
         xd = (uv_px[bad, 0] - camera.cx - camera.skew * yd) / camera.fx
         xy[bad] = np.column_stack([xd, yd]) * (r_f / r_dmax)
