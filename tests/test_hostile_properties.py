@@ -1,5 +1,6 @@
 """Properties (hypothesis): a mutated valid file is accepted or raises ConfigError, never
-anything else; the packet parser survives any byte stream (issue 11)."""
+anything else; register encoding never wraps; the packet parser survives any byte stream
+(issue 11)."""
 
 from __future__ import annotations
 
@@ -18,12 +19,31 @@ from hypothesis import strategies as st
 
 from picker.camera import load_camera
 from picker.camera.files import _Loader as CameraYamlLoader
+from picker.dynamixel.control_table import (
+    ACCELERATION_LIMIT_REGISTERS,
+    VELOCITY_LIMIT_REGISTERS,
+    Register,
+    RegisterRangeError,
+    control_table,
+    models,
+)
 from picker.dynamixel.packets import PacketParser, instruction_packet, parse_all
+from picker.dynamixel.servo_map import load_servo_map
+from picker.dynamixel.units import from_si, limit_counts, unit_si
 from picker.errors import ConfigError
 from picker.fiducials import load_config
 from picker.paths import data_path
 from picker.sim.scene import load_scene
 from picker.visual_servo.scenario import load_scenario
+
+
+def _has_si_unit(reg: Register) -> bool:
+    try:
+        unit_si(reg)
+    except ValueError:
+        return False
+    return True
+
 
 SETTINGS = settings(
     max_examples=60,
@@ -176,6 +196,60 @@ def test_mutated_camera_file_is_accepted_or_a_config_error(
     cam = _check(load_camera, path)
     if cam is not None:
         assert cam.fx > 0 and cam.width > 0
+
+
+_SERVO_MAP = _toml_doc(("hardware", "arm4.toml"))
+
+
+@SETTINGS
+@given(doc=mutated(_SERVO_MAP))
+def test_mutated_servo_map_is_accepted_or_a_config_error(
+    tmp_path: Path, doc: dict[str, Any]
+) -> None:
+    (tmp_path / "arm4.urdf").write_text("")
+    smap = _check(load_servo_map, _write_toml(tmp_path / "arm4.toml", doc))
+    if smap is not None:
+        for s in smap.servos:
+            table = control_table(s.model)
+            for names, value in (
+                (VELOCITY_LIMIT_REGISTERS, s.max_velocity),
+                (ACCELERATION_LIMIT_REGISTERS, s.max_acceleration),
+            ):
+                reg = table[next(n for n in names if table.has(n))]
+                reg.encode(limit_counts(reg, value))  # what enable() writes fits
+            lo, hi = s.limit_ticks()
+            assert 0 <= lo < hi < s.resolution
+
+
+# --- register encoding ---------------------------------------------------------------------
+
+_REGISTERS = sorted(
+    {(m, r.name): r for m in models() for r in control_table(m).registers.values()}.items()
+)
+_SI_REGISTERS = [(k, r) for k, r in _REGISTERS if r.unit and _has_si_unit(r)]
+
+
+@settings(max_examples=300, deadline=None)
+@given(item=st.sampled_from(_REGISTERS), value=st.integers(-(2**40), 2**40))
+def test_register_encoding_never_wraps(item: tuple[Any, Register], value: int) -> None:
+    _, reg = item
+    if reg.min_value <= value <= reg.max_value:
+        data = reg.encode(value)
+        assert len(data) == reg.size and reg.decode(data) == value
+    else:
+        with pytest.raises(RegisterRangeError, match=reg.name):
+            reg.encode(value)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    item=st.sampled_from(_SI_REGISTERS),
+    value=st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False),
+)
+def test_si_values_saturate_into_the_register(item: tuple[Any, Register], value: float) -> None:
+    _, reg = item
+    raw = from_si(reg, value)
+    assert reg.decode(reg.encode(raw)) == raw  # fits: saturated, never wrapped
 
 
 # --- the packet parser -------------------------------------------------------------------

@@ -79,10 +79,18 @@ class TestBadFiles:
         [
             ("id = 2\n", "id = 1\n", "servo ID 1 used by both"),
             ("direction = -1", "direction = 0", r"joint\[1\]\[shoulder\].direction"),
-            ('model = "MX-28"', 'model = "AX-12"', "unknown model 'AX-12'"),
+            (
+                'model = "MX-28"',
+                'model = "AX-12"',
+                r"joint\[0\]\[waist\].model: expected one of .*got 'AX-12'",
+            ),
             ("limits_rad = [-2.6, 2.6]", "limits_rad = [-3.5, 2.6]", "outside the encoder"),
             ("limits_rad = [-1.8, 1.8]", "limits_rad = [1.8, -1.8]", "min < max"),
-            ("baud = 1000000\ndirection = -1", "baud = 12345\ndirection = -1", "baud 12345"),
+            (
+                "baud = 1000000\ndirection = -1",
+                "baud = 12345\ndirection = -1",
+                r"baud: .*got 12345",
+            ),
             (
                 "zero_offset_ticks = 2048\nlimits_rad = [-1.8, 1.8]",
                 "zero_offset_ticks = 5000\nlimits_rad = [-1.8, 1.8]",
@@ -122,3 +130,13 @@ class TestBadFiles:
     def test_dump_is_loadable_text(self) -> None:
         text = dumps_servo_map(load_servo_map(ARM4))
         assert "[[joint]]" in text and 'name = "wrist_pitch"' in text
+
+
+def test_saved_strings_are_escaped(tmp_path: Path) -> None:
+    """A Windows port path once made TOML that no longer parsed."""
+    from dataclasses import replace
+
+    (tmp_path / "arm4.urdf").write_text("")
+    m = replace(load_servo_map(ARM4), port='C:\\dev\\COM3 "x"')
+    save_servo_map(m, tmp_path / "arm4.toml")
+    assert load_servo_map(tmp_path / "arm4.toml").port == 'C:\\dev\\COM3 "x"'

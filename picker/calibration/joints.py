@@ -3,8 +3,10 @@
 With torque off, the user moves one joint at a time to its zero pose and to both ends of its
 travel; the present position at each prompt is recorded. The zero pose's ticks become the
 joint's ``zero_offset_ticks``; the two ends, in radians from that zero, shrunk by a safety
-margin, become ``limits_rad``. The direction stays as the servo map has it. The servo map is
-rewritten atomically with the previous file kept as ``<file>.bak``.
+margin, become ``limits_rad``. The direction stays as the servo map has it. Everything is
+checked before the arm is touched. The servo map is rewritten atomically with the previous
+file kept as ``<file>.bak``, changing only the calibrated keys (comments and layout stay),
+and only after the new text loads back.
 
 The prompts are a callback, so the procedure runs the same with a person at the keyboard
 (``input``) and in a test that moves emulated servos between prompts.
@@ -13,13 +15,18 @@ The prompts are a callback, so the procedure runs the same with a person at the 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
-from picker.dynamixel.servo_map import ServoMap, save_servo_map
-from picker.errors import PickerError
+import tomlkit
+
+from picker.config import did_you_mean
+from picker.dynamixel.servo_map import ServoMap, load_servo_map
+from picker.errors import ConfigError, PickerError
+from picker.fileio import atomic_write_text, check_destination
 
 
 class HandGuidedArm(Protocol):
@@ -94,6 +101,16 @@ def joint_calibration(
     return JointCalibration(name, joint.id, int(zero_ticks), end_pair, (lo, hi))
 
 
+def _ask(prompt: Prompt, text: str) -> None:
+    try:
+        prompt(text)
+    except EOFError:
+        raise CalibrationError(
+            "the input ended before every pose was recorded (run it at a terminal, or pipe "
+            "one line per prompt); nothing was written"
+        ) from None
+
+
 def calibrate_joints(
     arm: HandGuidedArm,
     prompt: Prompt,
@@ -113,21 +130,29 @@ def calibrate_joints(
         One :class:`JointCalibration` per joint; nothing is written yet
         (see :func:`write_calibration`).
     """
-    arm.open()
-    arm.disable()  # hand-guiding: the servos must be limp
+    # Everything is checked before the arm is touched: a typo must not turn torque off.
     names = list(joints) if joints else list(arm.servo_map.joint_names)
     by_name = {j.name: j for j in arm.servo_map.joints}
     unknown = [n for n in names if n not in by_name]
     if unknown:
-        raise CalibrationError(f"unknown joints {unknown}; joints: {list(by_name)}")
+        hints = "".join(did_you_mean(n, list(by_name)) for n in unknown)
+        raise CalibrationError(
+            f"unknown joints {unknown}{hints}; joints: {list(by_name)} (the arm was not touched)"
+        )
+    if not (math.isfinite(margin_rad) and 0 <= margin_rad < math.pi / 2):
+        raise CalibrationError(
+            f"margin {margin_rad!r} rad: expected 0 <= margin < pi/2 (the arm was not touched)"
+        )
+    arm.open()
+    arm.disable()  # hand-guiding: the servos must be limp
     out = []
     for name in names:
         sid = by_name[name].id
-        prompt(f"Move joint '{name}' (servo {sid}) to its zero pose, then press Enter.")
+        _ask(prompt, f"Move joint '{name}' (servo {sid}) to its zero pose, then press Enter.")
         zero = arm.present_ticks()[sid]
-        prompt(f"Move joint '{name}' to one end of its travel, then press Enter.")
+        _ask(prompt, f"Move joint '{name}' to one end of its travel, then press Enter.")
         a = arm.present_ticks()[sid]
-        prompt(f"Move joint '{name}' to the other end of its travel, then press Enter.")
+        _ask(prompt, f"Move joint '{name}' to the other end of its travel, then press Enter.")
         b = arm.present_ticks()[sid]
         out.append(joint_calibration(arm.servo_map, name, zero, (a, b), margin_rad=margin_rad))
     return out
@@ -144,18 +169,56 @@ def apply_calibration(servo_map: ServoMap, results: Sequence[JointCalibration]) 
     return out
 
 
+def calibrated_text(servo_map: ServoMap, results: Sequence[JointCalibration], target: Path) -> str:
+    """The servo map file's text with only the calibrated keys changed.
+
+    The document is edited with tomlkit, so comments, layout, key order, relative paths and
+    string escapes stay as they were. Only ``zero_offset_ticks`` and ``limits_rad`` of the
+    calibrated joints change, and ``[arm] urdf`` when ``target`` is in another folder (so
+    that it still points at the same URDF).
+    """
+    doc = tomlkit.parse(servo_map.path.read_text(encoding="utf-8"))
+    tables = {t.get("name"): t for t in doc["joint"]}  # type: ignore[union-attr]
+    for r in results:
+        t = tables[r.name]
+        t["zero_offset_ticks"] = r.zero_offset_ticks
+        t["limits_rad"] = [float(r.limits_rad[0]), float(r.limits_rad[1])]
+    if target.parent.resolve() != servo_map.path.parent.resolve():
+        doc["arm"]["urdf"] = os.path.relpath(servo_map.urdf.resolve(), target.parent.resolve())  # type: ignore[index]
+    return tomlkit.dumps(doc)
+
+
 def write_calibration(
     servo_map: ServoMap, results: Sequence[JointCalibration], path: str | Path | None = None
 ) -> tuple[ServoMap, Path | None]:
     """Write the calibrated servo map atomically, keeping the previous file as ``.bak``.
+
+    The new text is loaded back (from a scratch file beside the target) before it replaces
+    anything: a result the loader would reject is an error and nothing is written.
 
     Args:
         path: where, default the servo map's own file.
 
     Returns:
         (the new servo map, the backup's path or None when there was no previous file).
+
+    Raises:
+        CalibrationError: the calibrated map would not load (nothing written).
+        OutputError: the target cannot be written.
     """
-    new = apply_calibration(servo_map, results)
     target = Path(path) if path is not None else servo_map.path
-    backup = save_servo_map(new, target)
+    check_destination(target, (".toml",), what="servo map")
+    text = calibrated_text(servo_map, results, target)
+    scratch = target.with_name(f".{target.name}.check")
+    try:
+        atomic_write_text(scratch, text)
+        new = load_servo_map(scratch)
+    except ConfigError as e:
+        raise CalibrationError(
+            f"{target}: the calibrated servo map would not load: "
+            f"{e.key + ': ' if e.key else ''}{e.problem}; nothing was written"
+        ) from None
+    finally:
+        scratch.unlink(missing_ok=True)
+    backup = atomic_write_text(target, text, backup=True)
     return replace(new, path=target), backup

@@ -15,12 +15,24 @@ import sys
 import numpy as np
 
 from picker.cli import group
+from picker.cli.options import (
+    float_range,
+    int_range,
+    positive_float,
+    positive_int,
+    probability,
+    seed,
+)
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import PickerError
 from picker.hardware.ports import SDK_LATENCY_MS
 from picker.interfaces import ArmStatus
 from picker.paths import data_path, resolve
+
+#: A USB latency allowance [ms] and a retry budget: a NaN latency made every wait endless.
+_LATENCY = float_range(0, 1000)
+_RETRIES = int_range(0, 100)
 
 
 def add_arm_args(p: argparse.ArgumentParser) -> None:
@@ -33,11 +45,11 @@ def add_arm_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", help="serial device (default: the servo map's [arm] port)")
     p.add_argument(
         "--latency-ms",
-        type=float,
+        type=_LATENCY,
         default=SDK_LATENCY_MS,
         help=f"USB latency allowance in status timeouts (default {SDK_LATENCY_MS:g}, the SDK's)",
     )
-    p.add_argument("--retries", type=int, default=3, help="per transaction (default 3)")
+    p.add_argument("--retries", type=_RETRIES, default=3, help="per transaction (default 3)")
 
 
 def open_arm(args: argparse.Namespace):
@@ -88,10 +100,24 @@ def cmd_scan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _torque_line(status: ArmStatus) -> str:
+    """The header: torque as the servos report it (an alarm may have switched one off)."""
+    known = [s for s in status.servos if s.torque_enabled is not None]
+    if not known:
+        return f"torque {'on' if status.torque_enabled else 'off'}"
+    on = [s for s in known if s.torque_enabled]
+    if len(on) == len(known):
+        return "torque on"
+    if not on:
+        return "torque off"
+    off = ", ".join(f"{s.servo_id} ({s.name})" for s in known if not s.torque_enabled)
+    return f"torque on, except on servo {off}"
+
+
 def format_status(status: ArmStatus) -> str:
     """A table of one :class:`ArmStatus`: one row per servo."""
     lines = [
-        f"torque {'on' if status.torque_enabled else 'off'}",
+        _torque_line(status),
         f"{'id':>3} {'servo':<12} {'deg':>8} {'rad':>7} {'temp C':>6} {'load %':>7}  errors",
     ]
     for s in status.servos:
@@ -104,7 +130,7 @@ def format_status(status: ArmStatus) -> str:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from picker.hardware.bus import ServoBusError
+    from picker.hardware.bus import PortLostError, ServoBusError
 
     clock = WallClock()
     with open_arm(args) as arm:
@@ -114,6 +140,8 @@ def cmd_status(args: argparse.Namespace) -> int:
         while True:  # Ctrl-C ends it (the CLI turns KeyboardInterrupt into exit 130)
             try:
                 text = format_status(arm.status())
+            except PortLostError:
+                raise  # the port itself is gone: watching further shows nothing
             except ServoBusError as e:  # a servo unplugged: say so and keep watching
                 text = f"bus error: {e}"
             # Home the cursor and clear, so the table stays in place.
@@ -183,7 +211,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
     p = hw.add_parser("scan", help="ping every ID: which servos answer, with model numbers")
     p.add_argument("--port", required=True, help="serial device")
-    p.add_argument("--baud", type=int, nargs="+", default=[1_000_000], help="default 1000000")
+    p.add_argument(
+        "--baud", type=positive_int, nargs="+", default=[1_000_000], help="default 1000000"
+    )
     p.add_argument(
         "--protocol",
         type=float,
@@ -193,23 +223,27 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         help="default both",
     )
     p.add_argument("--ids", default="0-252", help="IDs to ping, e.g. '1-6' (default 0-252)")
-    p.add_argument("--latency-ms", type=float, default=SDK_LATENCY_MS)
+    p.add_argument("--latency-ms", type=_LATENCY, default=SDK_LATENCY_MS)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_scan)
 
     p = hw.add_parser("status", help="live table of positions, temperatures, loads, errors")
     add_arm_args(p)
     p.add_argument("--once", action="store_true", help="print one table and exit")
-    p.add_argument("--period", type=float, default=0.2, help="seconds between updates")
+    p.add_argument(
+        "--period", type=float_range(0.01, 3600), default=0.2, help="seconds between updates"
+    )
     p.set_defaults(func=cmd_status)
 
     p = hw.add_parser("jog", help="move one joint by (or to) an angle, then stop as on_stop says")
     add_arm_args(p)
     p.add_argument("--joint", required=True, help="joint name, as in the servo map")
-    p.add_argument("--deg", type=float, required=True, help="degrees to move by")
+    p.add_argument("--deg", type=float_range(-720, 720), required=True, help="degrees to move by")
     p.add_argument("--absolute", action="store_true", help="--deg is the target, not a step")
-    p.add_argument("--tol-deg", type=float, default=1.0, help="arrival tolerance (default 1)")
-    p.add_argument("--timeout", type=float, default=10.0, help="seconds (default 10)")
+    p.add_argument(
+        "--tol-deg", type=positive_float, default=1.0, help="arrival tolerance (default 1)"
+    )
+    p.add_argument("--timeout", type=positive_float, default=10.0, help="seconds (default 10)")
     p.set_defaults(func=cmd_jog)
 
     p = hw.add_parser("torque", help="torque on (safe start, holds) or off (limp)")
@@ -220,13 +254,15 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p = bench.add_parser(
         "bus", help="control cycles between the driver and the emulated bus (JSON)"
     )
-    p.add_argument("--cycles", type=int, default=1000)
-    p.add_argument("--drop", type=float, default=0.0, help="packet drop rate (emulator)")
-    p.add_argument("--corrupt", type=float, default=0.0, help="packet corrupt rate (emulator)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cycles", type=positive_int, default=1000)
+    p.add_argument("--drop", type=probability, default=0.0, help="packet drop rate (emulator)")
+    p.add_argument(
+        "--corrupt", type=probability, default=0.0, help="packet corrupt rate (emulator)"
+    )
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument(
         "--servo-map", default=str(data_path("hardware", "arm4.toml")), help="default arm4.toml"
     )
-    p.add_argument("--retries", type=int, default=3)
-    p.add_argument("--latency-ms", type=float, default=SDK_LATENCY_MS)
+    p.add_argument("--retries", type=_RETRIES, default=3)
+    p.add_argument("--latency-ms", type=_LATENCY, default=SDK_LATENCY_MS)
     p.set_defaults(func=cmd_bench_bus)

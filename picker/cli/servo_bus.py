@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from picker.cli import group
+from picker.cli.options import int_range, positive_float, probability, seed
 from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import PickerError
 from picker.paths import data_path, resolve
@@ -58,22 +59,22 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument(
         "--drop",
         metavar="P",
-        type=float,
+        type=probability,
         default=0.0,
         help="probability that a status packet is not sent (default 0)",
     )
     p.add_argument(
         "--corrupt",
         metavar="P",
-        type=float,
+        type=probability,
         default=0.0,
         help="probability that one bit of a status packet is flipped (default 0)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the fault injection (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the fault injection (default 0)")
     p.add_argument(
         "--silent",
         metavar="ID",
-        type=int,
+        type=int_range(0, 252),
         action="append",
         default=[],
         help="servo ID that answers nothing, as if unplugged (repeatable)",
@@ -89,13 +90,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument(
         "--return-delay",
         metavar="COUNT",
-        type=int,
+        type=int_range(0, 254),
         help="return delay time of every servo, in 2 us counts (default: factory 250 = 500 us)",
     )
     p.add_argument(
         "--duration",
         metavar="S",
-        type=float,
+        type=positive_float,
         help="stop after S seconds (default: serve until Ctrl-C)",
     )
     p.set_defaults(func=run)
@@ -121,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
         else data_path("hardware", "arm4.toml")
     )
     smap = load_servo_map(path)
+    if args.link is not None and not args.link.parent.is_dir():
+        raise PickerError(f"--link {args.link}: folder {args.link.parent} does not exist")
     registers = {} if args.return_delay is None else {"return_delay_time": args.return_delay}
     bus = ServoBusEmulator(
         smap,

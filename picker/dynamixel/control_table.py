@@ -64,6 +64,22 @@ class UnknownModelError(PickerError):
     """No control table for a model name or model number."""
 
 
+class RegisterRangeError(PickerError):
+    """A value does not fit its register (refused, never wrapped)."""
+
+    def __init__(self, reg: Register, value: int) -> None:
+        self.register, self.value = reg, value
+        super().__init__(
+            f"register {reg.name} ({reg.size} byte{'s' if reg.size > 1 else ''}) holds "
+            f"{reg.min_value}..{reg.max_value}, got {value}: refused (not wrapped)"
+        )
+
+
+#: Registers that shape a servo's own motion towards its goal, in order of preference.
+VELOCITY_LIMIT_REGISTERS = ("profile_velocity", "moving_speed")
+ACCELERATION_LIMIT_REGISTERS = ("profile_acceleration", "goal_acceleration")
+
+
 @dataclass(frozen=True)
 class Register:
     """One control-table item.
@@ -97,14 +113,31 @@ class Register:
     def writable(self) -> bool:
         return self.access == "RW"
 
+    @property
+    def min_value(self) -> int:
+        """The smallest value the register holds (two's complement when signed)."""
+        return -(1 << (8 * self.size - 1)) if self.signed else 0
+
+    @property
+    def max_value(self) -> int:
+        """The largest value the register holds."""
+        return (1 << (8 * self.size - (1 if self.signed else 0))) - 1
+
     def decode(self, data: bytes | bytearray | memoryview) -> int:
         """The register's value from its little-endian bytes."""
         return int.from_bytes(data[: self.size], "little", signed=self.signed)
 
     def encode(self, value: int) -> bytes:
-        """Little-endian bytes of ``value``, wrapped to the register's width."""
-        value = int(value) & ((1 << (8 * self.size)) - 1)
-        return value.to_bytes(self.size, "little")
+        """Little-endian bytes of ``value``.
+
+        Raises:
+            RegisterRangeError: ``value`` does not fit: it is never wrapped (256 in a byte
+                would be 0, which in a limit register means "no limit").
+        """
+        v = int(value)
+        if not self.min_value <= v <= self.max_value:
+            raise RegisterRangeError(self, v)
+        return v.to_bytes(self.size, "little", signed=self.signed)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ Joint angle from ticks: ``q = direction * (ticks - zero_offset_ticks) * 2 pi / r
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, replace
 from functools import cache
@@ -40,10 +41,15 @@ from pathlib import Path
 
 import numpy as np
 
-from picker.dynamixel.control_table import control_table, models
-from picker.errors import ConfigError
+from picker.config import Field, Int, Num, Pair, Str, Table, Tables, config_error, load_toml
+from picker.dynamixel.control_table import (
+    ACCELERATION_LIMIT_REGISTERS,
+    VELOCITY_LIMIT_REGISTERS,
+    control_table,
+    models,
+)
+from picker.dynamixel.units import unit_si
 from picker.fileio import atomic_write_text
-from picker.tomlfile import read_toml
 
 
 @dataclass(frozen=True)
@@ -187,89 +193,107 @@ class ServoMap:
         return replace(self, joints=joints)
 
 
-def _get(table: dict, key: str, typ: type | tuple[type, ...], path: Path, where: str):
-    if key not in table:
-        raise ConfigError(path, "missing", key=f"{where}.{key}")
-    value = table[key]
-    if typ is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, typ) or isinstance(value, bool):
-        tname = typ.__name__ if isinstance(typ, type) else "/".join(t.__name__ for t in typ)
-        raise ConfigError(path, f"expected {tname}, got {value!r}", key=f"{where}.{key}")
-    return value
+def _servo_fields(gripper: bool) -> dict[str, Field]:
+    fields: dict[str, Field] = {
+        "name": Str(),
+        "id": Int(ge=0, le=252),
+        "model": Str(choices=tuple(sorted(KNOWN_MODELS))),
+        "protocol": Num(choices=(1.0, 2.0)),
+        "baud": Int(choices=_BAUDS),
+        "direction": Int(choices=(1, -1)),
+        "zero_offset_ticks": Int(ge=0),
+        "limits_rad": Pair(Num(ge=-2 * math.pi, le=2 * math.pi), strict=True),
+        "max_velocity": Num(gt=0, default=JointServo.max_velocity),
+        "max_acceleration": Num(gt=0, default=JointServo.max_acceleration),
+    }
+    if gripper:
+        fields |= {
+            "open_ticks": Int(ge=0),
+            "closed_ticks": Int(ge=0),
+            "max_opening": Num(gt=0, le=0.5),
+        }
+    return fields
 
 
-def _parse_servo(t: dict, path: Path, where: str, gripper: bool) -> JointServo:
-    name = _get(t, "name", str, path, where)
-    where = f"{where}[{name}]"
-    sid = _get(t, "id", int, path, where)
-    if not 0 <= sid <= 252:
-        raise ConfigError(path, f"servo ID {sid} outside 0..252", key=f"{where}.id")
-    model = _get(t, "model", str, path, where)
-    if model not in KNOWN_MODELS:
-        raise ConfigError(
-            path, f"unknown model {model!r}; known: {sorted(KNOWN_MODELS)}", key=f"{where}.model"
-        )
-    protocol = _get(t, "protocol", float, path, where)
-    if protocol not in KNOWN_MODELS[model].protocols:
-        raise ConfigError(
-            path,
-            f"{model} speaks protocol {KNOWN_MODELS[model].protocols}, not {protocol}",
-            key=f"{where}.protocol",
-        )
-    baud = _get(t, "baud", int, path, where)
-    if baud not in _BAUDS:
-        raise ConfigError(path, f"baud {baud} not one of {_BAUDS}", key=f"{where}.baud")
-    direction = _get(t, "direction", int, path, where)
-    if direction not in (1, -1):
-        raise ConfigError(
-            path, f"direction must be 1 or -1, got {direction}", key=f"{where}.direction"
-        )
-    res = KNOWN_MODELS[model].resolution
-    zero = _get(t, "zero_offset_ticks", int, path, where)
-    if not 0 <= zero < res:
-        raise ConfigError(path, f"{zero} outside 0..{res - 1}", key=f"{where}.zero_offset_ticks")
-    lim = _get(t, "limits_rad", list, path, where)
-    if len(lim) != 2 or not all(isinstance(v, int | float) for v in lim) or not lim[0] < lim[1]:
-        raise ConfigError(
-            path, f"expected [min, max] with min < max, got {lim!r}", key=f"{where}.limits_rad"
-        )
-    kw = dict(
-        name=name,
-        id=sid,
-        model=model,
-        protocol=protocol,
-        baud=baud,
-        direction=direction,
-        zero_offset_ticks=zero,
-        limits_rad=(float(lim[0]), float(lim[1])),
+def _servo_label(key: str, i: int, raw: dict) -> str:
+    name = raw.get("name")
+    return f"{key}[{i}][{name}]" if isinstance(name, str) else f"{key}[{i}]"
+
+
+#: The servo map's declaration; rules between keys (encoder range, IDs) are in the loader.
+SERVO_MAP_SCHEMA = Table(
+    {
+        "arm": Table(
+            {
+                "name": Str(),
+                "urdf": Str(),
+                "port": Str(default="/dev/ttyUSB0"),
+                "on_stop": Str(choices=("hold", "disable"), default="hold"),
+            }
+        ),
+        "joint": Tables(Table(_servo_fields(False)), min_len=1, label=_servo_label),
+        "gripper": Table(_servo_fields(True)),
+    }
+)
+
+
+def _motion_limit_problem(model: str, key: str, value: float) -> str | None:
+    """Why ``value`` does not fit the model's own limit register, or None.
+
+    The firmware register is how the limit reaches the servo; a value past what it holds
+    would have to be clamped or (as it once was) wrapped to 0, which means "no limit".
+    """
+    table = control_table(model)
+    names = VELOCITY_LIMIT_REGISTERS if key == "max_velocity" else ACCELERATION_LIMIT_REGISTERS
+    name = next((n for n in names if table.has(n)), None)
+    if name is None:
+        return None
+    reg = table[name]
+    # limit_counts(reg, value) <= max_value, without making an int of a huge value.
+    if value / unit_si(reg) + 1e-9 < reg.max_value + 1:
+        return None
+    unit = "rad/s" if key == "max_velocity" else "rad/s^2"
+    most = reg.max_value * unit_si(reg)
+    return (
+        f"{value:g} {unit} is more than {model}'s {name} register holds "
+        f"({reg.max_value} counts = {most:.4g} {unit})"
     )
-    for opt in ("max_velocity", "max_acceleration"):
-        if opt in t:
-            v = _get(t, opt, float, path, where)
-            if v <= 0:
-                raise ConfigError(path, f"must be > 0, got {v}", key=f"{where}.{opt}")
-            kw[opt] = v
+
+
+def _check_servo(path: Path, key: str, t: dict, gripper: bool) -> JointServo:
+    """Rules between one servo's keys; ``t`` is its checked table."""
+    model = KNOWN_MODELS[t["model"]]
+    if t["protocol"] not in model.protocols:
+        raise config_error(
+            path,
+            f"{key}.protocol",
+            f"{model.name} speaks protocol {model.protocols}, not {t['protocol']}",
+        )
+    res = model.resolution
+    ticks = (
+        ("zero_offset_ticks", "open_ticks", "closed_ticks") if gripper else ("zero_offset_ticks",)
+    )
+    for k in ticks:
+        if not t[k] < res:
+            raise config_error(path, f"{key}.{k}", f"{t[k]} outside 0..{res - 1}")
+    for k in ("max_velocity", "max_acceleration"):
+        problem = _motion_limit_problem(model.name, k, t[k])
+        if problem:
+            raise config_error(path, f"{key}.{k}", problem)
     servo: JointServo
     if gripper:
-        for k in ("open_ticks", "closed_ticks"):
-            v = _get(t, k, int, path, where)
-            if not 0 <= v < res:
-                raise ConfigError(path, f"{v} outside 0..{res - 1}", key=f"{where}.{k}")
-            kw[k] = v
-        if kw["open_ticks"] == kw["closed_ticks"]:
-            raise ConfigError(path, "open_ticks equals closed_ticks", key=f"{where}.open_ticks")
-        kw["max_opening"] = _get(t, "max_opening", float, path, where)
-        servo = GripperServo(**kw)
+        if t["open_ticks"] == t["closed_ticks"]:
+            raise config_error(path, f"{key}.open_ticks", "open_ticks equals closed_ticks")
+        servo = GripperServo(**t)
     else:
-        servo = JointServo(**kw)
+        servo = JointServo(**t)
     for side, q in zip(("min", "max"), servo.limits_rad, strict=True):
-        ticks = servo.rad_to_ticks(q)
-        if not 0 <= ticks < res:
-            raise ConfigError(
+        tick = servo.rad_to_ticks(q)
+        if not 0 <= tick < res:
+            raise config_error(
                 path,
-                f"{side} limit {q:.3f} rad is tick {ticks}, outside the encoder's 0..{res - 1}",
-                key=f"{where}.limits_rad",
+                f"{key}.limits_rad",
+                f"{side} limit {q:.3f} rad is tick {tick}, outside the encoder's 0..{res - 1}",
             )
     return servo
 
@@ -279,49 +303,51 @@ def load_servo_map(path: str | Path) -> ServoMap:
 
     Raises:
         ConfigError: naming the file, the key and the problem.
+
+    Example:
+        >>> from picker.paths import data_path
+        >>> load_servo_map(data_path("hardware", "arm4.toml")).joint_names
+        ('waist', 'shoulder', 'elbow', 'wrist_pitch')
     """
     path = Path(path)
-    doc = read_toml(path)
-    arm = doc.get("arm")
-    if not isinstance(arm, dict):
-        raise ConfigError(path, "missing [arm] table")
-    name = _get(arm, "name", str, path, "arm")
-    urdf = path.parent / _get(arm, "urdf", str, path, "arm")
-    on_stop = arm.get("on_stop", "hold")
-    if on_stop not in ("hold", "disable"):
-        raise ConfigError(path, f"expected 'hold' or 'disable', got {on_stop!r}", key="arm.on_stop")
-    joints_raw = doc.get("joint")
-    if not isinstance(joints_raw, list) or not joints_raw:
-        raise ConfigError(path, "missing [[joint]] entries")
-    joints = tuple(_parse_servo(t, path, f"joint[{i}]", False) for i, t in enumerate(joints_raw))
-    if "gripper" not in doc:
-        raise ConfigError(path, "missing [gripper] table")
-    gripper = _parse_servo(doc["gripper"], path, "gripper", True)
+    doc = load_toml(path, SERVO_MAP_SCHEMA, "servo map file")
+    joints = tuple(
+        _check_servo(path, f"joint[{i}][{t['name']}]", t, False) for i, t in enumerate(doc["joint"])
+    )
+    gripper = _check_servo(path, "gripper", doc["gripper"], True)
     assert isinstance(gripper, GripperServo)
     seen: dict[int, str] = {}
     for s in (*joints, gripper):
         if s.id in seen:
-            raise ConfigError(path, f"servo ID {s.id} used by both {seen[s.id]!r} and {s.name!r}")
+            raise config_error(
+                path, None, f"servo ID {s.id} used by both {seen[s.id]!r} and {s.name!r}"
+            )
         seen[s.id] = s.name
     names = [j.name for j in joints]
     if len(set(names)) != len(names):
-        raise ConfigError(path, f"duplicate joint names in {names}")
+        raise config_error(path, "joint", f"duplicate joint names in {names}")
+    arm = doc["arm"]
     return ServoMap(
         path=path,
-        name=name,
-        urdf=urdf,
-        port=str(arm.get("port", "/dev/ttyUSB0")),
-        on_stop=on_stop,
+        name=arm["name"],
+        urdf=path.parent / arm["urdf"],
+        port=arm["port"],
+        on_stop=arm["on_stop"],
         joints=joints,
         gripper=gripper,
     )
 
 
+def _q(text: str) -> str:
+    """A TOML basic string: JSON's escapes are TOML's (a Windows port path stays valid)."""
+    return json.dumps(text, ensure_ascii=False)
+
+
 def _servo_toml(s: JointServo) -> list[str]:
     lines = [
-        f'name = "{s.name}"',
+        f"name = {_q(s.name)}",
         f"id = {s.id}",
-        f'model = "{s.model}"',
+        f"model = {_q(s.model)}",
         f"protocol = {s.protocol:.1f}",
         f"baud = {s.baud}",
         f"direction = {s.direction}",
@@ -343,10 +369,10 @@ def dumps_servo_map(m: ServoMap) -> str:
     """TOML text of a servo map (round-trips through :func:`load_servo_map`)."""
     out = [
         "[arm]",
-        f'name = "{m.name}"',
-        f'urdf = "{Path(m.urdf).name}"',
-        f'port = "{m.port}"',
-        f'on_stop = "{m.on_stop}"',
+        f"name = {_q(m.name)}",
+        f"urdf = {_q(Path(m.urdf).name)}",
+        f"port = {_q(m.port)}",
+        f"on_stop = {_q(m.on_stop)}",
         "",
     ]
     for j in m.joints:

@@ -236,7 +236,10 @@ class DynamixelArm:
         """
         if not self.bus.is_open or not self._armed:
             return []
-        self.bus.recover()  # the stop may follow an interrupted transaction
+        try:
+            self.bus.recover()  # the stop may follow an interrupted transaction
+        except PickerError as e:  # the port is gone: nothing can reach the servos
+            return [e]
         if self.servo_map.on_stop == "disable":
             errors = torque_off_all(self.bus, self._servos)
             self._torque = self._armed = False

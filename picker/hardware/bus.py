@@ -18,8 +18,8 @@ parameters with ``GroupBulkRead`` and calls ``bulkReadTx`` itself.)
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any, Protocol
 
 from dynamixel_sdk import (
@@ -37,10 +37,18 @@ from dynamixel_sdk import (
 from picker.clock import WallClock
 from picker.dynamixel.control_table import Register, decode_errors, decode_status_error_p2
 from picker.errors import PickerError
-from picker.hardware.errors import ServoBusError, ServoSetupError
-from picker.hardware.ports import SDK_LATENCY_MS, LatencyPortHandler, open_port
+from picker.hardware.errors import PortLostError, ServoBusError, ServoSetupError
+from picker.hardware.ports import (
+    PORT_FAULTS,
+    SDK_LATENCY_MS,
+    LatencyPortHandler,
+    echoes,
+    fault_reason,
+    open_port,
+)
+from picker.hardware.stats import BusStats, Reply
 
-__all__ = ["BusStats", "DynamixelBus", "Reply", "ServoBusError", "ServoSetupError"]
+__all__ = ["BusStats", "DynamixelBus", "PortLostError", "Reply", "ServoBusError", "ServoSetupError"]
 
 #: Communication results worth sending the instruction again for.
 _RETRYABLE = frozenset({COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_TX_FAIL, COMM_PORT_BUSY})
@@ -61,49 +69,6 @@ class _PacketHandler(Protocol):
         self, port: Any, dxl_id: int, address: int, length: int, data: list[int]
     ) -> tuple[int, int]: ...
     def bulkReadTx(self, port: Any, *args: Any) -> int: ...  # noqa: N802
-
-
-@dataclass
-class BusStats:
-    """Counts of what happened on the bus since it was opened.
-
-    ``retries`` counts instructions sent again; the fault counters count each failed
-    attempt by its cause; ``failures`` counts operations that ran out of retries.
-    """
-
-    transactions: int = 0
-    retries: int = 0
-    timeouts: int = 0
-    corrupt: int = 0
-    tx_failures: int = 0
-    lost_writes: int = 0
-    rejected: int = 0
-    failures: int = 0
-
-    @property
-    def faults(self) -> int:
-        """Every detected fault: timeouts, corrupt packets, failed sends and lost writes."""
-        return self.timeouts + self.corrupt + self.tx_failures + self.lost_writes
-
-    def as_dict(self) -> dict[str, int]:
-        return {
-            "transactions": self.transactions,
-            "retries": self.retries,
-            "timeouts": self.timeouts,
-            "corrupt": self.corrupt,
-            "tx_failures": self.tx_failures,
-            "lost_writes": self.lost_writes,
-            "rejected": self.rejected,
-            "failures": self.failures,
-        }
-
-
-@dataclass(frozen=True)
-class Reply:
-    """One servo's status packet from a group read: its data bytes and its error byte."""
-
-    data: bytes
-    error: int
 
 
 class DynamixelBus:
@@ -143,6 +108,8 @@ class DynamixelBus:
         self.last_error: dict[int, int] = {}
         self.ph: _PacketHandler = PacketHandler(self.protocol)
         self.port: LatencyPortHandler | None = None
+        #: Set once the port has failed at the OS level; every later use raises it again.
+        self.lost: PortLostError | None = None
         self._clock = WallClock()
 
     # -- port --------------------------------------------------------------------------------
@@ -160,13 +127,28 @@ class DynamixelBus:
         if self.port is not None:
             try:
                 self.port.closePort()
+            except PORT_FAULTS:
+                pass  # a lost port is closed as far as it can be
             finally:
                 self.port = None
 
     def _port(self) -> LatencyPortHandler:
+        if self.lost is not None:
+            raise self.lost
         if self.port is None:
             raise PickerError(f"servo bus {self.port_name}: port is not open")
         return self.port
+
+    @contextmanager
+    def _os_faults(self, instruction: str) -> Iterator[None]:
+        """Turn an OS-level port failure inside the block into :class:`PortLostError`."""
+        try:
+            yield
+        except PORT_FAULTS as e:
+            if self.port is not None:
+                self.port.is_using = False
+            self.lost = PortLostError(self.port_name, fault_reason(e), instruction)
+            raise self.lost from e
 
     def recover(self) -> None:
         """Make the port usable after a failed or interrupted transaction.
@@ -181,14 +163,25 @@ class DynamixelBus:
         port.is_using = False
         ser = port.ser
         t0 = last = self._clock.now()
-        while True:
-            now = self._clock.now()
-            if ser.in_waiting:
-                ser.reset_input_buffer()
-                last = now
-            elif now - last >= 0.002 or now - t0 >= 0.05:
-                break
-            self._clock.sleep(0.0005)
+        with self._os_faults("recovery"):
+            while True:
+                now = self._clock.now()
+                if ser.in_waiting:
+                    ser.reset_input_buffer()
+                    last = now
+                elif now - last >= 0.002 or now - t0 >= 0.05:
+                    break
+                self._clock.sleep(0.0005)
+
+    def echoes(self) -> bool:
+        """Whether the line sends our own bytes back (a loopback, not a bus): see
+        :func:`picker.hardware.ports.echoes`."""
+        port = self._port()
+        with self._os_faults("echo check"):
+            self.recover()
+            found = echoes(port.ser, self.protocol, self.latency_ms, self._clock)
+        self.recover()
+        return found
 
     # -- status error byte -------------------------------------------------------------------
 
@@ -231,7 +224,8 @@ class DynamixelBus:
         attempt = 0
         while True:
             self.stats.transactions += 1
-            payload, result, error = send()
+            with self._os_faults(instruction):
+                payload, result, error = send()
             if result == COMM_SUCCESS:
                 self.last_error[servo_id] = error
                 problem = self._status_problem(error)
@@ -312,7 +306,8 @@ class DynamixelBus:
         attempt = 0
         while True:
             self.stats.transactions += 1
-            result = group.txPacket()
+            with self._os_faults(f"SYNC_WRITE {reg.name}"):
+                result = group.txPacket()
             if result == COMM_SUCCESS:
                 return
             self._count(result)
@@ -366,7 +361,8 @@ class DynamixelBus:
         out: dict[int, Reply] = {}
         attempt = 0
         while True:
-            failed, text, retryable = self._read_group_once(port, pending, spans, out)
+            with self._os_faults(self._group_name(spans)):
+                failed, text, retryable = self._read_group_once(port, pending, spans, out)
             if failed is None:
                 return out
             # Retry the failed servo last, so the servos after it (whose packets may have been

@@ -42,6 +42,42 @@ class ServoBusError(ArmFault):
         )
 
 
+class PortLostError(ServoBusError):
+    """The serial port failed at the OS level: the adapter was unplugged, or the emulator
+    behind a pseudo-terminal stopped. Every later transaction on the bus raises it again.
+
+    Attributes:
+        port: the port's name.
+        reason: the OS's words (``"Input/output error"``).
+    """
+
+    def __init__(self, port: str, reason: str, instruction: str = "") -> None:
+        self.port, self.reason = port, reason
+        self.servo_ids, self.servo_id = (), None
+        self.instruction, self.result, self.retries = instruction, reason, 0
+        during = f" during {instruction}" if instruction else ""
+        ArmFault.__init__(
+            self,
+            f"port {port} lost{during}: {reason} (adapter unplugged, or the servo-bus "
+            "emulator stopped?)",
+        )
+
+
+class EchoingPortError(PickerError):
+    """The port returns every byte sent to it: a loopback, not a servo bus.
+
+    Without this check the echo of a PING reads as a status packet, and of a READ as a
+    model number (512), so every ID seems to answer.
+    """
+
+    def __init__(self, port: str) -> None:
+        self.port = port
+        super().__init__(
+            f"{port} echoes every byte sent to it (a loopback adapter, or TX wired to RX "
+            "with no servo on the bus?): no servo answers there (nothing was moved)"
+        )
+
+
 class ServoSetupError(PickerError):
     """Configured servos are missing or are another model; nothing was moved.
 
@@ -56,6 +92,9 @@ class ServoSetupError(PickerError):
         missing: Mapping[int, str],
         wrong_model: Mapping[int, tuple[int, int]],
         names: Mapping[int, str],
+        *,
+        protocol: float | None = None,
+        baud: int | None = None,
     ) -> None:
         self.missing = dict(missing)
         self.wrong_model = dict(wrong_model)
@@ -66,4 +105,14 @@ class ServoSetupError(PickerError):
             )
         for i, (found, want) in sorted(self.wrong_model.items()):
             lines.append(f"servo {servo_label(i, names)} is model number {found}, expected {want}")
-        super().__init__(f"servo bus on {port}: " + "; ".join(lines) + " (nothing was moved)")
+        hint = ""
+        if self.missing and not self.wrong_model and len(self.missing) == len(names or missing):
+            # Nobody answered: most often the wrong protocol or baud rate, not a dead bus.
+            tried = f"tried protocol {protocol:.1f} at {baud} baud" if protocol else "tried"
+            hint = (
+                f"; {tried} (the servo map's); `picker hw scan --port {port} --protocol "
+                "1.0 2.0 --baud 57600 1000000` lists what answers at other settings"
+            )
+        super().__init__(
+            f"servo bus on {port}: " + "; ".join(lines) + hint + " (nothing was moved)"
+        )

@@ -12,13 +12,21 @@ from __future__ import annotations
 
 import glob
 import os
+import termios
 from pathlib import Path
+from typing import Any
 
 import serial
 from dynamixel_sdk import PortHandler
 from serial.tools import list_ports
 
+from picker.dynamixel.packets import PING, instruction_packet
 from picker.errors import PickerError
+from picker.interfaces import Clock
+
+#: What a serial port raises when the device goes away (pyserial's SerialException is an
+#: OSError; its termios calls raise termios.error).
+PORT_FAULTS = (OSError, termios.error)
 
 #: The SDK's own USB latency allowance (``dynamixel_sdk.port_handler.LATENCY_TIMER``), in ms.
 SDK_LATENCY_MS = 16.0
@@ -111,3 +119,29 @@ def open_port(name: str, baud: int, *, latency_ms: float = SDK_LATENCY_MS) -> La
     if not ok:
         raise PortOpenError(f"serial port {name!r}: baud rate {baud} not supported by the SDK")
     return port
+
+
+def fault_reason(e: BaseException) -> str:
+    """The OS's words for a port fault (``"Input/output error"``)."""
+    if isinstance(e, OSError) and e.strerror:
+        return e.strerror
+    if isinstance(e, termios.error) and len(e.args) > 1:
+        return str(e.args[1])
+    return str(e) or type(e).__name__
+
+
+def echoes(ser: Any, protocol: float, latency_ms: float, clock: Clock) -> bool:
+    """Whether the serial line ``ser`` sends our own bytes back (a loopback, not a bus).
+
+    Sends a PING to ID 253, which no servo map uses, and compares what comes back within
+    a status timeout with what was sent: on a loopback the echo of a PING would read as a
+    servo's answer, and of a READ as model number 512.
+    """
+    sent = instruction_packet(protocol, 253, PING)
+    ser.write(sent)
+    got = b""
+    deadline = clock.now() + (2 * latency_ms + 10) / 1000
+    while len(got) < len(sent) and clock.now() < deadline:
+        got += ser.read(len(sent) - len(got))
+        clock.sleep(0.0005)
+    return got == sent

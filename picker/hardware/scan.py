@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from picker.dynamixel.control_table import UnknownModelError, table_for_model_number
 from picker.hardware.bus import DynamixelBus, ServoBusError
+from picker.hardware.errors import EchoingPortError
 from picker.hardware.ports import SDK_LATENCY_MS
 
 
@@ -33,6 +34,10 @@ def scan_bus(
 
     Each silent ID costs one status timeout (about 34 ms at the SDK's latency), so a full
     scan of one baud and protocol takes ~9 s; narrow ``ids`` to go faster.
+
+    Raises:
+        EchoingPortError: the port echoes what is sent (a loopback: every ID would seem
+            to answer, as model 512).
     """
     found: list[FoundServo] = []
     ids = list(ids)
@@ -41,6 +46,8 @@ def scan_bus(
             bus = DynamixelBus(port, baud, protocol, retries=0, latency_ms=latency_ms)
             bus.open()
             try:
+                if bus.echoes():
+                    raise EchoingPortError(port)
                 for sid in ids:
                     try:
                         number = bus.ping(sid)

@@ -22,16 +22,17 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from picker.dynamixel.control_table import Register
+from picker.dynamixel.control_table import (
+    ACCELERATION_LIMIT_REGISTERS,
+    VELOCITY_LIMIT_REGISTERS,
+    Register,
+)
 from picker.dynamixel.servo_map import ServoMap
 from picker.dynamixel.units import limit_counts
 from picker.errors import ConfigError, PickerError, servo_label
 from picker.hardware.bus import DynamixelBus, ServoBusError, ServoSetupError
+from picker.hardware.errors import EchoingPortError
 from picker.hardware.readback import ServoLayout
-
-#: Registers that shape a servo's own motion towards its goal, in order of preference.
-VELOCITY_LIMIT_REGISTERS = ("profile_velocity", "moving_speed")
-ACCELERATION_LIMIT_REGISTERS = ("profile_acceleration", "goal_acceleration")
 
 
 def bus_settings(
@@ -87,7 +88,11 @@ def check_servos(
         if number != s.table.model_number:
             wrong[sid] = (number, s.table.model_number)
     if missing or wrong:
-        raise ServoSetupError(bus.port_name, missing, wrong, names)
+        if bus.echoes():
+            raise EchoingPortError(bus.port_name)
+        raise ServoSetupError(
+            bus.port_name, missing, wrong, names, protocol=bus.protocol, baud=bus.baud
+        )
 
 
 def set_return_delay_zero(

@@ -37,6 +37,21 @@ PACKET_IDLE_S = 0.02
 SEND_WAIT_S = 0.1
 
 
+def _holders(device: str) -> list[int]:
+    """Other processes that have ``device`` open (from ``/proc``; empty where there is none)."""
+    pids = []
+    for fd_dir in Path("/proc").glob("[0-9]*/fd"):
+        pid = int(fd_dir.parent.name)
+        if pid == os.getpid():
+            continue
+        try:
+            if any(os.readlink(fd) == device for fd in fd_dir.iterdir()):
+                pids.append(pid)
+        except OSError:  # gone, or not ours to look at
+            continue
+    return sorted(pids)
+
+
 class PtyLink:
     """Serve an emulator on a new pseudo-terminal.
 
@@ -77,7 +92,16 @@ class PtyLink:
                     raise ServoBusEmulatorError(
                         f"--link {self._symlink}: exists and is not a symlink"
                     )
-                self._symlink.unlink()
+                target = os.path.realpath(self._symlink)
+                holders = _holders(target) if os.path.exists(target) else []
+                if holders:
+                    # Taking the name would cut the clients of a live emulator off silently.
+                    raise ServoBusEmulatorError(
+                        f"--link {self._symlink}: points to {target}, which process "
+                        f"{', '.join(map(str, holders))} has open (a running emulator?); "
+                        "stop it, or choose another --link"
+                    )
+                self._symlink.unlink()  # stale: its pseudo-terminal is gone
             self._symlink.symlink_to(self.port)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="servo-bus-emulator", daemon=True)
