@@ -111,6 +111,30 @@ def _ask(prompt: Prompt, text: str) -> None:
         ) from None
 
 
+def check_request(
+    servo_map: ServoMap, joints: Sequence[str] | None, margin_rad: float
+) -> list[str]:
+    """The joints to calibrate (default all), once the request is known to be valid.
+
+    Raises:
+        CalibrationError: an unknown joint (with a suggestion) or a margin outside
+            ``[0, pi/2)``; the arm has not been touched.
+    """
+    names = list(joints) if joints else list(servo_map.joint_names)
+    known = list(servo_map.joint_names)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        hints = "".join(did_you_mean(n, known) for n in unknown)
+        raise CalibrationError(
+            f"unknown joints {unknown}{hints}; joints: {known} (the arm was not touched)"
+        )
+    if not (math.isfinite(margin_rad) and 0 <= margin_rad < math.pi / 2):
+        raise CalibrationError(
+            f"margin {margin_rad!r} rad: expected 0 <= margin < pi/2 (the arm was not touched)"
+        )
+    return names
+
+
 def calibrate_joints(
     arm: HandGuidedArm,
     prompt: Prompt,
@@ -131,18 +155,8 @@ def calibrate_joints(
         (see :func:`write_calibration`).
     """
     # Everything is checked before the arm is touched: a typo must not turn torque off.
-    names = list(joints) if joints else list(arm.servo_map.joint_names)
+    names = check_request(arm.servo_map, joints, margin_rad)
     by_name = {j.name: j for j in arm.servo_map.joints}
-    unknown = [n for n in names if n not in by_name]
-    if unknown:
-        hints = "".join(did_you_mean(n, list(by_name)) for n in unknown)
-        raise CalibrationError(
-            f"unknown joints {unknown}{hints}; joints: {list(by_name)} (the arm was not touched)"
-        )
-    if not (math.isfinite(margin_rad) and 0 <= margin_rad < math.pi / 2):
-        raise CalibrationError(
-            f"margin {margin_rad!r} rad: expected 0 <= margin < pi/2 (the arm was not touched)"
-        )
     arm.open()
     arm.disable()  # hand-guiding: the servos must be limp
     out = []

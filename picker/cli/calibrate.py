@@ -20,14 +20,15 @@ from picker.fileio import check_destination, check_folder
 
 
 def cmd_joints(args: argparse.Namespace) -> int:
-    from picker.calibration.joints import calibrate_joints, write_calibration
+    from picker.calibration.joints import calibrate_joints, check_request, write_calibration
     from picker.dynamixel.servo_map import load_servo_map
     from picker.paths import resolve
 
     # Checked before the arm is touched: a bad destination must not cost the procedure.
     target = args.output or resolve(args.servo_map, "hardware")
     check_destination(target, (".toml",), what="--output" if args.output else "--servo-map")
-    load_servo_map(resolve(args.servo_map, "hardware"))
+    smap = load_servo_map(resolve(args.servo_map, "hardware"))
+    check_request(smap, args.joint, math.radians(args.margin_deg))
     with open_arm(args) as arm:
         print("Torque goes off: hold the arm. Ctrl-C aborts without writing anything.")
         results = calibrate_joints(
