@@ -134,3 +134,25 @@ def test_os_error_is_one_line(
     code, err = run_cli(["servo", "sim", "--scenario", "scenarios/square.toml"], capsys)
     assert code == 2
     assert err == "picker: error: /dev/ttyUSB0: Input/output error\n"
+
+
+def test_failed_write_leaves_the_old_file_and_no_debris(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A full disk at the moment of replacing: an OutputError, the old file intact."""
+    import os
+
+    from picker.errors import OutputError
+    from picker.fileio import atomic_write_text
+
+    path = tmp_path / "map.toml"
+    path.write_text("old")
+
+    def full(src: object, dst: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full)
+    with pytest.raises(OutputError, match=r"cannot write .*map.toml: No space left on device"):
+        atomic_write_text(path, "new", backup=True)
+    assert path.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.toml", "map.toml.bak"]
