@@ -13,11 +13,12 @@ when it is upright). Units are metres.
   ``cv2.aruco.CharucoBoard`` geometry (origin at the board's outer corner), corners
   identified by id, so partial views work.
 
-Example:
-    >>> board = Board.chessboard(9, 6, 0.025)
-    >>> det = detect(board, gray)  # None when the pattern is not found
-    >>> det.corners_px.shape, det.object_points.shape
-    ((54, 2), (54, 3))
+Usage (an illustration, not run)::
+
+        board = Board.chessboard(9, 6, 0.025)
+        det = detect(board, gray)  # None when the pattern is not found
+        det.corners_px.shape, det.object_points.shape
+        ((54, 2), (54, 3))
 """
 
 from __future__ import annotations

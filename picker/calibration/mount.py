@@ -13,10 +13,11 @@ Format (YAML)::
     residual_mm: 0.3
     views: 20
 
-Example:
-    >>> mount = load_mount("calibration/camera_mount.yaml")
-    >>> model = apply_mount(ArmModel(urdf), mount)  # model.fk(q, "camera") uses it
-    >>> model = calibrated_model(ArmModel(urdf))  # the default file if there is one
+Usage (an illustration, not run)::
+
+        mount = load_mount("calibration/camera_mount.yaml")
+        model = apply_mount(ArmModel(urdf), mount)  # model.fk(q, "camera") uses it
+        model = calibrated_model(ArmModel(urdf))  # the default file if there is one
 """
 
 from __future__ import annotations

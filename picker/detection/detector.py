@@ -4,10 +4,11 @@ Frames of any size are resized to the model's input size (area interpolation, as
 training images were made), and boxes come back in the frame's pixels. Detections below
 the score threshold are dropped and the rest pass class-wise NMS.
 
-Example:
-    >>> det = Detector.load("models/blocks")
-    >>> for d in det.detect(frame):   # frame: BGR uint8 H x W x 3, or a picker Frame
-    ...     print(d.label, d.score, d.box_px)
+Usage (an illustration, not run)::
+
+        det = Detector.load("models/blocks")
+        for d in det.detect(frame):   # frame: BGR uint8 H x W x 3, or a picker Frame
+            print(d.label, d.score, d.box_px)
 """
 
 from __future__ import annotations

@@ -149,11 +149,12 @@ def _motion_blur(img: np.ndarray, length: float, angle: float) -> np.ndarray:
 class SynthRenderer:
     """Renders labelled images; deterministic for a given (seed, index).
 
-    Example:
-        >>> synth = SynthRenderer(load_scene("sim/default.toml"), load_randomisation(...))
-        >>> s = synth.sample(seed=1, index=0)
-        >>> s.image.shape
-        (240, 320, 3)
+    Usage (an illustration, not run)::
+
+            synth = SynthRenderer(load_scene("sim/default.toml"), load_randomisation(...))
+            s = synth.sample(seed=1, index=0)
+            s.image.shape
+            (240, 320, 3)
     """
 
     def __init__(

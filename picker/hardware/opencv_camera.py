@@ -14,9 +14,10 @@ Sources:
     * a folder of images (a recorded session): OpenCV's image-sequence reader on the
       files' printf pattern (``frame%04d.png``), at ``fps`` (default 30).
 
-Example:
-    >>> with OpenCVCamera("session/", model=load_camera("calibration/usb.yaml")) as cam:
-    ...     frame = cam.read()  # Frame(image BGR uint8, t [s], index)
+Usage (an illustration, not run)::
+
+        with OpenCVCamera("session/", model=load_camera("calibration/usb.yaml")) as cam:
+            frame = cam.read()  # Frame(image BGR uint8, t [s], index)
 """
 
 from __future__ import annotations

@@ -42,8 +42,9 @@ def _fill(canvas: np.ndarray, px: np.ndarray, color: tuple[float, float, float])
 class FlatShape:
     """A flat polygon on the table (paper, tape, a coin): ``outline`` is N x 2 world x y.
 
-    Example:
-        >>> world.props.append(FlatShape(disc((0.2, 0.05), 0.01), (30, 30, 200)))
+    Usage (an illustration, not run)::
+
+            world.props.append(FlatShape(disc((0.2, 0.05), 0.01), (30, 30, 200)))
     """
 
     outline: np.ndarray
