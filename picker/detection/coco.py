@@ -83,7 +83,8 @@ def read_coco(path: str | Path) -> LabelledSet:
 def coco_dict(data: LabelledSet, root: Path, info: dict[str, Any] | None = None) -> dict:
     """The COCO document of a set; file names relative to ``root``; ids from 1."""
     cat_id = {c: i + 1 for i, c in enumerate(data.classes)}
-    images, anns = [], []
+    images: list[dict] = []
+    anns: list[dict] = []
     for i, im in enumerate(data.images, start=1):
         try:
             name = str(Path(im.path).resolve().relative_to(root.resolve()))

@@ -12,6 +12,7 @@ import contextlib
 import io
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -116,7 +117,7 @@ def evaluate(
     from pycocotools.cocoeval import COCOeval
 
     cat = {c: i + 1 for i, c in enumerate(classes)}
-    gt_doc = {
+    gt_doc: dict[str, Any] = {
         "images": [
             {"id": i + 1, "width": im.width, "height": im.height}
             for i, im in enumerate(data.images)
@@ -231,14 +232,14 @@ def write_worst(
         wrong = sum(1 for t, q in pairs if t != q)
         scored.append((m + f + wrong, i))
     scored.sort(key=lambda t: (-t[0], t[1]))
-    paths = []
+    paths: list[Path] = []
     for rank, (_, i) in enumerate(scored[:k]):
         rec = data.images[i]
         img = read_image(rec.path)
         empty = Prediction(np.zeros((0, 4)), [], np.zeros(0))
         pair = np.hstack([draw(img, rec, empty, thr), draw(img, None, preds[i], thr)])
         ok, buf = cv2.imencode(".png", pair)
-        p = out / f"worst_{rank:02d}_{Path(rec.path).stem}.png"
-        atomic_write_bytes(p, buf.tobytes())
-        paths.append(p)
+        path = out / f"worst_{rank:02d}_{Path(rec.path).stem}.png"
+        atomic_write_bytes(path, buf.tobytes())
+        paths.append(path)
     return paths

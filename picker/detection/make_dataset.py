@@ -83,7 +83,7 @@ def render_dataset(
         pool = None
     else:
         pool = mp.get_context("spawn").Pool(workers, _init, (str(scene_path), rand, str(out)))
-        it = pool.imap(_render_one, jobs, chunksize=8)
+        it = pool.imap(_render_one, jobs, chunksize=8)  # type: ignore[assignment]  # imap and map both iterate
     try:
         for index, anns in it:
             results[index] = anns

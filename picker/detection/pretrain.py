@@ -112,7 +112,7 @@ class CropClassifier(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: B x 3 x 64 x 64 RGB in [0, 1] -> B x (classes + 1) logits."""
-        f = self.features((x - self.mean) / self.std)
+        f = self.features((x - self.mean) / self.std)  # type: ignore[operator]  # mean and std are registered buffers
         return self.fc(f.mean(dim=(2, 3)))
 
 

@@ -71,10 +71,10 @@ def _texture(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
         p = int(rng.integers(8, 60))
         v = (((x // p) + (y // p)) % 2).astype(np.float32) * 2 - 1
     elif kind == 3:  # cloth: blurred noise
-        v = cv2.GaussianBlur(rng.standard_normal((h, w)).astype(np.float32), (0, 0), 3)
+        v = cv2.GaussianBlur(rng.standard_normal((h, w)).astype(np.float32), (0, 0), 3)  # type: ignore[assignment]  # cv2 stubs widen the dtype
         v /= max(float(np.abs(v).max()), 1e-6)
     else:  # stripes
-        p = rng.uniform(6, 40)
+        p = rng.uniform(6, 40)  # type: ignore[assignment]  # a float period
         v = np.sign(np.sin(x * (2 * math.pi / p))).astype(np.float32)
     amp = rng.uniform(0.03, 0.35)
     second = rng.uniform(25, 235, 3)
@@ -124,7 +124,7 @@ def _occluder(rng: np.random.Generator, w: int, h: int) -> tuple[np.ndarray, tup
             y = along * h
             x0, x1 = (0, depth * w) if edge == 2 else (w - depth * w, w)
             pts = [(x0, y - half), (x1, y - half), (x1, y + half), (x0, y + half)]
-        cv2.fillPoly(mask, [np.int32(pts)], 255)
+        cv2.fillPoly(mask, [np.asarray(pts, np.int32)], 255)
         color = tuple(float(v) for v in rng.uniform(20, 90, 3))
     else:  # hand: an ellipse reaching in
         cx = along * w if edge in (0, 1) else (0 if edge == 2 else w)
@@ -180,7 +180,7 @@ class SynthRenderer:
         cols = np.clip(np.round(self._mx[self._valid]).astype(int), 0, cw - 1)
         rows = np.clip(np.round(self._my[self._valid]).astype(int), 0, ch - 1)
         self._footprint[rows, cols] = 255
-        self._footprint = cv2.morphologyEx(
+        self._footprint = cv2.morphologyEx(  # type: ignore[assignment]  # cv2 stubs widen the dtype
             self._footprint, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)
         )
         self.lighting = LightingSpec(
@@ -226,7 +226,7 @@ class SynthRenderer:
             T = camera_down(x + off[0], y + off[1], z + h, yaw)
         else:
             eye = np.array(SURVEY_EYE) + rng.uniform(-1, 1, 3) * r.survey_jitter
-            T = camera_down(*eye, float(rng.uniform(-0.35, 0.35)))
+            T = camera_down(*eye, float(rng.uniform(-0.35, 0.35)))  # type: ignore[call-arg]  # eye has 3 elements
         return _tilt(T, rng, r.tilt_deg)
 
     def sample(self, seed: int, index: int) -> Sample:
@@ -290,7 +290,7 @@ class SynthRenderer:
             labels.append(bt.label)
             ignore.append(bool(vis < MIN_VISIBLE or small))
         return Sample(
-            image=image,
+            image=image,  # type: ignore[arg-type]  # cv2 stubs: image is set above
             jpeg=jpeg,
             boxes=np.array(boxes, float).reshape(-1, 4),
             labels=labels,
@@ -314,14 +314,14 @@ class SynthRenderer:
         if np.any(P[:, 2] < 0.01):
             return None
         p = P @ self.renderer.K_ideal.T
-        hull = cv2.convexHull(np.float32(p[:, :2] / p[:, 2:3])).reshape(-1, 2)
+        hull = cv2.convexHull(np.asarray(p[:, :2] / p[:, 2:3], np.float32)).reshape(-1, 2)
         cw, ch = self.renderer.canvas_size
         x0, y0 = np.maximum(np.floor(hull.min(axis=0)).astype(int) - 1, 0)
         x1, y1 = np.minimum(np.ceil(hull.max(axis=0)).astype(int) + 2, [cw, ch])
         if x1 <= x0 or y1 <= y0:
             return None
         self._mask[:] = 0
-        cv2.fillConvexPoly(self._mask, np.int32(np.round(hull * 16)), 255, cv2.LINE_8, 4)
+        cv2.fillConvexPoly(self._mask, np.round(hull * 16).astype(np.int32), 255, cv2.LINE_8, 4)
         roi = self._mask[y0:y1, x0:x1]
         full = int(np.count_nonzero(roi))
         if full == 0:
@@ -339,7 +339,7 @@ class SynthRenderer:
         box = (xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5)
         w, h = self.camera.width, self.camera.height
         box = (max(box[0], 0.0), max(box[1], 0.0), min(box[2], w), min(box[3], h))
-        return tuple(float(v) for v in box), frac
+        return (float(box[0]), float(box[1]), float(box[2]), float(box[3])), frac
 
 
 def _near_block(prop: object, world: World) -> bool:

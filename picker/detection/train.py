@@ -100,7 +100,7 @@ def _classes_and_size(data: LabelledSet, opts: TrainOptions) -> tuple[tuple[str,
         size = max(sizes) if len(sizes) == 1 else (320, 240)
         info = [s.get("image_size") for s in data.sources if s.get("image_size")]
         if info:
-            size = tuple(info[0])
+            size = tuple(info[0])  # type: ignore[arg-type]  # set when the model was built
     return data.classes, (int(size[0]), int(size[1]))
 
 

@@ -178,7 +178,8 @@ def random_props(
                 float(rng.uniform(150, 240)),
             )
         else:
-            color = tuple(float(v) for v in rng.uniform(20, 240, 3))
+            rgb = rng.uniform(20, 240, 3)
+            color = (float(rgb[0]), float(rgb[1]), float(rgb[2]))
         kind = int(rng.integers(6))
         if kind == 0:  # coin or sticker
             out.append(FlatShape(disc(center, float(rng.uniform(0.003, 0.015))), color))
