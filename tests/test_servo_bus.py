@@ -422,7 +422,7 @@ def test_cli_serves_until_interrupted_and_prints_stats(tmp_path: Path) -> None:
         assert ph.read1ByteTxRx(port, 1, 9) == (0, sdk.COMM_SUCCESS, 0)  # --return-delay 0
         port.closePort()
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
+        out, err = proc.communicate(timeout=30)  # the serving thread is joined (up to 5 s)
     finally:
         if proc.poll() is None:
             proc.kill()

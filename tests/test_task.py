@@ -272,9 +272,12 @@ class TestFailures:
 
 
 def test_sigint_stops_safely_with_exit_130(tmp_path: Path) -> None:
+    """Ctrl-C while the arm servos on a block: the HIL rig (real time, so the interrupt
+    lands mid-alignment; the simulated rig can finish before the signal arrives)."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cmd = ["run", "--hil", "--seed", "1", "--detector", "truth", "--count", "1"]
     p = subprocess.Popen(
-        [sys.executable, "-m", "picker", "run", "--sim", "--seed", "1", "--detector", "truth"],
+        [sys.executable, "-m", "picker", *cmd],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
     assert p.stderr is not None
