@@ -408,9 +408,12 @@ def test_cli_serves_until_interrupted_and_prints_stats(tmp_path: Path) -> None:
         "--servo-map", str(ROOT / "hardware" / "arm5.toml"), "--link", str(link),
         "--silent", "6", "--return-delay", "0",
     ]  # fmt: skip
+    # a launcher without job control (a background `bash -c`) leaves SIGINT ignored in
+    # its children; the emulator must see Ctrl-C as a terminal would send it
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
-    )
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     try:
         port_path = proc.stdout.readline().strip()
         assert port_path.startswith("/dev/pts/") and os.readlink(link) == port_path

@@ -279,6 +279,8 @@ def test_sigint_stops_safely_with_exit_130(tmp_path: Path) -> None:
     p = subprocess.Popen(
         [sys.executable, "-m", "picker", *cmd],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        # a launcher without job control leaves SIGINT ignored in its children
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     assert p.stderr is not None
     for line in p.stderr:  # wait until it is moving a block
