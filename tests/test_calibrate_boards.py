@@ -68,10 +68,12 @@ def test_charuco_partial_view_is_detected_by_id(renderer: Renderer) -> None:
 def test_edge_width_grows_with_blur(renderer: Renderer) -> None:
     image, _ = render_board(renderer, CHESSBOARD, camera_down(0.20, 0.0, 0.26))
     det = detect(CHESSBOARD, image)
+    assert det is not None
     sharp = edge_width_px(image, det)
     blurred = edge_width_px(cv2.GaussianBlur(image, (0, 0), 2.0), det)
-    assert 1.5 < sharp < 3.0
+    assert 1.5 < sharp < 3.0  # a sharp rendering: about 2 px
     assert blurred > 4.0  # the default rejection threshold
+    assert blurred > 1.5 * sharp  # the measure follows the blur, not the board
 
 
 def test_bad_board_descriptions() -> None:
