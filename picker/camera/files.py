@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from picker.camera.model import CameraModel, _check_model, _shape_str
-from picker.config.yamlfile import StrictLoader
+from picker.config.yamlfile import StrictLoader, read_text
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
 
@@ -52,16 +52,7 @@ _OPENCV_HEADER = re.compile(r"\A\s*%YAML:1\.0[^\n]*\n")
 
 
 def _read_yaml(path: Path) -> tuple[dict[str, Any], Literal["opencv", "ros"]]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(path, "file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(path, "is a directory, not a camera file") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(path, f"not a text (UTF-8) file: {e.reason}") from None
-    except OSError as e:
-        raise ConfigError(path, f"cannot read: {e.strerror or e}") from None
+    text = read_text(path, folder="is a directory, not a camera file")
     fmt: Literal["opencv", "ros"] = (
         "opencv" if _OPENCV_HEADER.match(text) or "!!opencv-matrix" in text else "ros"
     )

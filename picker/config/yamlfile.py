@@ -73,6 +73,24 @@ def yaml_problem(e: yaml.YAMLError) -> str:
     return f"not valid YAML{where}: {problem}"
 
 
+def read_text(path: Path, folder: str = "is a folder, not a file") -> str:
+    """A configuration file's text (UTF-8).
+
+    Raises:
+        ConfigError: missing, a folder (``folder`` says so), not UTF-8 or unreadable.
+    """
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(path, "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(path, folder) from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(path, f"not a text (UTF-8) file: {e.reason}") from None
+    except OSError as e:
+        raise ConfigError(path, f"cannot read: {e.strerror or e}") from None
+
+
 def read_yaml(path: str | Path, loader: type[StrictLoader] = StrictLoader) -> Any:
     """The parsed document of a YAML file (read with ``loader``).
 
@@ -81,16 +99,7 @@ def read_yaml(path: str | Path, loader: type[StrictLoader] = StrictLoader) -> An
             (a repeated key included), naming the file and the line.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(path, "file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(path, "is a folder, not a file") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(path, f"not a text (UTF-8) file: {e.reason}") from None
-    except OSError as e:
-        raise ConfigError(path, f"cannot read: {e.strerror or e}") from None
+    text = read_text(path)
     try:
         return yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as e:
