@@ -42,10 +42,8 @@ def load_detector(spec: str, rig: Rig):
     if spec == "truth":
         from picker.rigs.truth_detector import TruthDetector
 
-        cam = getattr(rig.camera, "last_truth", None)
         if not hasattr(rig.camera, "last_truth"):
             raise PickerError("--detector truth needs a simulated camera (--sim or --hil)")
-        del cam
         return TruthDetector(rig.camera)  # type: ignore[arg-type]
     from picker.detection.detector import Detector
 

@@ -199,12 +199,9 @@ class PickAndPlace(StateMachine):
             lost_frames_max=max(1, round(self.cfg.reacquire_s / AlignConfig().dt)),
             tol_px=self.cfg.align_tol_px,
         )
-        aligner = Aligner(
-            self.rig.arm, self.camera, self.rig.clock, self.rig.model, self.rig.camera_model,
-            max_velocity=np.array([j.max_velocity for j in self.rig.servo_map.joints]),
-            tick_rad=np.array([j.tick_rad for j in self.rig.servo_map.joints]),
-            config=cfg, fiducials=self.fiducials, measure=self.measure,
-            on_frame=self._on_align_frame,
+        aligner = Aligner.from_rig(
+            self.rig, cfg, fiducials=self.fiducials, measure=self.measure,
+            on_frame=self._on_align_frame, camera=self.camera,
         )  # fmt: skip
         try:
             choose = choose_near(

@@ -169,12 +169,14 @@ class Aligner:
         fiducials: FiducialConfig | None = None,
         measure: Callable[[np.ndarray], np.ndarray] | None = None,
         on_frame: Callable[[Frame], None] | None = None,
+        camera: Camera | None = None,
     ) -> Self:
-        """The aligner of a rig: its arm, camera, clock, models and servo limits."""
+        """The aligner of a rig: its arm, camera (or ``camera``, e.g. the rig's camera
+        behind a watchdog), clock, models and servo limits."""
         joints = rig.servo_map.joints
         return cls(
             rig.arm,
-            rig.camera,
+            camera or rig.camera,
             rig.clock,
             rig.model,
             rig.camera_model,
