@@ -84,6 +84,28 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     q.add_argument("--init", default=None, help="start from a detector's backbone")
     q.set_defaults(func=cmd_pretrain)
 
+    c = g.add_parser(
+        "train-classifier",
+        help="train the class stage: a crop classifier that names each detected block",
+        description=(
+            "Train the detector's class stage on the labelled boxes of the datasets and "
+            "write MODEL/classifier.pt beside the detector's weights (classes from MODEL's "
+            "card). The detector then names each box from this network's view of its "
+            "pixels. Checkpoints to MODEL/checkpoint_classifier.pt; --resume continues."
+        ),
+    )
+    c.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
+    c.add_argument("--model", required=True, help="detector folder (models/NAME)")
+    c.add_argument("--steps", type=_positive_int, default=4000, help="(%(default)s)")
+    c.add_argument("--batch-size", type=_positive_int, default=128, help="(%(default)s)")
+    c.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (%(default)s)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--eval-every", type=_positive_int, default=500, help="steps")
+    c.add_argument("--threads", type=_positive_int, default=1, help="CPU threads (%(default)s)")
+    c.add_argument("--max-steps", type=_positive_int, default=None, help="stop early")
+    c.add_argument("--resume", action="store_true", help="continue from the checkpoint")
+    c.set_defaults(func=cmd_train_classifier)
+
     e = g.add_parser(
         "eval",
         help="COCO mAP, per-class AP and class confusion of weights on a dataset",
@@ -164,6 +186,26 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     card = train(args.data, args.out, opts, resume=args.resume)
     print(json.dumps({"out": args.out, "validation": card.get("validation")}))
+    return 0
+
+
+def cmd_train_classifier(args: argparse.Namespace) -> int:
+    import shlex
+
+    from picker.detection.train_classifier import ClassifierOptions, train_classifier
+
+    opts = ClassifierOptions(
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        eval_every=args.eval_every,
+        threads=args.threads,
+        max_steps=args.max_steps,
+    )
+    command = shlex.join(["picker", *sys.argv[1:]])
+    report = train_classifier(args.data, args.model, opts, resume=args.resume, command=command)
+    print(json.dumps({k: v for k, v in report.items() if k != "history"}))
     return 0
 
 

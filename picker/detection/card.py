@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import json
 from pathlib import Path
+from pickle import UnpicklingError
 from typing import Any
 
 import torch
@@ -44,8 +45,10 @@ def load_weights(folder: str | Path) -> tuple[ModelConfig, dict[str, torch.Tenso
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         return ModelConfig.from_dict(blob["config"]), blob["state_dict"]
-    except (KeyError, RuntimeError, ValueError, TypeError) as e:
-        raise ModelCardError(path, f"not a picker detector weights file: {e}") from None
+    except (KeyError, RuntimeError, ValueError, TypeError, EOFError, UnpicklingError) as e:
+        raise ModelCardError(
+            path, f"not a picker detector weights file: {str(e).partition(chr(10))[0]}"
+        ) from None
 
 
 def write_card(folder: str | Path, card: dict[str, Any]) -> None:
@@ -128,6 +131,21 @@ def render_readme(card: dict[str, Any]) -> str:
             f"- training: {tr.get('steps')} steps, {tr.get('epochs_done')} epochs, "
             f"{tr.get('images_seen')} images, {tr.get('seconds', 0) / 60:.1f} min on "
             f"{tr.get('hardware')}",
+        ]
+    cls = card.get("classifier")
+    if cls:
+        c = cls.get("config", {})
+        lines += [
+            "",
+            f"Class stage (`classifier.pt`, {cls.get('weights_bytes', '?')} bytes): a crop "
+            f"classifier that names each detected box from a {c.get('crop')} px crop of it "
+            "(see `picker/detection/classifier.py`).",
+            "",
+            f"- weights: `{cls.get('command')}` (seed {cls.get('seed')})",
+            f"- training: {cls.get('steps')} steps of {cls.get('batch_size')} crops, "
+            f"{cls.get('crops_train')} labelled boxes, {cls.get('seconds', 0) / 60:.1f} min on "
+            f"{cls.get('hardware')}; validation accuracy {cls.get('val_accuracy')} on "
+            f"{cls.get('crops_val')} boxes",
         ]
     history = card.get("history") or []
     if history:

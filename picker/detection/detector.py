@@ -20,15 +20,20 @@ from typing import Any
 
 import numpy as np
 import torch
-from torchvision.ops import batched_nms
 
 from picker.detection.card import check_card, load_weights, read_card, write_card
+from picker.detection.classifier import CropClassifier
 from picker.detection.data import check_classes, load_datasets
 from picker.detection.errors import ModelCardError
 from picker.detection.evaluate import Prediction, evaluate, predict_records, write_worst
+from picker.detection.inference import Boxes, agnostic_detections, tensor_to_bgr
 from picker.detection.model import ModelConfig, build_model
 from picker.detection.tensors import read_image, to_tensor
+from picker.detection.train_classifier import CLASSIFIER, load_classifier
 from picker.paths import resolve
+
+#: Lowest score of a class hypothesis kept for evaluation (torchvision's default, 0.01).
+EVAL_MIN_SCORE = 0.01
 
 
 @dataclass(frozen=True)
@@ -50,12 +55,14 @@ class Detector:
         score_threshold: float = 0.5,
         nms_iou: float = 0.5,
         card: dict[str, Any] | None = None,
+        classifier: CropClassifier | None = None,
     ) -> None:
         self.model = model.eval()
         self.cfg = cfg
         self.score_threshold = score_threshold
         self.nms_iou = nms_iou
         self.card = card or {}
+        self.classifier = classifier.eval() if classifier is not None else None
 
     @property
     def classes(self) -> tuple[str, ...]:
@@ -69,9 +76,12 @@ class Detector:
     def load(path: str | Path, score_threshold: float = 0.5, nms_iou: float = 0.5) -> Detector:
         """Load ``path`` (a model folder with model.pt and model.json).
 
+        A ``classifier.pt`` in the folder (``picker detector train-classifier``) names the
+        boxes; without one the box head does.
+
         Raises:
-            ModelCardError: missing files, or weights whose classes or input size differ
-                from their model card's.
+            ModelCardError: missing files, or weights (detector or class stage) whose
+                classes or input size differ from their model card's.
         """
         folder = resolve(path, "models")
         if not folder.is_dir():
@@ -86,30 +96,58 @@ class Detector:
             raise ModelCardError(
                 folder / "model.pt", f"weights do not fit the model: {e}"
             ) from None
-        return Detector(model, cfg, score_threshold, nms_iou, card)
+        classifier = None
+        if (folder / CLASSIFIER).is_file():
+            classifier = load_classifier(folder / CLASSIFIER)
+            if classifier.cfg.classes != cfg.classes:
+                raise ModelCardError(
+                    folder / CLASSIFIER,
+                    f"class stage has classes {list(classifier.cfg.classes)} but the detector "
+                    f"{list(cfg.classes)}",
+                    key="classes",
+                )
+        return Detector(model, cfg, score_threshold, nms_iou, card, classifier)
+
+    def _class_probs(self, t: torch.Tensor, found: Boxes) -> np.ndarray:
+        """N x C probabilities of each box's class: the class stage's, else the box head's."""
+        if self.classifier is None or len(found.boxes) == 0:
+            return found.class_probs
+        return self.classifier.probabilities(tensor_to_bgr(t), found.boxes)
 
     @torch.no_grad()
     def detect(self, frame: Any) -> list[Detection]:
         """Blocks in one frame (BGR uint8 H x W x 3, or anything with ``.image``), best
-        first."""
+        first: one detection per block, ``score`` = objectness x p(its class)."""
         image = getattr(frame, "image", frame)
         t, sx, sy = to_tensor(np.asarray(image), self.cfg.input_size)
-        res = self.model([t])[0]
-        return self._post(res, sx, sy)
-
-    def _post(self, res: dict[str, torch.Tensor], sx: float, sy: float) -> list[Detection]:
-        keep = res["scores"] >= self.score_threshold
-        boxes, scores, labels = res["boxes"][keep], res["scores"][keep], res["labels"][keep]
-        idx = batched_nms(boxes, scores, labels, self.nms_iou)
+        found = agnostic_detections(self.model, [t], nms_iou=self.nms_iou)[0]
+        probs = self._class_probs(t, found)
         out = []
-        for i in idx.tolist():
-            x0, y0, x1, y1 = (float(v) for v in boxes[i])
+        for box, obj, p in zip(found.boxes, found.objectness, probs, strict=True):
+            k = int(np.argmax(p))
+            score = float(obj * p[k])
+            if score >= self.score_threshold:
+                x0, y0, x1, y1 = (float(v) for v in box)
+                box_px = (x0 / sx, y0 / sy, x1 / sx, y1 / sy)
+                out.append(Detection(box_px, self.cfg.classes[k], score))
+        return sorted(out, key=lambda d: -d.score)
+
+    @torch.no_grad()
+    def forward(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
+        """torchvision-style results on network inputs, for evaluation: every box with each
+        class whose score (objectness x p(class)) is at least :data:`EVAL_MIN_SCORE`."""
+        out = []
+        for t, found in zip(images, agnostic_detections(self.model, images), strict=True):
+            scores = found.objectness[:, None] * self._class_probs(t, found)
+            i, k = np.nonzero(scores >= EVAL_MIN_SCORE)
+            order = np.argsort(-scores[i, k], kind="stable")
+            i, k = i[order], k[order]
             out.append(
-                Detection(
-                    (x0 / sx, y0 / sy, x1 / sx, y1 / sy),
-                    self.cfg.classes[int(labels[i]) - 1],
-                    float(scores[i]),
-                )
+                {
+                    "boxes": torch.from_numpy(found.boxes[i].reshape(-1, 4)),
+                    "labels": torch.from_numpy(k + 1),
+                    "scores": torch.from_numpy(scores[i, k]),
+                }
             )
         return out
 
@@ -134,7 +172,7 @@ def evaluate_weights(
     det = Detector.load(weights, score_threshold=0.0)
     data = load_datasets(data_paths)
     check_classes(data, det.classes, data_paths[0])
-    preds = predict_records(det.model, data.images, det.classes, det.input_size)
+    preds = predict_records(det.forward, data.images, det.classes, det.input_size)
     res = evaluate(data, preds, det.classes)
     res["data"] = ", ".join(str(p) for p in data_paths)
     res["data_info"] = [

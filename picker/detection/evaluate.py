@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,15 +34,22 @@ class Prediction:
 
 @torch.no_grad()
 def predict_records(
-    model: torch.nn.Module,
+    model: Callable[[list[torch.Tensor]], list[dict[str, torch.Tensor]]],
     records: list[ImageRecord],
     classes: tuple[str, ...],
     input_size: tuple[int, int],
     batch: int = 8,
 ) -> list[Prediction]:
-    """Run the network (eval mode) on image files; boxes scaled back to file pixels."""
-    was_training = model.training
-    model.eval()
+    """Run a detector on image files; boxes scaled back to file pixels.
+
+    Args:
+        model: a torchvision detector (put in eval mode for the call) or anything that
+            maps network inputs to its per-image ``boxes``, ``labels`` (1-based), ``scores``
+            (:meth:`picker.detection.detector.Detector.forward`).
+    """
+    was_training = getattr(model, "training", False)
+    if isinstance(model, torch.nn.Module):
+        model.eval()
     out: list[Prediction] = []
     for i in range(0, len(records), batch):
         chunk = records[i : i + batch]
@@ -59,7 +67,8 @@ def predict_records(
                     res["scores"].numpy().astype(float),
                 )
             )
-    model.train(was_training)
+    if isinstance(model, torch.nn.Module):
+        model.train(was_training)
     return out
 
 

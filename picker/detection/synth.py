@@ -8,8 +8,10 @@ motion blur, saturation or greyscale, a resize to the stored size and JPEG compr
 
 A label box is the block's outline (all 8 cube corners) clipped to the image, in stored-
 image pixels. Blocks with less than :data:`MIN_VISIBLE` of their outline in view (cut by
-the border, or under an occluder) are marked ``ignore`` (COCO ``iscrowd``): neither a miss
-nor a false positive in evaluation, left out of training.
+the border, or under an occluder), or less than :data:`MIN_GLYPH_VISIBLE` of the square
+their class glyph is painted in (the only thing that tells the classes apart), are marked
+``ignore`` (COCO ``iscrowd``, Pascal VOC's "difficult"): neither a miss nor a false
+positive in evaluation, left out of training.
 """
 
 from __future__ import annotations
@@ -33,6 +35,9 @@ from picker.sim.world import PlacementError, World, make_world
 
 #: Fraction of a block's outline area that must be in view and unoccluded to be labelled.
 MIN_VISIBLE = 0.6
+#: Fraction of the glyph's square that must be in view and unoccluded to be labelled: a
+#: block seen only by its sides or one corner of its top can be found but not named.
+MIN_GLYPH_VISIBLE = 0.5
 #: Boxes smaller than this (px, stored image) are ignored.
 MIN_BOX_PX = 6.0
 
@@ -46,7 +51,9 @@ class Sample:
         jpeg: the encoded image (what a dataset writes).
         boxes: N x 4 float (x0, y0, x1, y1) in image pixels.
         labels: N class names.
-        ignore: (N,) bool, too little of the block in view to count.
+        ignore: (N,) bool, too little of the block (or of its glyph) in view to count.
+        visible: (N,) share of the block's outline in view and unoccluded.
+        glyph_visible: (N,) the same for the square its glyph is painted in.
     """
 
     image: np.ndarray
@@ -54,6 +61,8 @@ class Sample:
     boxes: np.ndarray
     labels: list[str]
     ignore: np.ndarray
+    visible: np.ndarray | None = None
+    glyph_visible: np.ndarray | None = None
 
 
 def _texture(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
@@ -277,24 +286,30 @@ class SynthRenderer:
             raise RuntimeError("JPEG encoding failed")
         jpeg = buf.tobytes()
         image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-        boxes, labels, ignore = [], [], []
+        boxes, labels, ignore, visible, glyph = [], [], [], [], []
         sx, sy = sw / w, sh / h
         for bt, blk in zip(truth.blocks, world.blocks, strict=True):
             found = self._silhouette(bt.T_camera_block, blk.corners_block(), occ)
             if found is None:
                 continue
             (x0, y0, x1, y1), vis = found
+            g = self._silhouette(bt.T_camera_block, blk.glyph_corners_block(), occ)
+            gvis = 0.0 if g is None else g[1]
             box = (x0 * sx, y0 * sy, x1 * sx, y1 * sy)
             small = min(box[2] - box[0], box[3] - box[1]) < MIN_BOX_PX
             boxes.append(box)
             labels.append(bt.label)
-            ignore.append(bool(vis < MIN_VISIBLE or small))
+            visible.append(vis)
+            glyph.append(gvis)
+            ignore.append(bool(vis < MIN_VISIBLE or gvis < MIN_GLYPH_VISIBLE or small))
         return Sample(
             image=image,  # type: ignore[arg-type]  # cv2 stubs: image is set above
             jpeg=jpeg,
             boxes=np.array(boxes, float).reshape(-1, 4),
             labels=labels,
             ignore=np.array(ignore, bool),
+            visible=np.array(visible, float),
+            glyph_visible=np.array(glyph, float),
         )
 
     def _silhouette(

@@ -282,8 +282,7 @@ class Renderer:
             _fill_exact(canvas, quad, red)
 
     def _warp_top(self, canvas: np.ndarray, block: Block, top_px: np.ndarray, shade: float) -> None:
-        glyph_fraction = 1.0 - 2.0 * (block.fiducial_inset + block.fiducial_side) / block.side + 0.2
-        tex = block_top(block.label, block.texture_seed, block.paint_bgr, min(glyph_fraction, 0.8))
+        tex = block_top(block.label, block.texture_seed, block.paint_bgr, block.glyph_fraction)
         n = TOP_TEXTURE_PX - 1
         # Texel-centre corners matching corners_block()[:4] = (+x,+y) (-x,+y) (-x,-y) (+x,-y):
         # texel columns run along the block's -y, rows along -x (seen from above, x up).

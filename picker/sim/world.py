@@ -53,6 +53,18 @@ class Block:
         sq = np.column_stack([_CORNERS * h, np.zeros(4)])
         return self.fiducials_block[:, None, :] + sq[None, :, :]
 
+    @property
+    def glyph_fraction(self) -> float:
+        """Side of the painted class glyph's square over the face side (between the
+        fiducials, overlapping them a little; at most 0.8)."""
+        f = 1.0 - 2.0 * (self.fiducial_inset + self.fiducial_side) / self.side + 0.2
+        return min(f, 0.8)
+
+    def glyph_corners_block(self) -> np.ndarray:
+        """Corners of the glyph's square on the top face, block frame, 4 x 3."""
+        h = self.side / 2 * self.glyph_fraction
+        return np.column_stack([_CORNERS * h, np.zeros(4)])
+
     def corners_block(self) -> np.ndarray:
         """The cube's 8 corners in the block frame: top face (z = 0) then bottom, 8 x 3."""
         h = self.side / 2

@@ -1,0 +1,280 @@
+"""Training the class stage (:mod:`picker.detection.classifier`) on labelled boxes.
+
+Every labelled, not-ignored box is a sample. Each step draws a batch and cuts each crop
+with jitter that covers what the detector's boxes do (centre +-8 % of the side, side
+x0.89-1.13), any quarter turn plus up to +-12 deg, a mirror, and brightness, contrast,
+greyscale and channel-order changes (the animals' colours are random in the scene, the
+silhouette is the class). Validation: every 10th image's boxes, cut without jitter.
+
+Deterministic on the CPU for a given seed, thread count and data: the init comes from
+``torch.manual_seed(seed)`` and step k's batch and jitter from ``(seed, k)``, so a resumed
+run (``checkpoint_classifier.pt`` in the model folder) continues the same sequence.
+The result is ``classifier.pt`` in the model folder, and a ``classifier`` section in its
+card.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from pickle import UnpicklingError
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from picker.detection.card import read_card, write_card
+from picker.detection.classifier import (
+    ClassifierConfig,
+    CropClassifier,
+    crop_affine,
+    crop_patches,
+    patches_to_tensor,
+)
+from picker.detection.data import LabelledSet, check_classes, load_datasets
+from picker.detection.errors import ModelCardError
+from picker.detection.progress import Progress
+from picker.detection.tensors import read_image
+from picker.detection.train import _hardware
+from picker.fileio import atomic_write_bytes
+
+CLASSIFIER = "classifier.pt"
+CHECKPOINT = "checkpoint_classifier.pt"
+
+
+@dataclass
+class ClassifierOptions:
+    steps: int = 4000
+    batch_size: int = 128
+    lr: float = 2e-3
+    weight_decay: float = 5e-4
+    warmup_steps: int = 100
+    label_smoothing: float = 0.05
+    seed: int = 0
+    eval_every: int = 500
+    checkpoint_minutes: float = 3.0
+    threads: int = 1
+    max_steps: int | None = None  # stop early (smoke tests, time boxes)
+    progress: bool = True
+
+
+@dataclass
+class CropSet:
+    """Decoded images and, per labelled box, (image index, box px, class index)."""
+
+    images: list[np.ndarray]
+    owner: np.ndarray  # (N,) int
+    boxes: np.ndarray  # N x 4
+    labels: np.ndarray  # (N,) int64
+
+
+def collect(
+    data: LabelledSet, classes: tuple[str, ...], every: int = 10
+) -> tuple[CropSet, CropSet]:
+    """(training, validation) boxes of ``data``: every ``every``-th image validates."""
+    index = {c: i for i, c in enumerate(classes)}
+    sets: list[tuple[list, list, list, list]] = [([], [], [], []), ([], [], [], [])]
+    for i, rec in enumerate(data.images):
+        anns = [a for a in rec.annotations if not a.ignore]
+        if not anns:
+            continue
+        imgs, owner, boxes, labels = sets[int(i % every == every - 1)]
+        imgs.append(read_image(rec.path))
+        for a in anns:
+            owner.append(len(imgs) - 1)
+            boxes.append(a.box)
+            labels.append(index[a.label])
+    out = [
+        CropSet(imgs, np.array(o, int), np.array(b, float).reshape(-1, 4), np.array(lb, np.int64))
+        for imgs, o, b, lb in sets
+    ]
+    return out[0], out[1]
+
+
+def jittered_batch(
+    crops: CropSet, idx: np.ndarray, cfg: ClassifierConfig, rng: np.random.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Augmented crops (B x 3 x k x k RGB [0, 1]) and labels of the samples ``idx``."""
+    k = cfg.crop
+    out = np.empty((len(idx), k, k, 3), np.uint8)
+    for j, i in enumerate(idx):
+        x0, y0, x1, y1 = crops.boxes[i]
+        w, h = x1 - x0, y1 - y0
+        s = max(w, h)
+        cx, cy = (
+            (x0 + x1) / 2 + rng.uniform(-0.08, 0.08) * s,
+            (y0 + y1) / 2 + rng.uniform(-0.08, 0.08) * s,
+        )
+        f = math.exp(rng.uniform(-0.12, 0.12))
+        box = np.array([cx - f * w / 2, cy - f * h / 2, cx + f * w / 2, cy + f * h / 2])
+        angle = int(rng.integers(4)) * math.pi / 2 + math.radians(rng.uniform(-12, 12))
+        A = crop_affine(box, k, cfg.margin, angle, bool(rng.random() < 0.5))
+        out[j] = crop_patches(crops.images[crops.owner[i]], box[None], cfg, [A])[0]
+    x = out.astype(np.float32)
+    a = rng.uniform(0.75, 1.25, (len(idx), 1, 1, 1))
+    b = rng.uniform(-20, 20, (len(idx), 1, 1, 1))
+    x = np.clip((x - 128) * a + 128 + b, 0, 255)
+    grey = rng.random(len(idx)) < 0.1
+    x[grey] = x[grey].mean(axis=3, keepdims=True)
+    for m in np.flatnonzero(rng.random(len(idx)) < 0.3):
+        x[m] = x[m][..., rng.permutation(3)]
+    t = torch.from_numpy(np.ascontiguousarray(x[..., ::-1])).permute(0, 3, 1, 2).div_(255.0)
+    return t.float(), torch.from_numpy(crops.labels[idx])
+
+
+@torch.no_grad()
+def accuracy(model: CropClassifier, crops: CropSet) -> float:
+    """Share of ``crops`` named right, each cut plainly from its box (as at inference)."""
+    model.eval()
+    hits = 0
+    for i in range(len(crops.images)):
+        sel = np.flatnonzero(crops.owner == i)
+        if len(sel) == 0:
+            continue
+        x = patches_to_tensor(crop_patches(crops.images[i], crops.boxes[sel], model.cfg))
+        hits += int((model(x).argmax(1).numpy() == crops.labels[sel]).sum())
+    model.train()
+    return hits / max(len(crops.labels), 1)
+
+
+def _lr(step: int, opts: ClassifierOptions) -> float:
+    if step < opts.warmup_steps:
+        return opts.lr * (0.1 + 0.9 * step / opts.warmup_steps)
+    t = (step - opts.warmup_steps) / max(opts.steps - opts.warmup_steps, 1)
+    return opts.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(t, 1.0))))
+
+
+def save_classifier(path: Path, model: CropClassifier, report: dict[str, Any]) -> None:
+    buf = io.BytesIO()
+    torch.save(
+        {"config": model.cfg.as_dict(), "state_dict": model.state_dict(), "report": report}, buf
+    )
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_classifier(path: str | Path) -> CropClassifier:
+    """The class stage stored at ``path`` (``classifier.pt``), in eval mode.
+
+    Raises:
+        ModelCardError: unreadable, or weights that do not fit their config.
+    """
+    path = Path(path)
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        model = CropClassifier(ClassifierConfig.from_dict(blob["config"]))
+        model.load_state_dict(blob["state_dict"])
+    except (KeyError, RuntimeError, ValueError, TypeError, OSError, EOFError, UnpicklingError) as e:
+        raise ModelCardError(
+            path, f"not a picker class-stage weights file: {str(e).partition(chr(10))[0]}"
+        ) from None
+    return model.eval()
+
+
+def train_classifier(
+    data_paths: list[str | Path],
+    model_dir: str | Path,
+    opts: ClassifierOptions,
+    resume: bool = False,
+    command: str = "",
+) -> dict[str, Any]:
+    """Train the class stage of the detector in ``model_dir`` on the merged datasets.
+
+    The classes are the detector's (its card); the weights go to ``model_dir/classifier.pt``
+    and the card gets a ``classifier`` section (command, seed, steps, time, accuracy).
+
+    Raises:
+        ModelCardError: ``model_dir`` has no detector card.
+        DatasetError: unreadable data, or a class the detector does not have.
+    """
+    model_dir = Path(model_dir)
+    card = read_card(model_dir)
+    classes = tuple(card["classes"])
+    data = load_datasets(data_paths)
+    check_classes(data, classes, data_paths[0])
+    torch.set_num_threads(opts.threads)
+    torch.manual_seed(opts.seed)
+    cfg = ClassifierConfig(classes=classes)
+    model = CropClassifier(cfg)
+    optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
+    train_set, val_set = collect(data, classes)
+    ckpt_path = model_dir / CHECKPOINT
+    step, seconds, history = 0, 0.0, []
+    if resume and ckpt_path.is_file():
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        model.load_state_dict(ckpt["model"])
+        optim.load_state_dict(ckpt["optim"])
+        step, seconds, history = ckpt["step"], ckpt["seconds"], ckpt["history"]
+        command = ckpt.get("command", command)
+        torch.set_rng_state(ckpt["torch_rng"])
+    stop = opts.steps if opts.max_steps is None else min(opts.steps, opts.max_steps)
+    bar = Progress(stop, "classifier", unit="step", start=step) if opts.progress else None
+    t0, t_ckpt, ema = time.perf_counter() - seconds, time.perf_counter(), None
+    model.train()
+    while step < stop:
+        rng = np.random.default_rng([opts.seed, step])
+        idx = rng.choice(len(train_set.labels), opts.batch_size, replace=False)
+        x, y = jittered_batch(train_set, idx, cfg, rng)
+        for g in optim.param_groups:
+            g["lr"] = _lr(step, opts)
+        logits = model(x)
+        loss = F.cross_entropy(logits, y, label_smoothing=opts.label_smoothing)
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        optim.step()
+        step += 1
+        value = float(loss.detach())
+        ema = value if ema is None else 0.95 * ema + 0.05 * value
+        if bar:
+            bar.update(1, f"loss {ema:.3f} {bar.rate * opts.batch_size:.0f} crops/s")
+        due = step % opts.eval_every == 0 or step == stop
+        if due:
+            history.append({"step": step, "val_accuracy": round(accuracy(model, val_set), 4)})
+            if bar:
+                bar.stream.write(f"\nstep {step}: val accuracy {history[-1]['val_accuracy']}\n")
+        if due or time.perf_counter() - t_ckpt > 60 * opts.checkpoint_minutes:
+            seconds = time.perf_counter() - t0
+            _checkpoint(ckpt_path, model, optim, step, seconds, history, command)
+            t_ckpt = time.perf_counter()
+    if bar:
+        bar.close()
+    seconds = time.perf_counter() - t0
+    report = {
+        "command": command,
+        "seed": opts.seed,
+        "steps": step,
+        "batch_size": opts.batch_size,
+        "crops_train": len(train_set.labels),
+        "crops_val": len(val_set.labels),
+        "val_accuracy": history[-1]["val_accuracy"] if history else None,
+        "history": history,
+        "seconds": round(seconds, 1),
+        "hardware": _hardware(torch.device("cpu")),
+        "data": [{k: s.get(k) for k in ("command", "seed", "n") if k in s} for s in data.sources],
+        "config": cfg.as_dict(),
+    }
+    save_classifier(model_dir / CLASSIFIER, model, report)
+    card = read_card(model_dir)
+    card["classifier"] = report | {"weights_bytes": (model_dir / CLASSIFIER).stat().st_size}
+    write_card(model_dir, card)
+    return report
+
+
+def _checkpoint(path: Path, model, optim, step, seconds, history, command) -> None:
+    buf = io.BytesIO()
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "optim": optim.state_dict(),
+            "step": step,
+            "seconds": seconds,
+            "history": history,
+            "command": command,
+            "torch_rng": torch.get_rng_state(),
+        },
+        buf,
+    )
+    atomic_write_bytes(path, buf.getvalue())

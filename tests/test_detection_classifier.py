@@ -1,0 +1,233 @@
+"""The detector's class stage and its class-agnostic boxes: crops cut where they should be
+(mirrored and turned as asked), training runs end to end and resumes exactly, the shipped
+detector's agnostic boxes agree with torchvision's own post-processing, and a class stage
+that does not fit its detector is refused."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from picker.detection.classifier import (
+    ClassifierConfig,
+    CropClassifier,
+    crop_affine,
+    crop_patches,
+)
+from picker.detection.detector import Detector
+from picker.detection.errors import ModelCardError
+from picker.detection.evaluate import iou_matrix
+from picker.detection.inference import agnostic_detections
+from picker.detection.make_dataset import render_dataset
+from picker.detection.tensors import to_tensor
+from picker.detection.train_classifier import (
+    CLASSIFIER,
+    ClassifierOptions,
+    save_classifier,
+    train_classifier,
+)
+from picker.paths import data_path
+
+SHIPPED = data_path("models", "blocks")
+CLASSES = ("cat", "fish", "bird", "turtle")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _threads():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _marked_square() -> tuple[np.ndarray, np.ndarray]:
+    """A white 40 px square with a red top-left quarter on black; its box."""
+    img = np.zeros((240, 320, 3), np.uint8)
+    img[80:120, 100:140] = 255
+    img[80:100, 100:120] = (0, 0, 255)
+    return img, np.array([99.5, 79.5, 139.5, 119.5])
+
+
+# --- crops -------------------------------------------------------------------------------
+
+
+def test_a_crop_with_no_margin_is_the_box() -> None:
+    img, box = _marked_square()
+    cfg = ClassifierConfig(CLASSES, crop=40, margin=1.0)
+    c = crop_patches(img, box[None], cfg)[0].astype(int)
+    assert c.shape == (40, 40, 3)
+    assert (c[2:18, 2:18] == (0, 0, 255)).all()  # red stays top left
+    assert (c[22:38, 22:38] == 255).all()
+
+
+@pytest.mark.parametrize(
+    ("angle", "flip", "red_at"),
+    [(0.0, True, (10, 30)), (math.pi / 2, False, (30, 10)), (math.pi, False, (30, 30))],
+)
+def test_jitter_mirrors_and_turns_the_crop(angle: float, flip: bool, red_at: tuple) -> None:
+    img, box = _marked_square()
+    cfg = ClassifierConfig(CLASSES, crop=40, margin=1.0)
+    A = crop_affine(box, 40, 1.0, angle, flip)
+    c = crop_patches(img, box[None], cfg, [A])[0].astype(int)
+    r, q = red_at
+    assert (c[r, q] == (0, 0, 255)).all(), c[r, q]
+    assert (c[40 - r, 40 - q] == 255).all()
+
+
+def test_margin_adds_context_around_the_box() -> None:
+    img, box = _marked_square()
+    c = crop_patches(img, box[None], ClassifierConfig(CLASSES, crop=60, margin=1.5))[0]
+    assert (c[:8] == 0).all() and (c[-8:] == 0).all()  # black around the square
+    assert (c[45, 45] == 255).all()
+
+
+def test_config_round_trips() -> None:
+    cfg = ClassifierConfig(CLASSES, crop=40, margin=1.3, widths=(8, 16, 16, 32))
+    assert ClassifierConfig.from_dict(json.loads(json.dumps(cfg.as_dict()))) == cfg
+    logits = CropClassifier(cfg)(torch.rand(2, 3, 40, 40))
+    assert logits.shape == (2, 4)
+
+
+# --- training ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("small")
+    render_dataset(data_path("sim", "default.toml"), 12, 2, out, progress=False, command="t")
+    return out
+
+
+def _model_dir(tmp_path: Path, name: str) -> Path:
+    d = tmp_path / name
+    d.mkdir()
+    shutil.copy(SHIPPED / "model.json", d / "model.json")
+    return d
+
+
+def _opts(**kw) -> ClassifierOptions:
+    base = dict(steps=8, batch_size=8, lr=3e-3, warmup_steps=1, seed=4, eval_every=4)
+    base.update(kw)
+    return ClassifierOptions(progress=False, threads=1, **base)
+
+
+def test_training_writes_weights_and_card_and_resumes_exactly(small: Path, tmp_path: Path) -> None:
+    a = _model_dir(tmp_path, "straight")
+    report = train_classifier([small], a, _opts(), command="picker t")
+    assert report["steps"] == 8 and report["crops_train"] >= 8 and report["crops_val"] >= 1
+    assert [h["step"] for h in report["history"]] == [4, 8]
+    card = json.loads((a / "model.json").read_text())
+    assert card["classifier"]["command"] == "picker t"
+    assert card["classifier"]["weights_bytes"] == (a / CLASSIFIER).stat().st_size
+    assert "class stage" in (a / "README.md").read_text().lower()
+
+    b = _model_dir(tmp_path, "resumed")
+    train_classifier([small], b, _opts(max_steps=5), command="picker t")
+    train_classifier([small], b, _opts(), resume=True, command="picker t2")
+    sa = torch.load(a / CLASSIFIER, weights_only=True)["state_dict"]
+    sb = torch.load(b / CLASSIFIER, weights_only=True)["state_dict"]
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+
+
+def test_training_loss_falls(small: Path, tmp_path: Path) -> None:
+    from picker.detection.train_classifier import collect, jittered_batch
+
+    d = _model_dir(tmp_path, "m")
+    cfg = ClassifierConfig(CLASSES)
+    from picker.detection.data import load_datasets
+
+    crops, _ = collect(load_datasets([small]), CLASSES)
+    rng = np.random.default_rng(0)
+    x, y = jittered_batch(crops, np.arange(min(16, len(crops.labels))), cfg, rng)
+    torch.manual_seed(0)
+    model = CropClassifier(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(25):  # memorise one batch: the gradient path works end to end
+        loss = torch.nn.functional.cross_entropy(model(x), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.3 * losses[0], losses
+    assert d.is_dir()
+
+
+# --- class-agnostic boxes and loading ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[np.ndarray]:
+    from dataclasses import replace
+
+    from picker.detection.config import load_randomisation
+    from picker.detection.synth import SynthRenderer
+    from picker.sim.scene import load_scene
+
+    path = data_path("sim", "default.toml")
+    rand = replace(load_randomisation(path), block_count=(3, 4))
+    synth = SynthRenderer(load_scene(path), rand)
+    return [synth.sample(77001, i).image for i in range(8)]
+
+
+def test_agnostic_boxes_cover_torchvision_detections(frames: list[np.ndarray]) -> None:
+    det = Detector.load(SHIPPED)
+    checked = 0
+    for img in frames:
+        t, _, _ = to_tensor(img, det.input_size)
+        with torch.no_grad():
+            stock = det.model.eval()([t])[0]
+        ours = agnostic_detections(det.model, [t])[0]
+        assert np.all(np.diff(ours.objectness) <= 1e-9)  # best first
+        assert np.allclose(ours.class_probs.sum(1), 1.0)
+        for box, score in zip(stock["boxes"].numpy(), stock["scores"].numpy(), strict=True):
+            if score < 0.5:
+                continue
+            iou = iou_matrix(box[None].astype(float), ours.boxes)[0]
+            j = int(np.argmax(iou))
+            # the proposal's objectness is the sum over classes, at least any one of them
+            assert iou[j] >= 0.5 and ours.objectness[j] >= score - 1e-5, (iou[j], score)
+            checked += 1
+    assert checked >= 6
+
+
+def test_forward_scores_split_the_objectness(frames: list[np.ndarray]) -> None:
+    det = Detector.load(SHIPPED)
+    t, _, _ = to_tensor(frames[0], det.input_size)
+    ours = agnostic_detections(det.model, [t])[0]
+    res = det.forward([t])[0]
+    assert np.all(np.diff(res["scores"].numpy()) <= 1e-9)
+    for box, obj in zip(ours.boxes, ours.objectness, strict=True):
+        same = np.all(np.isclose(res["boxes"].numpy(), box), axis=1)
+        assert res["scores"].numpy()[same].sum() <= obj + 1e-6
+
+
+def _copy(tmp_path: Path) -> Path:
+    dst = tmp_path / "m"
+    dst.mkdir()
+    for name in ("model.json", "model.pt"):
+        shutil.copy(SHIPPED / name, dst / name)
+    return dst
+
+
+def test_a_class_stage_of_other_classes_is_refused(tmp_path: Path) -> None:
+    m = _copy(tmp_path)
+    other = CropClassifier(ClassifierConfig(("cat", "fish", "bird", "dog")))
+    save_classifier(m / CLASSIFIER, other, {})
+    with pytest.raises(ModelCardError, match=r"classifier.pt: classes: class stage has classes"):
+        Detector.load(m)
+    (m / CLASSIFIER).write_bytes(b"not torch")
+    with pytest.raises(ModelCardError, match="not a picker class-stage weights file"):
+        Detector.load(m)
+
+
+def test_a_model_without_class_stage_names_boxes_by_its_box_head(tmp_path: Path) -> None:
+    det = Detector.load(_copy(tmp_path))
+    assert det.classifier is None
