@@ -154,3 +154,24 @@ def test_detector_table_errors_name_file_and_key(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"unknown keys \['noise'\]"):
         load_randomisation(p)
     assert load_randomisation(data_path("sim", "default.toml")).image_size == (320, 240)
+
+
+def test_a_block_whose_glyph_is_out_of_view_is_ignored_by_the_label_rule() -> None:
+    from dataclasses import replace
+
+    from picker.detection.synth import SynthRenderer
+
+    path = data_path("sim", "default.toml")
+    rand = load_randomisation(path)
+    assert (rand.min_visible, rand.min_glyph_visible) == (0.6, 0.5)
+    strict = SynthRenderer(load_scene(path), rand)
+    lax = SynthRenderer(load_scene(path), replace(rand, min_glyph_visible=0.0))
+    # seed 9001, image 192: a block with two thirds of its outline but a third of its glyph
+    s, t = strict.sample(9001, 192), lax.sample(9001, 192)
+    assert np.array_equal(s.image, t.image) and np.array_equal(s.boxes, t.boxes)
+    k = int(np.argmin(np.where(s.visible >= 0.6, s.glyph_visible, 9.0)))
+    assert s.visible[k] >= 0.6 and s.glyph_visible[k] < 0.5
+    assert s.ignore[k] and not t.ignore[k]
+    whole = strict.sample(9001, 3)  # blocks wholly in view: outline and glyph all seen
+    assert np.all(whole.glyph_visible[whole.visible > 0.99] > 0.99)
+    assert np.all((s.glyph_visible >= 0) & (s.glyph_visible <= 1))

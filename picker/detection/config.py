@@ -45,6 +45,11 @@ class Randomisation:
     red_distractor_p: float = 0.4
     occluder_p: float = 0.25
     table_texture_p: float = 0.7
+    #: labelling: a block is ``ignore`` below this share of its outline in view, unoccluded
+    min_visible: float = 0.6
+    #: ... or below this share of its glyph's square (a block seen by its sides or by one
+    #: corner of its top can be found but not named)
+    min_glyph_visible: float = 0.5
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready copy (for the dataset's provenance)."""
@@ -56,7 +61,7 @@ class Randomisation:
 
 
 _PROBABILITIES = {"approach_fraction", "greyscale_p", "red_distractor_p", "occluder_p"}
-_PROBABILITIES |= {"table_texture_p"}
+_PROBABILITIES |= {"table_texture_p", "min_visible", "min_glyph_visible"}
 _INTEGER_PAIRS = {"image_size", "block_count", "jpeg_quality", "distractors"}
 
 

@@ -7,8 +7,8 @@ rendered through the distorted camera at 640x480 with random lighting, then an o
 motion blur, saturation or greyscale, a resize to the stored size and JPEG compression.
 
 A label box is the block's outline (all 8 cube corners) clipped to the image, in stored-
-image pixels. Blocks with less than :data:`MIN_VISIBLE` of their outline in view (cut by
-the border, or under an occluder), or less than :data:`MIN_GLYPH_VISIBLE` of the square
+image pixels. Blocks with less than ``min_visible`` of their outline in view (cut by
+the border, or under an occluder), or less than ``min_glyph_visible`` of the square
 their class glyph is painted in (the only thing that tells the classes apart), are marked
 ``ignore`` (COCO ``iscrowd``, Pascal VOC's "difficult"): neither a miss nor a false
 positive in evaluation, left out of training.
@@ -33,11 +33,6 @@ from picker.sim.render import Lighting, Renderer
 from picker.sim.scene import LightingSpec, Scene
 from picker.sim.world import PlacementError, World, make_world
 
-#: Fraction of a block's outline area that must be in view and unoccluded to be labelled.
-MIN_VISIBLE = 0.6
-#: Fraction of the glyph's square that must be in view and unoccluded to be labelled: a
-#: block seen only by its sides or one corner of its top can be found but not named.
-MIN_GLYPH_VISIBLE = 0.5
 #: Boxes smaller than this (px, stored image) are ignored.
 MIN_BOX_PX = 6.0
 
@@ -301,7 +296,7 @@ class SynthRenderer:
             labels.append(bt.label)
             visible.append(vis)
             glyph.append(gvis)
-            ignore.append(bool(vis < MIN_VISIBLE or gvis < MIN_GLYPH_VISIBLE or small))
+            ignore.append(bool(vis < r.min_visible or gvis < r.min_glyph_visible or small))
         return Sample(
             image=image,  # type: ignore[arg-type]  # cv2 stubs: image is set above
             jpeg=jpeg,
