@@ -36,10 +36,10 @@ def bench_detector(
 ) -> dict:
     """Median and p95 wall time per 640x480 frame, ours and the baseline's, CPU.
 
-    Ours is the whole :meth:`Detector.detect` (resize, network, NMS); the baseline is the
-    torchvision model called on the frame as a tensor (its own transform resizes it to 320
-    on the short side). Frames alternate between the two models, so load changes on a
-    shared machine hit both alike.
+    Ours is the whole :meth:`Detector.detect` (resize, network, NMS, the class stage on
+    every box); the baseline is the torchvision model called on the frame as a tensor (its
+    own transform resizes it to 320 on the short side). Frames alternate between the two
+    models, so load changes on a shared machine hit both alike.
 
     Returns:
         JSON-ready dict: ``frames``, ``threads``, ``latency_ms_median``,

@@ -216,7 +216,7 @@ class PickAndPlace(StateMachine):
             from picker.viz.align_plot import save_alignment_png
 
             out = self.figures / f"align_{b.name}_{b.attempts}.png"
-            self.report.figures.append(str(save_alignment_png(r, out)))
+            self.report.figures.append(str(save_alignment_png(r, out, self.cfg.align_tol_px)))
         near = r.outcome is AlignOutcome.TIMEOUT and r.final_error_px <= 2 * self.cfg.align_tol_px
         if near:  # the grasp needs a millimetre, not the last tenth of a pixel
             self.report.events.append(f"{b.name}: aligned to {r.final_error_px:.2f} px (timeout)")
