@@ -17,6 +17,16 @@ def _positive_int(s: str) -> int:
     return v
 
 
+def _image_size(s: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in s.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH such as 640x480, got {s!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"expected sides of 16-4096 px, got {s!r}")
+    return w, h
+
+
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     g = group(commands, "detector")
 
@@ -34,6 +44,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--seed", type=int, default=0, help="dataset seed (%(default)s)")
     p.add_argument("--out", required=True, help="dataset folder")
     p.add_argument("--workers", type=_positive_int, default=1, help="processes (%(default)s)")
+    p.add_argument(
+        "--image-size",
+        type=_image_size,
+        default=None,
+        metavar="WxH",
+        help="stored image size, px (default: the scene's detector.image_size)",
+    )
     p.add_argument(
         "--merge",
         nargs="+",
@@ -159,7 +176,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         return 0
     from picker.detection.make_dataset import render_dataset
 
-    data = render_dataset(args.scene, args.n, args.seed, args.out, args.workers)
+    data = render_dataset(
+        args.scene, args.n, args.seed, args.out, args.workers, image_size=args.image_size
+    )
     boxes = sum(len(im.annotations) for im in data.images)
     print(f"wrote {len(data)} images, {boxes} boxes, classes {list(data.classes)} -> {args.out}")
     return 0

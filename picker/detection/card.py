@@ -141,6 +141,10 @@ def render_readme(card: dict[str, Any]) -> str:
             f"classifier that names each detected box from a {c.get('crop')} px crop of it "
             "(see `picker/detection/classifier.py`).",
             "",
+            *[
+                f"- data (seed {d.get('seed')}, {d.get('n')} images): `{d.get('command')}`"
+                for d in cls.get("data", [])
+            ],
             f"- weights: `{cls.get('command')}` (seed {cls.get('seed')})",
             f"- training: {cls.get('steps')} steps of {cls.get('batch_size')} crops, "
             f"{cls.get('crops_train')} labelled boxes, {cls.get('seconds', 0) / 60:.1f} min on "

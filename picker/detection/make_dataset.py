@@ -11,6 +11,7 @@ import multiprocessing as mp
 import platform
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from picker.detection.config import Randomisation, load_randomisation
@@ -54,6 +55,7 @@ def render_dataset(
     workers: int = 1,
     command: str | None = None,
     progress: bool = True,
+    image_size: tuple[int, int] | None = None,
 ) -> LabelledSet:
     """Render ``n`` labelled images into ``out`` and write its COCO file.
 
@@ -64,6 +66,7 @@ def render_dataset(
         out: the dataset folder (created).
         workers: rendering processes.
         command: the command line to record (default: this process's argv).
+        image_size: stored (w, h) px in place of the scene's ``detector.image_size``.
 
     Returns:
         The set written.
@@ -71,6 +74,8 @@ def render_dataset(
     scene_path = Path(scene)
     sc = load_scene(scene_path)
     rand = load_randomisation(scene_path)
+    if image_size is not None:
+        rand = replace(rand, image_size=image_size)
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
     w, h = rand.image_size
