@@ -17,8 +17,10 @@ import torch
 from picker.detection.classifier import (
     ClassifierConfig,
     CropClassifier,
+    box_region,
     crop_affine,
     crop_patches,
+    warp_crop,
 )
 from picker.detection.detector import Detector
 from picker.detection.errors import ModelCardError
@@ -73,11 +75,26 @@ def test_a_crop_with_no_margin_is_the_box() -> None:
 def test_jitter_mirrors_and_turns_the_crop(angle: float, flip: bool, red_at: tuple) -> None:
     img, box = _marked_square()
     cfg = ClassifierConfig(CLASSES, crop=40, margin=1.0)
-    A = crop_affine(box, 40, 1.0, angle, flip)
-    c = crop_patches(img, box[None], cfg, [A])[0].astype(int)
+    region, rbox = box_region(img, box, cfg)
+    c = warp_crop(region, crop_affine(rbox, 40, 1.0, angle, flip), 40).astype(int)
     r, q = red_at
     assert (c[r, q] == (0, 0, 255)).all(), c[r, q]
     assert (c[40 - r, 40 - q] == 255).all()
+
+
+def test_a_large_box_is_cut_from_a_smoothed_region() -> None:
+    """A fine checkerboard in a 200 px box: area-averaged to grey, not aliased stripes."""
+    img = np.zeros((480, 640, 3), np.uint8)
+    yy, xx = np.mgrid[0:480, 0:640]
+    img[(yy + xx) % 2 == 0] = 255
+    box = np.array([199.5, 139.5, 399.5, 339.5])
+    cfg = ClassifierConfig(CLASSES, crop=48, margin=1.2)
+    region, rbox = box_region(img, box, cfg)
+    assert region.shape[0] < 1.6 * 1.2 * 200  # averaged down
+    c = crop_patches(img, box[None], cfg)[0].astype(float)
+    assert abs(c.mean() - 127.5) < 6 and c.std() < 12, (c.mean(), c.std())
+    # the box keeps its place: the crop centre is the box centre in the region
+    assert np.allclose((rbox[:2] + rbox[2:]) / 2, region.shape[0] / 2 - 0.5, atol=1.0)
 
 
 def test_margin_adds_context_around_the_box() -> None:
@@ -143,7 +160,7 @@ def test_training_loss_falls(small: Path, tmp_path: Path) -> None:
     cfg = ClassifierConfig(CLASSES)
     from picker.detection.data import load_datasets
 
-    crops, _ = collect(load_datasets([small]), CLASSES)
+    crops, _ = collect(load_datasets([small]), cfg)
     rng = np.random.default_rng(0)
     x, y = jittered_batch(crops, np.arange(min(16, len(crops.labels))), cfg, rng)
     torch.manual_seed(0)
@@ -198,15 +215,20 @@ def test_agnostic_boxes_cover_torchvision_detections(frames: list[np.ndarray]) -
     assert checked >= 6
 
 
-def test_forward_scores_split_the_objectness(frames: list[np.ndarray]) -> None:
+def test_hypotheses_split_each_box_objectness_among_classes(frames: list[np.ndarray]) -> None:
     det = Detector.load(SHIPPED)
     t, _, _ = to_tensor(frames[0], det.input_size)
     ours = agnostic_detections(det.model, [t])[0]
-    res = det.forward([t])[0]
-    assert np.all(np.diff(res["scores"].numpy()) <= 1e-9)
+    res = det.hypotheses(frames[0])  # frames are 320x240, the input size: same pixels
+    assert np.all(np.diff(res.scores) <= 1e-9) and len(res.scores) >= len(ours.boxes)
     for box, obj in zip(ours.boxes, ours.objectness, strict=True):
-        same = np.all(np.isclose(res["boxes"].numpy(), box), axis=1)
-        assert res["scores"].numpy()[same].sum() <= obj + 1e-6
+        same = np.all(np.isclose(res.boxes, box), axis=1)
+        assert 0 < res.scores[same].sum() <= obj + 1e-6
+    best = {tuple(d.box_px): (d.label, d.score) for d in det.detect(frames[0])}
+    for box, (label, score) in best.items():  # detect keeps each box's top hypothesis
+        same = np.all(np.isclose(res.boxes, box), axis=1)
+        assert res.labels[int(np.flatnonzero(same)[0])] == label
+        assert np.isclose(res.scores[same].max(), score)
 
 
 def _copy(tmp_path: Path) -> Path:

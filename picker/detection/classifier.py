@@ -8,8 +8,10 @@ the pixels: each box is cut square from the detector's input image, resampled to
 ``crop`` x ``crop`` px, and classified. Nothing is downloaded; it is trained by
 ``picker detector train-classifier`` on the same labelled images.
 
-Crops are made by one function, :func:`crop_patches`, in training (with jitter) and at
-inference (without), so both see the same resampling.
+Crops are cut the same way in training (with jitter) and at inference (without): the
+box's region (:func:`box_region`), then a bilinear warp (:func:`warp_crop`). The detector
+cuts them from the camera frame at its full size, not from the network's smaller input,
+so a 30 px block at 320x240 is seen by its 60 px at 640x480.
 """
 
 from __future__ import annotations
@@ -60,21 +62,27 @@ class ClassifierConfig:
         )
 
 
+#: A stored region's side over the crop window's: room for training jitter (shift, scale,
+#: turns) without reading past the region.
+REGION = 1.6
+
+
 def crop_affine(
     box: np.ndarray, crop: int, margin: float, angle: float = 0.0, flip: bool = False
 ) -> np.ndarray:
     """The 2 x 3 map from crop pixels to image pixels of a square window on ``box``.
 
     The window is centred on the box, ``margin`` times its longer side, turned by ``angle``
-    (rad) and mirrored left-right when ``flip``. Pixel centres at integers in both images.
+    (rad) and mirrored left-right when ``flip``. Pixel centres at integers in both images,
+    so a box's edges are at half-integers (pixel i spans [i - 0.5, i + 0.5]).
 
     Example:
         >>> A = crop_affine(np.array([10.0, 20.0, 50.0, 40.0]), 64, 1.2)
-        >>> np.allclose(A @ [31.5, 31.5, 1.0], [29.5, 29.5])  # crop centre -> box centre
+        >>> np.allclose(A @ [31.5, 31.5, 1.0], [30.0, 30.0])  # crop centre -> box centre
         True
     """
     x0, y0, x1, y1 = (float(v) for v in box)
-    cx, cy = (x0 + x1) / 2 - 0.5, (y0 + y1) / 2 - 0.5  # box edges are at half-integers
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
     s = margin * max(x1 - x0, y1 - y0, 1.0) / crop  # image px per crop px
     c, n = np.cos(angle), np.sin(angle)
     R = s * np.array([[c, -n], [n, c]])
@@ -85,30 +93,68 @@ def crop_affine(
     return np.hstack([R, t[:, None]])
 
 
+def box_region(
+    image_bgr: np.ndarray, box: np.ndarray, cfg: ClassifierConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The square region around ``box`` that its crop is cut from, and the box in it.
+
+    The region spans :data:`REGION` x the crop window, copied pixel for pixel (the image's
+    border pixels repeat outside it), then area-averaged down where the window would be
+    over twice the crop's side: a large box is cut from a smoothed image rather than
+    sampled sparsely (bilinear alone aliases), the same way in training and inference.
+
+    Returns:
+        (region BGR uint8, box (x0, y0, x1, y1) in region pixels).
+    """
+    box = np.asarray(box, float)
+    x0, y0, x1, y1 = box
+    window = cfg.margin * max(x1 - x0, y1 - y0, 1.0)
+    side = REGION * window
+    ox = int(np.floor((x0 + x1) / 2 - side / 2))
+    oy = int(np.floor((y0 + y1) / 2 - side / 2))
+    n = int(np.ceil(side)) + 1
+    region = cv2.warpAffine(
+        image_bgr,
+        np.array([[1.0, 0.0, ox], [0.0, 1.0, oy]]),
+        (n, n),
+        flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    rbox = box - [ox, oy, ox, oy]
+    if window > 2 * cfg.crop:
+        m = max(int(round(n * 2 * cfg.crop / window)), 1)
+        region = cv2.resize(region, (m, m), interpolation=cv2.INTER_AREA)
+        f = m / n
+        rbox = (rbox + 0.5) * f - 0.5  # pixel centres: x' + 0.5 = (x + 0.5) f
+    return region, rbox
+
+
 def crop_patches(
     image_bgr: np.ndarray,
     boxes: np.ndarray,
     cfg: ClassifierConfig,
-    affines: list[np.ndarray] | None = None,
 ) -> np.ndarray:
     """Square crops of ``boxes`` (N x 4 px) from one image, N x crop x crop x 3 BGR uint8.
 
-    Bilinear resampling; outside the image the border pixels repeat (blocks cut by it).
-    ``affines`` (from :func:`crop_affine`) replace the plain windows, for jittered training
-    crops.
+    Each is cut (bilinear) from its :func:`box_region`; outside the image the border
+    pixels repeat (blocks cut by it).
     """
-    n, k = len(boxes), cfg.crop
-    out = np.empty((n, k, k, 3), np.uint8)
-    for i in range(n):
-        A = affines[i] if affines is not None else crop_affine(boxes[i], k, cfg.margin)
-        out[i] = cv2.warpAffine(
-            image_bgr,
-            A,
-            (k, k),
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+    out = np.empty((len(boxes), cfg.crop, cfg.crop, 3), np.uint8)
+    for i, box in enumerate(boxes):
+        region, rbox = box_region(image_bgr, box, cfg)
+        out[i] = warp_crop(region, crop_affine(rbox, cfg.crop, cfg.margin), cfg.crop)
     return out
+
+
+def warp_crop(region: np.ndarray, A: np.ndarray, crop: int) -> np.ndarray:
+    """The crop x crop patch of ``region`` that ``A`` (crop px -> region px) names."""
+    return cv2.warpAffine(
+        region,
+        A,
+        (crop, crop),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
 
 
 def patches_to_tensor(patches: np.ndarray) -> torch.Tensor:

@@ -25,8 +25,8 @@ from picker.detection.card import check_card, load_weights, read_card, write_car
 from picker.detection.classifier import CropClassifier
 from picker.detection.data import check_classes, load_datasets
 from picker.detection.errors import ModelCardError
-from picker.detection.evaluate import Prediction, evaluate, predict_records, write_worst
-from picker.detection.inference import Boxes, agnostic_detections, tensor_to_bgr
+from picker.detection.evaluate import Prediction, evaluate, write_worst
+from picker.detection.inference import Boxes, agnostic_detections
 from picker.detection.model import ModelConfig, build_model
 from picker.detection.tensors import read_image, to_tensor
 from picker.detection.train_classifier import CLASSIFIER, load_classifier
@@ -108,48 +108,44 @@ class Detector:
                 )
         return Detector(model, cfg, score_threshold, nms_iou, card, classifier)
 
-    def _class_probs(self, t: torch.Tensor, found: Boxes) -> np.ndarray:
-        """N x C probabilities of each box's class: the class stage's, else the box head's."""
-        if self.classifier is None or len(found.boxes) == 0:
-            return found.class_probs
-        return self.classifier.probabilities(tensor_to_bgr(t), found.boxes)
+    def _found(self, frame: Any) -> tuple[np.ndarray, Boxes, np.ndarray, np.ndarray]:
+        """(frame BGR, agnostic boxes, their boxes in frame px, N x C class probabilities).
+
+        The class stage cuts its crops from the frame at its own size, not from the
+        network's (smaller) input: more of the glyph in a small box.
+        """
+        image = np.asarray(getattr(frame, "image", frame))
+        t, sx, sy = to_tensor(image, self.cfg.input_size)
+        found = agnostic_detections(self.model, [t], nms_iou=self.nms_iou)[0]
+        boxes = found.boxes / np.array([sx, sy, sx, sy])
+        if self.classifier is None or len(boxes) == 0:
+            return image, found, boxes, found.class_probs
+        return image, found, boxes, self.classifier.probabilities(image, boxes)
 
     @torch.no_grad()
     def detect(self, frame: Any) -> list[Detection]:
         """Blocks in one frame (BGR uint8 H x W x 3, or anything with ``.image``), best
         first: one detection per block, ``score`` = objectness x p(its class)."""
-        image = getattr(frame, "image", frame)
-        t, sx, sy = to_tensor(np.asarray(image), self.cfg.input_size)
-        found = agnostic_detections(self.model, [t], nms_iou=self.nms_iou)[0]
-        probs = self._class_probs(t, found)
+        _, found, boxes, probs = self._found(frame)
         out = []
-        for box, obj, p in zip(found.boxes, found.objectness, probs, strict=True):
+        for box, obj, p in zip(boxes, found.objectness, probs, strict=True):
             k = int(np.argmax(p))
             score = float(obj * p[k])
             if score >= self.score_threshold:
-                x0, y0, x1, y1 = (float(v) for v in box)
-                box_px = (x0 / sx, y0 / sy, x1 / sx, y1 / sy)
+                box_px = (float(box[0]), float(box[1]), float(box[2]), float(box[3]))
                 out.append(Detection(box_px, self.cfg.classes[k], score))
         return sorted(out, key=lambda d: -d.score)
 
     @torch.no_grad()
-    def forward(self, images: list[torch.Tensor]) -> list[dict[str, torch.Tensor]]:
-        """torchvision-style results on network inputs, for evaluation: every box with each
-        class whose score (objectness x p(class)) is at least :data:`EVAL_MIN_SCORE`."""
-        out = []
-        for t, found in zip(images, agnostic_detections(self.model, images), strict=True):
-            scores = found.objectness[:, None] * self._class_probs(t, found)
-            i, k = np.nonzero(scores >= EVAL_MIN_SCORE)
-            order = np.argsort(-scores[i, k], kind="stable")
-            i, k = i[order], k[order]
-            out.append(
-                {
-                    "boxes": torch.from_numpy(found.boxes[i].reshape(-1, 4)),
-                    "labels": torch.from_numpy(k + 1),
-                    "scores": torch.from_numpy(scores[i, k]),
-                }
-            )
-        return out
+    def hypotheses(self, frame: Any) -> Prediction:
+        """For evaluation: every box with each class whose score (objectness x p(class))
+        is at least :data:`EVAL_MIN_SCORE`, best first, in frame pixels."""
+        _, found, boxes, probs = self._found(frame)
+        scores = found.objectness[:, None] * probs
+        i, k = np.nonzero(scores >= EVAL_MIN_SCORE)
+        order = np.argsort(-scores[i, k], kind="stable")
+        i, k = i[order], k[order]
+        return Prediction(boxes[i].reshape(-1, 4), [self.cfg.classes[c] for c in k], scores[i, k])
 
 
 def evaluate_weights(
@@ -172,7 +168,7 @@ def evaluate_weights(
     det = Detector.load(weights, score_threshold=0.0)
     data = load_datasets(data_paths)
     check_classes(data, det.classes, data_paths[0])
-    preds = predict_records(det.forward, data.images, det.classes, det.input_size)
+    preds = [det.hypotheses(read_image(rec.path)) for rec in data.images]
     res = evaluate(data, preds, det.classes)
     res["data"] = ", ".join(str(p) for p in data_paths)
     res["data_info"] = [

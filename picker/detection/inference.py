@@ -84,9 +84,3 @@ def agnostic_detections(
         )
     model.train(was_training)
     return out
-
-
-def tensor_to_bgr(t: torch.Tensor) -> np.ndarray:
-    """The network input (3 x H x W RGB [0, 1]) back as the BGR uint8 image it came from."""
-    rgb = (t.permute(1, 2, 0) * 255.0).round().clamp(0, 255).to(torch.uint8).numpy()
-    return np.ascontiguousarray(rgb[:, :, ::-1])

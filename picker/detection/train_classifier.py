@@ -2,9 +2,11 @@
 
 Every labelled, not-ignored box is a sample. Each step draws a batch and cuts each crop
 with jitter that covers what the detector's boxes do (centre +-8 % of the side, side
-x0.89-1.13), any quarter turn plus up to +-12 deg, a mirror, and brightness, contrast,
-greyscale and channel-order changes (the animals' colours are random in the scene, the
-silhouette is the class). Validation: every 10th image's boxes, cut without jitter.
+x0.89-1.13), any quarter turn plus up to +-12 deg, a mirror, a coarser resolution (a
+quarter of the crops), and brightness, contrast, greyscale and channel-order changes (the
+animals' colours are random in the scene, the silhouette is the class). Validation: every
+10th image's boxes, cut without jitter. Train on images at the camera's full size (e.g.
+``picker detector dataset --image-size 640x480``): the detector cuts its crops from frames.
 
 Deterministic on the CPU for a given seed, thread count and data: the init comes from
 ``torch.manual_seed(seed)`` and step k's batch and jitter from ``(seed, k)``, so a resumed
@@ -23,6 +25,7 @@ from pathlib import Path
 from pickle import UnpicklingError
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 from torch.nn import functional as F
@@ -31,9 +34,10 @@ from picker.detection.card import read_card, write_card
 from picker.detection.classifier import (
     ClassifierConfig,
     CropClassifier,
+    box_region,
     crop_affine,
-    crop_patches,
     patches_to_tensor,
+    warp_crop,
 )
 from picker.detection.data import LabelledSet, check_classes, load_datasets
 from picker.detection.errors import ModelCardError
@@ -64,35 +68,41 @@ class ClassifierOptions:
 
 @dataclass
 class CropSet:
-    """Decoded images and, per labelled box, (image index, box px, class index)."""
+    """Per labelled box: the region its crops are cut from, the box in it, the class."""
 
-    images: list[np.ndarray]
-    owner: np.ndarray  # (N,) int
-    boxes: np.ndarray  # N x 4
+    regions: list[np.ndarray]
+    boxes: np.ndarray  # N x 4, region px
     labels: np.ndarray  # (N,) int64
 
 
 def collect(
-    data: LabelledSet, classes: tuple[str, ...], every: int = 10
+    data: LabelledSet, cfg: ClassifierConfig, every: int = 10, progress: bool = False
 ) -> tuple[CropSet, CropSet]:
-    """(training, validation) boxes of ``data``: every ``every``-th image validates."""
-    index = {c: i for i, c in enumerate(classes)}
-    sets: list[tuple[list, list, list, list]] = [([], [], [], []), ([], [], [], [])]
+    """(training, validation) boxes of ``data``: every ``every``-th image validates.
+
+    Only each box's region is kept (:func:`box_region`), not whole images.
+    """
+    index = {c: i for i, c in enumerate(cfg.classes)}
+    parts: list[tuple[list, list, list]] = [([], [], []), ([], [], [])]
+    bar = Progress(len(data.images), "crops", unit="img") if progress else None
     for i, rec in enumerate(data.images):
         anns = [a for a in rec.annotations if not a.ignore]
+        if bar:
+            bar.update(1)
         if not anns:
             continue
-        imgs, owner, boxes, labels = sets[int(i % every == every - 1)]
-        imgs.append(read_image(rec.path))
+        img = read_image(rec.path)
+        regions, boxes, labels = parts[int(i % every == every - 1)]
         for a in anns:
-            owner.append(len(imgs) - 1)
-            boxes.append(a.box)
+            region, rbox = box_region(img, np.array(a.box, float), cfg)
+            regions.append(region)
+            boxes.append(rbox)
             labels.append(index[a.label])
-    out = [
-        CropSet(imgs, np.array(o, int), np.array(b, float).reshape(-1, 4), np.array(lb, np.int64))
-        for imgs, o, b, lb in sets
-    ]
-    return out[0], out[1]
+    if bar:
+        bar.close()
+    return tuple(  # type: ignore[return-value]  # two CropSets
+        CropSet(r, np.array(b, float).reshape(-1, 4), np.array(lb, np.int64)) for r, b, lb in parts
+    )
 
 
 def jittered_batch(
@@ -102,41 +112,49 @@ def jittered_batch(
     k = cfg.crop
     out = np.empty((len(idx), k, k, 3), np.uint8)
     for j, i in enumerate(idx):
+        region = crops.regions[i]
         x0, y0, x1, y1 = crops.boxes[i]
         w, h = x1 - x0, y1 - y0
         s = max(w, h)
-        cx, cy = (
-            (x0 + x1) / 2 + rng.uniform(-0.08, 0.08) * s,
-            (y0 + y1) / 2 + rng.uniform(-0.08, 0.08) * s,
-        )
+        cx = (x0 + x1) / 2 + rng.uniform(-0.08, 0.08) * s
+        cy = (y0 + y1) / 2 + rng.uniform(-0.08, 0.08) * s
         f = math.exp(rng.uniform(-0.12, 0.12))
         box = np.array([cx - f * w / 2, cy - f * h / 2, cx + f * w / 2, cy + f * h / 2])
         angle = int(rng.integers(4)) * math.pi / 2 + math.radians(rng.uniform(-12, 12))
-        A = crop_affine(box, k, cfg.margin, angle, bool(rng.random() < 0.5))
-        out[j] = crop_patches(crops.images[crops.owner[i]], box[None], cfg, [A])[0]
+        flip = bool(rng.random() < 0.5)
+        if rng.random() < 0.25:  # a coarser camera, or a block further away
+            n = region.shape[0]
+            m = max(int(n * rng.uniform(0.35, 0.7)), 4)
+            small = cv2.resize(region, (m, m), interpolation=cv2.INTER_AREA)
+            region = cv2.resize(small, (n, n), interpolation=cv2.INTER_LINEAR)
+        out[j] = warp_crop(region, crop_affine(box, k, cfg.margin, angle, flip), k)
     x = out.astype(np.float32)
     a = rng.uniform(0.75, 1.25, (len(idx), 1, 1, 1))
     b = rng.uniform(-20, 20, (len(idx), 1, 1, 1))
     x = np.clip((x - 128) * a + 128 + b, 0, 255)
     grey = rng.random(len(idx)) < 0.1
     x[grey] = x[grey].mean(axis=3, keepdims=True)
-    for m in np.flatnonzero(rng.random(len(idx)) < 0.3):
-        x[m] = x[m][..., rng.permutation(3)]
+    for q in np.flatnonzero(rng.random(len(idx)) < 0.3):
+        x[q] = x[q][..., rng.permutation(3)]
     t = torch.from_numpy(np.ascontiguousarray(x[..., ::-1])).permute(0, 3, 1, 2).div_(255.0)
     return t.float(), torch.from_numpy(crops.labels[idx])
 
 
 @torch.no_grad()
-def accuracy(model: CropClassifier, crops: CropSet) -> float:
+def accuracy(model: CropClassifier, crops: CropSet, batch: int = 256) -> float:
     """Share of ``crops`` named right, each cut plainly from its box (as at inference)."""
     model.eval()
-    hits = 0
-    for i in range(len(crops.images)):
-        sel = np.flatnonzero(crops.owner == i)
-        if len(sel) == 0:
-            continue
-        x = patches_to_tensor(crop_patches(crops.images[i], crops.boxes[sel], model.cfg))
-        hits += int((model(x).argmax(1).numpy() == crops.labels[sel]).sum())
+    k, hits = model.cfg.crop, 0
+    for s in range(0, len(crops.labels), batch):
+        sel = range(s, min(s + batch, len(crops.labels)))
+        patches = np.stack(
+            [
+                warp_crop(crops.regions[i], crop_affine(crops.boxes[i], k, model.cfg.margin), k)
+                for i in sel
+            ]
+        )
+        pred = model(patches_to_tensor(patches)).argmax(1).numpy()
+        hits += int((pred == crops.labels[list(sel)]).sum())
     model.train()
     return hits / max(len(crops.labels), 1)
 
@@ -200,7 +218,7 @@ def train_classifier(
     cfg = ClassifierConfig(classes=classes)
     model = CropClassifier(cfg)
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
-    train_set, val_set = collect(data, classes)
+    train_set, val_set = collect(data, cfg, progress=opts.progress)
     ckpt_path = model_dir / CHECKPOINT
     step, seconds, history = 0, 0.0, []
     if resume and ckpt_path.is_file():
