@@ -253,3 +253,24 @@ def test_a_class_stage_of_other_classes_is_refused(tmp_path: Path) -> None:
 def test_a_model_without_class_stage_names_boxes_by_its_box_head(tmp_path: Path) -> None:
     det = Detector.load(_copy(tmp_path))
     assert det.classifier is None
+
+
+def test_eight_views_make_the_class_stage_blind_to_turns_and_mirrors() -> None:
+    from picker.detection.classifier import dihedral_views
+
+    x = torch.rand(3, 3, 48, 48)
+    views = dihedral_views(x, 8)
+    flat = {v.numpy().tobytes() for v in views}
+    assert len(flat) == 8  # eight different symmetries of an asymmetric crop
+    torch.manual_seed(0)
+    model = CropClassifier(ClassifierConfig(CLASSES)).eval()
+
+    def mean_p(t: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return torch.stack([torch.softmax(model(v), 1) for v in dihedral_views(t, 8)]).mean(0)
+
+    turned = torch.rot90(x, 1, dims=(-2, -1)).flip(-1)
+    assert torch.allclose(mean_p(x), mean_p(turned), atol=1e-6)
+    assert not torch.allclose(torch.softmax(model(x), 1), torch.softmax(model(turned), 1))
+    with pytest.raises(ValueError, match="views must be 1 to 8"):
+        dihedral_views(x, 9)

@@ -34,7 +34,10 @@ def _threads():
 @pytest.fixture(scope="module")
 def fresh(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("fresh")
-    render_dataset(data_path("sim", "default.toml"), 36, FRESH_SEED, out, progress=False)
+    # at the camera's 640x480, as frames come: the class stage cuts its crops from them
+    render_dataset(
+        data_path("sim", "default.toml"), 36, FRESH_SEED, out, progress=False, image_size=(640, 480)
+    )
     return out
 
 

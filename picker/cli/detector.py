@@ -133,6 +133,14 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     e.add_argument("--out", default=None, help="write the worst images here")
     e.add_argument("--threads", type=_positive_int, default=1)
     e.add_argument(
+        "--class-views",
+        type=int,
+        choices=range(1, 9),
+        default=8,
+        metavar="1-8",
+        help="crop symmetries the class stage averages over (%(default)s)",
+    )
+    e.add_argument(
         "--record",
         action="store_true",
         help="add the figures to the model card (models/NAME/model.json, README.md)",
@@ -252,7 +260,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from picker.detection.detector import evaluate_weights
 
     torch.set_num_threads(args.threads)
-    res = evaluate_weights(args.weights, args.data, out=args.out, record=args.record)
+    res = evaluate_weights(
+        args.weights, args.data, out=args.out, record=args.record, class_views=args.class_views
+    )
     if args.json:
         print(json.dumps(res))
         return 0

@@ -202,13 +202,33 @@ class CropClassifier(nn.Module):
         return self.fc(self.drop(f.mean(dim=(2, 3))))
 
     @torch.no_grad()
-    def probabilities(self, image_bgr: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-        """Class probabilities (N x classes) of the blocks in ``boxes`` (N x 4 px)."""
+    def probabilities(self, image_bgr: np.ndarray, boxes: np.ndarray, views: int = 1) -> np.ndarray:
+        """Class probabilities (N x classes) of the blocks in ``boxes`` (N x 4 px).
+
+        ``views`` > 1 averages the probabilities over that many of the square's symmetries
+        of each crop (:func:`dihedral_views`): a block looks the same turned or mirrored,
+        the network's mistakes are not.
+        """
         if len(boxes) == 0:
             return np.zeros((0, len(self.cfg.classes)))
         x = patches_to_tensor(crop_patches(image_bgr, boxes, self.cfg))
         was = self.training
         self.eval()
-        p = torch.softmax(self(x), dim=1).numpy().astype(float)
+        logits = self(torch.cat(dihedral_views(x, views)))
+        p = torch.softmax(logits, dim=1).view(views, len(boxes), -1).mean(0)
         self.train(was)
-        return p
+        return p.numpy().astype(float)
+
+
+def dihedral_views(x: torch.Tensor, n: int) -> list[torch.Tensor]:
+    """The first ``n`` (1-8) of the eight symmetries of the square, applied to B x C x k x k.
+
+    Order: identity, the two mirrors, the half turn, then the same after a transpose (the
+    quarter turns and diagonal mirrors).
+    """
+    if not 1 <= n <= 8:
+        raise ValueError(f"views must be 1 to 8, got {n}")
+    t = x.transpose(-1, -2)
+    views = [x, x.flip(-1), x.flip(-2), x.flip(-1).flip(-2)]
+    views += [t, t.flip(-1), t.flip(-2), t.flip(-1).flip(-2)]
+    return views[:n]

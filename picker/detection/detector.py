@@ -34,6 +34,8 @@ from picker.paths import resolve
 
 #: Lowest score of a class hypothesis kept for evaluation (torchvision's default, 0.01).
 EVAL_MIN_SCORE = 0.01
+#: Symmetries of each crop the class stage averages over (see ``CropClassifier.probabilities``).
+CLASS_VIEWS = 8
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,7 @@ class Detector:
         nms_iou: float = 0.5,
         card: dict[str, Any] | None = None,
         classifier: CropClassifier | None = None,
+        class_views: int = CLASS_VIEWS,
     ) -> None:
         self.model = model.eval()
         self.cfg = cfg
@@ -63,6 +66,7 @@ class Detector:
         self.nms_iou = nms_iou
         self.card = card or {}
         self.classifier = classifier.eval() if classifier is not None else None
+        self.class_views = class_views
 
     @property
     def classes(self) -> tuple[str, ...]:
@@ -73,7 +77,12 @@ class Detector:
         return self.cfg.input_size
 
     @staticmethod
-    def load(path: str | Path, score_threshold: float = 0.5, nms_iou: float = 0.5) -> Detector:
+    def load(
+        path: str | Path,
+        score_threshold: float = 0.5,
+        nms_iou: float = 0.5,
+        class_views: int = CLASS_VIEWS,
+    ) -> Detector:
         """Load ``path`` (a model folder with model.pt and model.json).
 
         A ``classifier.pt`` in the folder (``picker detector train-classifier``) names the
@@ -106,7 +115,7 @@ class Detector:
                     f"{list(cfg.classes)}",
                     key="classes",
                 )
-        return Detector(model, cfg, score_threshold, nms_iou, card, classifier)
+        return Detector(model, cfg, score_threshold, nms_iou, card, classifier, class_views)
 
     def _found(self, frame: Any) -> tuple[np.ndarray, Boxes, np.ndarray, np.ndarray]:
         """(frame BGR, agnostic boxes, their boxes in frame px, N x C class probabilities).
@@ -120,7 +129,7 @@ class Detector:
         boxes = found.boxes / np.array([sx, sy, sx, sy])
         if self.classifier is None or len(boxes) == 0:
             return image, found, boxes, found.class_probs
-        return image, found, boxes, self.classifier.probabilities(image, boxes)
+        return image, found, boxes, self.classifier.probabilities(image, boxes, self.class_views)
 
     @torch.no_grad()
     def detect(self, frame: Any) -> list[Detection]:
@@ -153,6 +162,7 @@ def evaluate_weights(
     data_paths: Sequence[str | Path],
     out: str | Path | None = None,
     record: bool = False,
+    class_views: int = CLASS_VIEWS,
 ) -> dict[str, Any]:
     """Evaluate a model folder on datasets (see :func:`picker.detection.evaluate.evaluate`).
 
@@ -161,16 +171,18 @@ def evaluate_weights(
         data_paths: datasets, merged.
         out: write the worst images (ground truth beside predictions) here.
         record: add the figures to the model card as its ``evaluation``.
+        class_views: crop symmetries the class stage averages over.
 
     Raises:
         DatasetError: the data has a class the model does not.
     """
-    det = Detector.load(weights, score_threshold=0.0)
+    det = Detector.load(weights, score_threshold=0.0, class_views=class_views)
     data = load_datasets(data_paths)
     check_classes(data, det.classes, data_paths[0])
     preds = [det.hypotheses(read_image(rec.path)) for rec in data.images]
     res = evaluate(data, preds, det.classes)
     res["data"] = ", ".join(str(p) for p in data_paths)
+    res["class_views"] = class_views if det.classifier is not None else None
     res["data_info"] = [
         {k: s.get(k) for k in ("command", "seed", "n") if k in s} for s in data.sources
     ]
