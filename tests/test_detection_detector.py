@@ -44,8 +44,12 @@ def fresh(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_shipped_weights_are_small_and_match_the_scene() -> None:
     card = json.loads((SHIPPED / "model.json").read_text())
     assert (SHIPPED / "model.pt").stat().st_size <= 25 * 2**20
+    assert (SHIPPED / "classifier.pt").stat().st_size <= 25 * 2**20
     assert card["classes"] == ["cat", "fish", "bird", "turtle"]
-    assert FRESH_SEED not in [d.get("seed") for d in card["data"]]
+    assert card["classifier"]["config"]["classes"] == card["classes"]
+    seeds = [d.get("seed") for d in card["data"] + card["classifier"]["data"]]
+    assert FRESH_SEED not in seeds and 9001 not in seeds  # 9001: the card's held-out set
+    assert Detector.load(SHIPPED).classifier is not None
 
 
 def test_ci_evaluation_on_fresh_images(
@@ -60,6 +64,7 @@ def test_ci_evaluation_on_fresh_images(
     assert len(list((tmp_path / "worst").glob("worst_*.png"))) == 8
     assert res["boxes"] >= 30
     assert res["map50"] >= 0.9, res
+    assert res["class_accuracy"] >= 0.95, res  # 0.995 on the card's 300 held-out images
 
 
 def test_detect_returns_boxes_in_frame_pixels() -> None:

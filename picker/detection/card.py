@@ -108,7 +108,8 @@ def render_readme(card: dict[str, Any]) -> str:
         "",
         "Faster R-CNN (torchvision) on a MobileNetV3-small FPN, trained from random "
         "initialisation on this project's own synthetic images by `picker detector train` "
-        "(and `picker detector pretrain` where the card says so); no downloaded weights.",
+        "(and `picker detector pretrain` where the card says so); no downloaded weights. "
+        "It finds the blocks; where the card has a class stage, that names them.",
         "",
         f"- classes: {', '.join(card['classes'])}",
         f"- input size: {card['input_size'][0]}x{card['input_size'][1]} px "
@@ -171,7 +172,8 @@ def render_readme(card: dict[str, Any]) -> str:
     for extra in card.get("evaluations", []):
         lines.append("")
         lines.append(
-            f"Also on `{extra.get('data')}`: mAP@0.5 {extra.get('map50')}, "
-            f"mAP@[.5:.95] {extra.get('map50_95')}, class accuracy {extra.get('class_accuracy')}"
+            f"Also on `{extra.get('data')}`{extra.get('note', '')}: mAP@0.5 "
+            f"{extra.get('map50')}, mAP@[.5:.95] {extra.get('map50_95')}, class accuracy "
+            f"{extra.get('class_accuracy')}"
         )
     return "\n".join(lines) + "\n"
