@@ -274,3 +274,20 @@ def test_eight_views_make_the_class_stage_blind_to_turns_and_mirrors() -> None:
     assert not torch.allclose(torch.softmax(model(x), 1), torch.softmax(model(turned), 1))
     with pytest.raises(ValueError, match="views must be 1 to 8"):
         dihedral_views(x, 9)
+
+
+def test_data_without_labelled_boxes_is_refused_by_name(small: Path, tmp_path: Path) -> None:
+    from picker.detection.errors import DatasetError
+
+    doc = json.loads((small / "annotations.json").read_text())
+    for a in doc["annotations"]:
+        a["iscrowd"] = 1
+    path = small / "all_ignored.json"  # beside the images its file names point to
+    path.write_text(json.dumps(doc))
+    d = _model_dir(tmp_path, "m")
+    try:
+        with pytest.raises(DatasetError, match=r"all_ignored.json: no labelled \(not ignored\)"):
+            train_classifier([path], d, _opts())
+    finally:
+        path.unlink()
+    assert not (d / CLASSIFIER).exists()

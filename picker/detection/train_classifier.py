@@ -40,7 +40,7 @@ from picker.detection.classifier import (
     warp_crop,
 )
 from picker.detection.data import LabelledSet, check_classes, load_datasets
-from picker.detection.errors import ModelCardError
+from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.progress import Progress
 from picker.detection.tensors import read_image
 from picker.detection.train import _hardware
@@ -219,6 +219,8 @@ def train_classifier(
     model = CropClassifier(cfg)
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
     train_set, val_set = collect(data, cfg, progress=opts.progress)
+    if len(train_set.labels) == 0:
+        raise DatasetError(data_paths[0], "no labelled (not ignored) boxes to train on")
     ckpt_path = model_dir / CHECKPOINT
     step, seconds, history = 0, 0.0, []
     if resume and ckpt_path.is_file():
@@ -234,7 +236,8 @@ def train_classifier(
     model.train()
     while step < stop:
         rng = np.random.default_rng([opts.seed, step])
-        idx = rng.choice(len(train_set.labels), opts.batch_size, replace=False)
+        n = len(train_set.labels)
+        idx = rng.choice(n, opts.batch_size, replace=n < opts.batch_size)
         x, y = jittered_batch(train_set, idx, cfg, rng)
         for g in optim.param_groups:
             g["lr"] = _lr(step, opts)
