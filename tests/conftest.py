@@ -38,3 +38,15 @@ def sdk_latency_allowance(monkeypatch: pytest.MonkeyPatch) -> None:
     (an 82 ms timeout) keeps the tests' timeout paths short but not flaky.
     """
     monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 40)
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """torch on one thread for a module's tests: on a 2-core machine shared with other jobs
+    one thread ran the detector several times faster than two."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -40,12 +40,7 @@ SHIPPED = data_path("models", "blocks")
 CLASSES = ("cat", "fish", "bird", "turtle")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _threads():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _marked_square() -> tuple[np.ndarray, np.ndarray]:

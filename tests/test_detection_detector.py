@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from picker.detection.detector import Detection, Detector
 from picker.detection.errors import ModelCardError
@@ -23,12 +22,7 @@ SHIPPED = data_path("models", "blocks")
 FRESH_SEED = 20261215
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _threads():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
