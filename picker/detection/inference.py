@@ -72,7 +72,8 @@ def agnostic_detections(
         box = clip_boxes_to_image((w[:, :, None] * b).sum(1), size)
         keep = remove_small_boxes(box, 1.0)
         keep = keep[obj[keep] >= min_objectness]
-        keep = keep[nms(box[keep], obj[keep], nms_iou)][:max_detections]
+        keep = keep[nms(box[keep], obj[keep], nms_iou)]
+        keep = keep[~spans_others(box[keep])][:max_detections]
         ry, rx = orig[0] / size[0], orig[1] / size[1]
         scale = torch.tensor([rx, ry, rx, ry])
         out.append(
@@ -84,3 +85,26 @@ def agnostic_detections(
         )
     model.train(was_training)
     return out
+
+
+def spans_others(boxes: torch.Tensor, inside: float = 0.8) -> torch.Tensor:
+    """(N,) bool: boxes (best first) that hold two or more better boxes almost whole.
+
+    NMS keeps a box drawn around two neighbouring blocks (its IoU with each is under 0.5);
+    a box with at least ``inside`` of each of two better boxes' areas inside it is that.
+
+    Example:
+        >>> b = torch.tensor([[0.0, 0, 10, 10], [20, 0, 30, 10], [0, 0, 30, 10], [5, 0, 15, 10]])
+        >>> spans_others(b).tolist()
+        [False, False, True, False]
+    """
+    n = len(boxes)
+    if n < 3:
+        return torch.zeros(n, dtype=torch.bool)
+    lt = torch.max(boxes[:, None, :2], boxes[None, :, :2])
+    rb = torch.min(boxes[:, None, 2:], boxes[None, :, 2:])
+    inter = (rb - lt).clamp(min=0).prod(-1)  # n x n
+    area = (boxes[:, 2:] - boxes[:, :2]).clamp(min=0).prod(-1)
+    held = inter / area.clamp(min=1e-9)[None, :] >= inside  # [i, j]: j lies within i
+    better = torch.ones(n, n, dtype=torch.bool).tril(-1)  # [i, j]: j ranks before i
+    return (held & better).sum(1) >= 2
