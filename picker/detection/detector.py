@@ -1,8 +1,11 @@
 """The inference API: ``Detector.load(models/NAME)`` then ``detect(frame)``.
 
 Frames of any size are resized to the model's input size (area interpolation, as the
-training images were made), and boxes come back in the frame's pixels. Detections below
-the score threshold are dropped and the rest pass class-wise NMS.
+training images were made) for the Faster R-CNN, which finds the blocks class-agnostically
+(:mod:`picker.detection.inference`); the class stage, where the model folder has one
+(:mod:`picker.detection.classifier`), names each box from a crop of the frame itself.
+Boxes come back in the frame's pixels, scored objectness x p(class); those below the score
+threshold are dropped.
 
 Usage (an illustration, not run)::
 
