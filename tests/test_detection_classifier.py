@@ -148,13 +148,11 @@ def test_training_writes_weights_and_card_and_resumes_exactly(small: Path, tmp_p
         assert torch.equal(sa[k], sb[k]), k
 
 
-def test_training_loss_falls(small: Path, tmp_path: Path) -> None:
+def test_training_loss_falls(small: Path) -> None:
+    from picker.detection.data import load_datasets
     from picker.detection.train_classifier import collect, jittered_batch
 
-    d = _model_dir(tmp_path, "m")
     cfg = ClassifierConfig(CLASSES)
-    from picker.detection.data import load_datasets
-
     crops, _ = collect(load_datasets([small]), cfg)
     rng = np.random.default_rng(0)
     x, y = jittered_batch(crops, np.arange(min(16, len(crops.labels))), cfg, rng)
@@ -169,7 +167,6 @@ def test_training_loss_falls(small: Path, tmp_path: Path) -> None:
         opt.step()
         losses.append(float(loss.detach()))
     assert losses[-1] < 0.3 * losses[0], losses
-    assert d.is_dir()
 
 
 # --- class-agnostic boxes and loading ------------------------------------------------------

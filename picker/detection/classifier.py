@@ -4,8 +4,8 @@ Why a second stage: the Faster R-CNN box head pools 7x7 RoI features from the st
 and stride-32 maps; a 60 px block is 4 cells wide there, too coarse for the animal
 silhouette that tells the classes apart. Class-agnostic, the detector finds the blocks
 (AP@0.5 0.998 on the held-out set) but named only 88 % of them right. This network looks at
-the pixels: each box is cut square from the detector's input image, resampled to
-``crop`` x ``crop`` px, and classified. Nothing is downloaded; it is trained by
+the pixels: each box is cut square from the camera frame, resampled to ``crop`` x ``crop``
+px, and classified. Nothing is downloaded; it is trained by
 ``picker detector train-classifier`` on the same labelled images.
 
 Crops are cut the same way in training (with jitter) and at inference (without): the
@@ -172,7 +172,7 @@ class CropClassifier(nn.Module):
     stage at 1/8 of it, global average pool and a linear layer.
 
     Input B x 3 x crop x crop RGB in [0, 1]; output B x len(classes) logits. At 48 px and
-    the default widths: ~0.27 M parameters, ~18 M multiply-adds per crop (a frame's few
+    the default widths: ~0.29 M parameters, ~18 M multiply-adds per crop (a frame's few
     boxes cost a few ms beside the detector's ~30).
     """
 

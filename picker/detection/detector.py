@@ -120,8 +120,8 @@ class Detector:
                 )
         return Detector(model, cfg, score_threshold, nms_iou, card, classifier, class_views)
 
-    def _found(self, frame: Any) -> tuple[np.ndarray, Boxes, np.ndarray, np.ndarray]:
-        """(frame BGR, agnostic boxes, their boxes in frame px, N x C class probabilities).
+    def _found(self, frame: Any) -> tuple[Boxes, np.ndarray, np.ndarray]:
+        """(agnostic boxes, their boxes in frame px, N x C class probabilities).
 
         The class stage cuts its crops from the frame at its own size, not from the
         network's (smaller) input: more of the glyph in a small box.
@@ -131,14 +131,14 @@ class Detector:
         found = agnostic_detections(self.model, [t], nms_iou=self.nms_iou)[0]
         boxes = found.boxes / np.array([sx, sy, sx, sy])
         if self.classifier is None or len(boxes) == 0:
-            return image, found, boxes, found.class_probs
-        return image, found, boxes, self.classifier.probabilities(image, boxes, self.class_views)
+            return found, boxes, found.class_probs
+        return found, boxes, self.classifier.probabilities(image, boxes, self.class_views)
 
     @torch.no_grad()
     def detect(self, frame: Any) -> list[Detection]:
         """Blocks in one frame (BGR uint8 H x W x 3, or anything with ``.image``), best
         first: one detection per block, ``score`` = objectness x p(its class)."""
-        _, found, boxes, probs = self._found(frame)
+        found, boxes, probs = self._found(frame)
         out = []
         for box, obj, p in zip(boxes, found.objectness, probs, strict=True):
             k = int(np.argmax(p))
@@ -152,7 +152,7 @@ class Detector:
     def hypotheses(self, frame: Any) -> Prediction:
         """For evaluation: every box with each class whose score (objectness x p(class))
         is at least :data:`EVAL_MIN_SCORE`, best first, in frame pixels."""
-        _, found, boxes, probs = self._found(frame)
+        found, boxes, probs = self._found(frame)
         scores = found.objectness[:, None] * probs
         i, k = np.nonzero(scores >= EVAL_MIN_SCORE)
         order = np.argsort(-scores[i, k], kind="stable")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,22 +33,15 @@ class Prediction:
 
 @torch.no_grad()
 def predict_records(
-    model: Callable[[list[torch.Tensor]], list[dict[str, torch.Tensor]]],
+    model: torch.nn.Module,
     records: list[ImageRecord],
     classes: tuple[str, ...],
     input_size: tuple[int, int],
     batch: int = 8,
 ) -> list[Prediction]:
-    """Run a detector on image files; boxes scaled back to file pixels.
-
-    Args:
-        model: a torchvision detector (put in eval mode for the call) or anything that
-            maps network inputs to its per-image ``boxes``, ``labels`` (1-based), ``scores``
-            (:meth:`picker.detection.detector.Detector.forward`).
-    """
-    was_training = getattr(model, "training", False)
-    if isinstance(model, torch.nn.Module):
-        model.eval()
+    """Run the network (eval mode) on image files; boxes scaled back to file pixels."""
+    was_training = model.training
+    model.eval()
     out: list[Prediction] = []
     for i in range(0, len(records), batch):
         chunk = records[i : i + batch]
@@ -67,8 +59,7 @@ def predict_records(
                     res["scores"].numpy().astype(float),
                 )
             )
-    if isinstance(model, torch.nn.Module):
-        model.train(was_training)
+    model.train(was_training)
     return out
 
 

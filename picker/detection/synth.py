@@ -56,8 +56,8 @@ class Sample:
     boxes: np.ndarray
     labels: list[str]
     ignore: np.ndarray
-    visible: np.ndarray | None = None
-    glyph_visible: np.ndarray | None = None
+    visible: np.ndarray
+    glyph_visible: np.ndarray
 
 
 def _texture(rng: np.random.Generator, h: int, w: int) -> np.ndarray:

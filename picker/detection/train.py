@@ -67,7 +67,8 @@ class TrainOptions:
     progress: bool = True
 
 
-def _hardware(device: torch.device) -> str:
+def hardware_name(device: torch.device) -> str:
+    """The GPU's name, or the CPU's model and the torch thread count (for model cards)."""
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
     name = platform.processor() or platform.machine()
@@ -81,11 +82,13 @@ def _hardware(device: torch.device) -> str:
     return f"CPU ({name}), {torch.get_num_threads()} threads"
 
 
-def _lr_factor(step: int, total: int, warmup: int) -> float:
+def lr_factor(step: int, total: int, warmup: int, floor: float = 0.05) -> float:
+    """Learning-rate multiplier: linear warm-up from 0.1 over ``warmup`` steps, then a
+    cosine from 1 down to ``floor`` at step ``total``."""
     if step < warmup:
         return 0.1 + 0.9 * step / warmup
     t = (step - warmup) / max(total - warmup, 1)
-    return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+    return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
 
 
 def _order(n: int, seed: int, epoch: int) -> tuple[np.ndarray, np.ndarray]:
@@ -196,7 +199,7 @@ def train(
             images.append(t.to(device))
             targets.append({k: v.to(device) for k, v in tg.items()})
         for g in optim.param_groups:
-            g["lr"] = opts.lr * g["scale"] * _lr_factor(step, total, opts.warmup_steps)
+            g["lr"] = opts.lr * g["scale"] * lr_factor(step, total, opts.warmup_steps)
         loss_dict = model(images, targets)
         loss = sum(
             v * (opts.cls_weight if k == "loss_classifier" else 1.0) for k, v in loss_dict.items()
@@ -337,7 +340,7 @@ def _finish_card(card, step, per_epoch, opts, seconds, device, last_eval) -> dic
         epochs_done=round(step / per_epoch, 2),
         images_seen=step * opts.batch_size,
         seconds=round(seconds, 1),
-        hardware=_hardware(device),
+        hardware=hardware_name(device),
     )
     card["training"] = tr
     if last_eval is not None:

@@ -43,7 +43,7 @@ from picker.detection.data import LabelledSet, check_classes, load_datasets
 from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.progress import Progress
 from picker.detection.tensors import read_image
-from picker.detection.train import _hardware
+from picker.detection.train import hardware_name, lr_factor
 from picker.fileio import atomic_write_bytes
 
 CLASSIFIER = "classifier.pt"
@@ -159,13 +159,6 @@ def accuracy(model: CropClassifier, crops: CropSet, batch: int = 256) -> float:
     return hits / max(len(crops.labels), 1)
 
 
-def _lr(step: int, opts: ClassifierOptions) -> float:
-    if step < opts.warmup_steps:
-        return opts.lr * (0.1 + 0.9 * step / opts.warmup_steps)
-    t = (step - opts.warmup_steps) / max(opts.steps - opts.warmup_steps, 1)
-    return opts.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(t, 1.0))))
-
-
 def save_classifier(path: Path, model: CropClassifier, report: dict[str, Any]) -> None:
     buf = io.BytesIO()
     torch.save(
@@ -234,13 +227,13 @@ def train_classifier(
     bar = Progress(stop, "classifier", unit="step", start=step) if opts.progress else None
     t0, t_ckpt, ema = time.perf_counter() - seconds, time.perf_counter(), None
     model.train()
+    n = len(train_set.labels)
     while step < stop:
         rng = np.random.default_rng([opts.seed, step])
-        n = len(train_set.labels)
         idx = rng.choice(n, opts.batch_size, replace=n < opts.batch_size)
         x, y = jittered_batch(train_set, idx, cfg, rng)
         for g in optim.param_groups:
-            g["lr"] = _lr(step, opts)
+            g["lr"] = opts.lr * lr_factor(step, opts.steps, opts.warmup_steps, floor=0.02)
         logits = model(x)
         loss = F.cross_entropy(logits, y, label_smoothing=opts.label_smoothing)
         optim.zero_grad(set_to_none=True)
@@ -273,7 +266,7 @@ def train_classifier(
         "val_accuracy": history[-1]["val_accuracy"] if history else None,
         "history": history,
         "seconds": round(seconds, 1),
-        "hardware": _hardware(torch.device("cpu")),
+        "hardware": hardware_name(torch.device("cpu")),
         "data": [{k: s.get(k) for k in ("command", "seed", "n") if k in s} for s in data.sources],
         "config": cfg.as_dict(),
     }
