@@ -120,15 +120,16 @@ class Detector:
                 )
         return Detector(model, cfg, score_threshold, nms_iou, card, classifier, class_views)
 
-    def _found(self, frame: Any) -> tuple[Boxes, np.ndarray, np.ndarray]:
-        """(agnostic boxes, their boxes in frame px, N x C class probabilities).
+    def _found(self, frame: Any, min_objectness: float) -> tuple[Boxes, np.ndarray, np.ndarray]:
+        """(agnostic boxes of at least ``min_objectness``, their boxes in frame px, N x C
+        class probabilities).
 
         The class stage cuts its crops from the frame at its own size, not from the
         network's (smaller) input: more of the glyph in a small box.
         """
         image = np.asarray(getattr(frame, "image", frame))
         t, sx, sy = to_tensor(image, self.cfg.input_size)
-        found = agnostic_detections(self.model, [t], nms_iou=self.nms_iou)[0]
+        found = agnostic_detections(self.model, [t], min_objectness, nms_iou=self.nms_iou)[0]
         boxes = found.boxes / np.array([sx, sy, sx, sy])
         if self.classifier is None or len(boxes) == 0:
             return found, boxes, found.class_probs
@@ -138,7 +139,8 @@ class Detector:
     def detect(self, frame: Any) -> list[Detection]:
         """Blocks in one frame (BGR uint8 H x W x 3, or anything with ``.image``), best
         first: one detection per block, ``score`` = objectness x p(its class)."""
-        found, boxes, probs = self._found(frame)
+        # score <= objectness: boxes below the threshold are not worth naming
+        found, boxes, probs = self._found(frame, self.score_threshold)
         out = []
         for box, obj, p in zip(boxes, found.objectness, probs, strict=True):
             k = int(np.argmax(p))
@@ -152,7 +154,7 @@ class Detector:
     def hypotheses(self, frame: Any) -> Prediction:
         """For evaluation: every box with each class whose score (objectness x p(class))
         is at least :data:`EVAL_MIN_SCORE`, best first, in frame pixels."""
-        found, boxes, probs = self._found(frame)
+        found, boxes, probs = self._found(frame, EVAL_MIN_SCORE)
         scores = found.objectness[:, None] * probs
         i, k = np.nonzero(scores >= EVAL_MIN_SCORE)
         order = np.argsort(-scores[i, k], kind="stable")
