@@ -304,3 +304,27 @@ def test_calibration_written_elsewhere_keeps_pointing_at_the_urdf(tmp_path: Path
     new, _ = write_calibration(load_servo_map(path), [result], tmp_path / "out" / "arm4.toml")
     assert new.urdf.resolve() == (tmp_path / "urdf" / "arm4.urdf").resolve()
     assert load_servo_map(tmp_path / "out" / "arm4.toml").urdf.resolve() == new.urdf.resolve()
+
+
+# -- one session per port ---------------------------------------------------------------------
+
+
+def test_a_port_in_use_is_refused_by_name(capsys: pytest.CaptureFixture[str]) -> None:
+    """`hw torque off --port P` while a run holds P: refused, and the run's torque stays on."""
+    with ServoBusEmulator(ARM4) as emu:
+        arm = DynamixelArm(ARM4, port=emu.port, latency_ms=100.0)
+        try:
+            arm.enable()  # the run holding the port
+            base = ["--servo-map", str(ARM4_PATH), "--port", emu.port, "--latency-ms", "100"]
+            rc, err = run_cli(["hw", "torque", "off", *base], capsys)
+            assert rc == 2
+            assert f"serial port {emu.port!r} is in use" in err
+            assert f"process {os.getpid()}" in err  # names who holds it
+            assert len(err.strip().splitlines()) == 1
+            assert all(s.read("torque_enable") == 1 for s in emu.servos.values())
+        finally:
+            arm.close()
+        # Once the run has let go, the same command works.
+        rc, _ = run_cli(["hw", "torque", "off", *base], capsys)
+        assert rc == 0
+        assert all(s.read("torque_enable") == 0 for s in emu.servos.values())

@@ -7,7 +7,12 @@ The public names, one import away::
 
 from picker.hardware.arm import DynamixelArm
 from picker.hardware.bus import BusStats, DynamixelBus, Reply, ServoBusError, ServoSetupError
-from picker.hardware.ports import PortNotFoundError, PortOpenError, list_serial_ports
+from picker.hardware.ports import (
+    PortBusyError,
+    PortNotFoundError,
+    PortOpenError,
+    list_serial_ports,
+)
 from picker.hardware.scan import FoundServo, scan_bus
 
 __all__ = [
@@ -15,6 +20,7 @@ __all__ = [
     "DynamixelArm",
     "DynamixelBus",
     "FoundServo",
+    "PortBusyError",
     "PortNotFoundError",
     "PortOpenError",
     "Reply",

@@ -10,6 +10,7 @@ it with ``serial.serial_for_url``, which opens a plain path as ``serial.Serial``
 
 from __future__ import annotations
 
+import errno
 import glob
 import os
 import termios
@@ -44,6 +45,62 @@ class PortNotFoundError(PickerError):
 
 class PortOpenError(PickerError):
     """The serial port exists but could not be opened (permissions, busy, bad baud)."""
+
+
+class PortBusyError(PortOpenError):
+    """Another session holds the serial port (it is opened exclusively, so a second
+    program cannot switch torque or send goals behind a running task's back).
+
+    Attributes:
+        port: the port's name.
+        holders: ``(pid, command line)`` of the processes holding its lock, where known.
+    """
+
+    def __init__(self, port: str, holders: list[tuple[int, str]]) -> None:
+        self.port = port
+        self.holders = holders
+        who = (
+            "held by " + ", ".join(f"process {pid} ({cmd})" for pid, cmd in holders)
+            if holders
+            else "another process holds it"
+        )
+        super().__init__(
+            f"serial port {port!r} is in use: {who}; stop that session first "
+            "(one program at a time drives a servo bus)"
+        )
+
+
+def port_holders(name: str) -> list[tuple[int, str]]:
+    """Processes holding an exclusive lock on device ``name``: ``(pid, command line)``.
+
+    From ``/proc/locks`` (``FLOCK ... WRITE <pid> <major>:<minor>:<inode>``, the lock
+    pyserial's ``exclusive=True`` takes); empty where there is no ``/proc``.
+    """
+    try:
+        st = os.stat(name)
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return []
+    want = (os.major(st.st_dev), os.minor(st.st_dev), st.st_ino)
+    found = []
+    for line in lines:
+        fields = line.split()
+        if len(fields) < 6 or fields[1] != "FLOCK":
+            continue
+        try:
+            pid = int(fields[4])
+            major, minor, inode = fields[5].split(":")
+            key = (int(major, 16), int(minor, 16), int(inode))
+        except ValueError:
+            continue
+        if key == want:
+            try:
+                raw = Path(f"/proc/{pid}/cmdline").read_bytes()
+                cmd = " ".join(a.decode(errors="replace") for a in raw.split(b"\0") if a)
+            except OSError:
+                cmd = "?"
+            found.append((pid, cmd[:80] or "?"))
+    return found
 
 
 def list_serial_ports() -> list[str]:
@@ -82,11 +139,17 @@ class LatencyPortHandler(PortHandler):
         self.latency_ms = float(latency_ms)
 
     def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 (SDK name)
-        """The SDK's setupPort, opening the port by URL (a path opens as before)."""
+        """The SDK's setupPort, opening the port by URL (a path opens as before).
+
+        A device path is opened exclusively (``flock``, as pyserial's ``exclusive=True``):
+        a second program on the same bus would send goals and torque writes the running
+        one does not know of, and its status packets would be read by both.
+        """
         if self.is_open:
             self.closePort()
+        extra = {} if "://" in self.port_name else {"exclusive": True}
         self.ser = serial.serial_for_url(
-            self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS, timeout=0
+            self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS, timeout=0, **extra
         )
         self.is_open = True
         self.ser.reset_input_buffer()
@@ -103,6 +166,7 @@ def open_port(name: str, baud: int, *, latency_ms: float = SDK_LATENCY_MS) -> La
 
     Raises:
         PortNotFoundError: the device does not exist (lists the ones that do).
+        PortBusyError: another session holds it (names the process).
         PortOpenError: it exists but cannot be opened, or the baud rate is not supported.
     """
     is_url = "://" in name
@@ -114,6 +178,8 @@ def open_port(name: str, baud: int, *, latency_ms: float = SDK_LATENCY_MS) -> La
     except (serial.SerialException, ValueError) as e:  # ValueError: an unknown URL scheme
         if not is_url and not os.path.exists(name):
             raise PortNotFoundError(name, list_serial_ports()) from None
+        if getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
+            raise PortBusyError(name, port_holders(name)) from None
         hint = " (is your user in the 'dialout' group?)" if "ermission" in str(e) else ""
         raise PortOpenError(f"cannot open serial port {name!r}: {e}{hint}") from None
     if not ok:
