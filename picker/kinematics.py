@@ -55,6 +55,8 @@ class ArmModel:
             raise ConfigError(urdf, f"joints {missing} not in the URDF (it has {movable})")
         lock = [full.getJointId(n) for n in movable if n not in arm_joints]
         self.urdf = urdf
+        #: movable joints held at neutral (the gripper): frames below them move with them
+        self.locked_joints: frozenset[str] = frozenset(n for n in movable if n not in arm_joints)
         self.model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
         self.data = self.model.createData()
         self.joint_names: tuple[str, ...] = tuple(
@@ -88,14 +90,44 @@ class ArmModel:
         return other
 
     def mount_parent(self, frame: str) -> str:
-        """The link a fixed frame hangs from in the URDF (the camera's: ``wrist_link``)."""
-        f = self.model.frames[self._frame_id(frame)]
-        while f.parentFrame != 0:
-            p = self.model.frames[f.parentFrame]
+        """The link a fixed frame hangs from in the URDF (the camera's: ``wrist_link``).
+
+        The walk goes up through fixed joints to the first link; that link must be moved
+        by the arm's joints only, so that ``T_base_frame`` follows from ``q``.
+
+        Raises:
+            ConfigError: ``frame`` is not a fixed frame on the arm's chain to the flange: an
+                arm link or joint itself, a frame below a locked joint (the gripper's, which
+                moves on its own), or one with no link above it (the root).
+        """
+        fid = self._frame_id(frame)
+        frames = self.model.frames
+
+        def refuse(why: str) -> ConfigError:
+            return ConfigError(
+                self.urdf,
+                f"frame {frame!r} is not a fixed frame on the arm's chain to the flange: {why} "
+                "(a camera mount's frame hangs through fixed joints from an arm link, "
+                "like 'camera')",
+            )
+
+        if frame in self.locked_joints:
+            raise refuse(f"{frame!r} is the locked joint of a part that moves on its own")
+        seen = {fid}
+        pid = frames[fid].parentFrame
+        # Bounded by the set of frames seen: pinocchio's reduced model gives a locked
+        # joint's frame itself as its parent, which an unguarded walk follows forever.
+        while pid not in seen and pid != 0:
+            p = frames[pid]
+            if p.name in self.locked_joints:
+                raise refuse(f"it hangs below the locked joint {p.name!r}, which moves")
+            if p.type == pin.FrameType.JOINT:
+                raise refuse(f"it is a link the joint {p.name!r} moves")
             if p.type == pin.FrameType.BODY:
                 return p.name
-            f = p
-        return self.model.frames[0].name
+            seen.add(pid)
+            pid = p.parentFrame
+        raise refuse("no link above it")
 
     def with_mount(self, frame: str, T_parent_frame: ArrayLike) -> ArmModel:
         """A copy with ``frame`` fixed at ``T_parent_frame`` in its :meth:`mount_parent` link.
