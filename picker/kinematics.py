@@ -129,6 +129,19 @@ class ArmModel:
             pid = p.parentFrame
         raise refuse("no link above it")
 
+    @property
+    def has_wrist_roll(self) -> bool:
+        """The arm's last joint turns the tool about its approach axis (arm5's wrist roll),
+        so the jaw's yaw is a joint of its own; without one (arm4) the waist sets it.
+
+        Read from the geometry: the last column of the tool's local Jacobian is a pure
+        rotation about the tool's z (|w . z| = 1) at every q, so q = 0 tells.
+        """
+        if not self.has_frame("tool") or self.nq == 0:
+            return False
+        w = self.jacobian(np.zeros(self.nq), "tool", "local")[3:, -1]
+        return bool(abs(w[2]) > 1.0 - 1e-9)
+
     def with_mount(self, frame: str, T_parent_frame: ArrayLike) -> ArmModel:
         """A copy with ``frame`` fixed at ``T_parent_frame`` in its :meth:`mount_parent` link.
 

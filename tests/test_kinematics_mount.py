@@ -63,3 +63,9 @@ def test_frames_off_the_flange_chain_are_refused(frame: str) -> None:
 
     with pytest.raises(ConfigError, match=repr(frame)):
         _arm("arm5").mount_parent(frame)
+
+
+@pytest.mark.parametrize(("name", "rolls"), [("arm4", False), ("arm5", True)])
+def test_has_wrist_roll(name: str, rolls: bool) -> None:
+    arm = _arm(name)
+    assert arm.has_wrist_roll is rolls
