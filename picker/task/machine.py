@@ -17,11 +17,19 @@ from pathlib import Path
 import numpy as np
 
 from picker.errors import UnreachableError
-from picker.fiducials import extract_blobs, group_squares, load_config
+from picker.fiducials import load_config
 from picker.interfaces import Frame, Rig
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import tool_yaw
-from picker.task.locate import Sighting, locate, wrap_quarter
+from picker.task.grasping import (
+    look_closer,
+    plan_grasp,
+    settle_gripper,
+    still_held,
+    verify_grasp,
+    vertical_to,
+)
+from picker.task.locate import Sighting, locate
 from picker.task.motion import Mover, UnsafeCommandError, tool_down
 from picker.task.plan import new_name, plan_blocks
 from picker.task.report import BlockReport, RunReport
@@ -35,7 +43,6 @@ from picker.visual_servo.align import (
     AlignError,
     AlignOutcome,
     AlignResult,
-    AlignStep,
 )
 
 E = Event
@@ -92,7 +99,6 @@ class PickAndPlace(StateMachine):
         self._pose_i = 0
         self._sightings: list[Sighting] = []
         self._queue: list[BlockReport] = []
-        self._yaw: dict[str, float | None] = {}
         self._aligned: AlignResult | None = None
         self._grasp_fails: dict[str, int] = {}
         self._last_frame: Frame | None = None
@@ -267,95 +273,55 @@ class PickAndPlace(StateMachine):
         self._queue.insert(0, b)
         return E.LOST
 
-    def _settle_gripper(self, timeout: float = 3.0) -> None:
-        clock, t0 = self.rig.clock, self.rig.clock.now()
-        while self.rig.arm.read_gripper().moving and clock.now() - t0 < timeout:
-            clock.sleep(0.02)
-        clock.sleep(0.05)
-
-    def _look_closer(self, T_grasp: np.ndarray) -> np.ndarray:
-        """The grasp pose again, from the camera ``look_height`` above the block.
-
-        A camera-mount error of angle a moves the block's estimate by about ``a * h`` (h the
-        camera's height above it): from 0.10 m instead of the 0.20-0.24 m of s*, the error
-        that reaches the fingers is 2-2.4 times smaller. Keeps ``T_grasp`` if the square is
-        not found (or the pose not reached).
-        """
-        side = self.table.block_side
-        xy = (float(T_grasp[0, 3]), float(T_grasp[1, 3]))
-        try:
-            q = self.mover.solve_camera_above(np.array(xy), side + self.cfg.look_height, self._q())
-            self.mover.move(q, "look closer")
-        except UnreachableError:
-            return T_grasp
-        frame = self._read()
-        q = self._q()
-        squares = group_squares(
-            extract_blobs(frame.image, self.fiducials, camera=self.rig.camera_model),
-            self.fiducials,
-        )
-        if not squares:
-            return T_grasp
-        try:
-            sq = choose_near(self.rig.model, self.rig.camera_model, q, xy, side)(squares)
-        except AlignError:
-            return T_grasp
-        step = AlignStep(self.rig.clock.now(), sq.corners_px, 0.0, q, np.zeros_like(q))
-        return grasp_pose(self.rig.model, self.rig.camera_model, step, side)
-
     def _grasp(self) -> Event:
         b = self._current
-        assert b is not None
-        side, g = self.table.block_side, self.rig.servo_map.gripper
-        assert self._aligned is not None
-        T_grasp = self._look_closer(
-            grasp_pose(self.rig.model, self.rig.camera_model, self._aligned.steps[-1], side)
-        )
-        T_pre = T_grasp.copy()
-        T_pre[2, 3] = side + self.cfg.pregrasp_clearance
-        self.rig.arm.set_gripper(g.max_opening)
+        assert b is not None and self._aligned is not None
+        side, cfg, arm = self.table.block_side, self.cfg, self.rig.arm
+        T_grasp = look_closer(
+            self.mover, self.rig.camera_model, self._read, self.fiducials,
+            grasp_pose(self.rig.model, self.rig.camera_model, self._aligned.steps[-1], side),
+            side, self.cfg.look_height,
+        )  # fmt: skip
+        arm.set_gripper(self.rig.servo_map.gripper.max_opening)
         try:
-            T_pre, q_pre = self.mover.quarter_pose(T_pre, self._q())
-            T_grasp[:3, :3] = T_pre[:3, :3]
-            self.mover.move(q_pre, "pre-grasp")
-            path = self.mover.line(T_pre, T_grasp, q_pre)
+            plan = plan_grasp(
+                self.mover, self.rig.model, T_grasp, side, cfg.pregrasp_clearance, self._q()
+            )
+            self.mover.move(plan.q_pre, "pre-grasp")
         except UnreachableError as e:
             self._fail(f"grasp pose out of reach: {e}")
             return E.FAILED
-        jaw = tool_yaw(self.rig.model.fk(path[-1], "tool"))
-        block_yaw = math.atan2(T_grasp[1, 0], T_grasp[0, 0])
-        off = abs(wrap_quarter(block_yaw - jaw))
-        if off > self.cfg.yaw_tolerance:  # known only now, from the aligned view
+        if plan.jaw_offset > cfg.yaw_tolerance:  # known only now, from the aligned view
             b.outcome = "infeasible"
-            b.reason = f"block turned {math.degrees(off):.0f} deg from the jaws (seen when aligned)"
+            deg = math.degrees(plan.jaw_offset)
+            b.reason = f"block turned {deg:.0f} deg from the jaws (seen when aligned)"
             self._why = b.reason
             return E.FAILED
-        self.mover.follow(path, "descend to grasp")
-        self.rig.arm.set_gripper(max(0.0, side - self.cfg.squeeze))
-        self._settle_gripper()
-        s = self.rig.arm.read_gripper()
-        tol, min_load = self.cfg.grasp_opening_tol, self.cfg.grasp_min_load
-        if abs(s.opening - side) <= tol and s.load >= min_load:
+        self.mover.follow(plan.descent, "descend to grasp")
+        arm.set_gripper(max(0.0, side - cfg.squeeze))
+        check = verify_grasp(
+            settle_gripper(arm, self.rig.clock), side, cfg.grasp_opening_tol, cfg.grasp_min_load
+        )
+        if check.held:
             self._holding = True
-            self._why = f"fingers at {s.opening * 1000:.1f} mm, load {s.load:.2f}"
+            self._why = check.reason
             return E.OK
         # not verified: open, back up, and (once) align again
-        self.rig.arm.set_gripper(g.max_opening)
-        self._settle_gripper()
-        self.mover.follow(self.mover.line(T_grasp, T_pre, self._q()), "back off")
-        why = f"grasp not verified (fingers at {s.opening * 1000:.1f} mm, load {s.load:.2f})"
+        arm.set_gripper(self.rig.servo_map.gripper.max_opening)
+        settle_gripper(arm, self.rig.clock)
+        self.mover.follow(self.mover.line(plan.T_grasp, plan.T_pre, self._q()), "back off")
         fails = self._grasp_fails[b.name] = self._grasp_fails.get(b.name, 0) + 1
-        if fails <= self.cfg.grasp_retries:
-            self.report.events.append(f"{b.name}: {why}; opened, aligning again")
-            self._why = why
+        if fails <= cfg.grasp_retries:
+            self.report.events.append(f"{b.name}: {check.reason}; opened, aligning again")
+            self._why = check.reason
             self._camera_above_block()
             return E.RETRY
-        self._fail(why)
+        self._fail(check.reason)
         return E.FAILED
 
     def _still_held(self) -> bool:
         s = self.rig.arm.read_gripper()
-        return s.opening >= self.table.block_side - self.cfg.grasp_opening_tol
+        return still_held(s, self.table.block_side, self.cfg.grasp_opening_tol)
 
     def _dropped(self, where: str) -> Event:
         b = self._current
@@ -369,10 +335,7 @@ class PickAndPlace(StateMachine):
         return E.DROPPED
 
     def _lift(self) -> Event:
-        T = self.rig.model.fk(self._q(), "tool")
-        T_up = T.copy()
-        T_up[2, 3] = self.cfg.lift_height
-        self.mover.follow(self.mover.line(T, T_up, self._q()), "lift")
+        vertical_to(self.mover, self.rig.model, self.cfg.lift_height, "lift")
         return E.OK if self._still_held() else self._dropped("while lifting")
 
     def _transport(self) -> Event:
@@ -390,17 +353,15 @@ class PickAndPlace(StateMachine):
         return E.OK if self._still_held() else self._dropped(f"on the way to {b.bin}")
 
     def _place(self) -> Event:
-        T = self.rig.model.fk(self._q(), "tool")
-        T_down = T.copy()
-        T_down[2, 3] = self.table.block_side / 2 + self.cfg.place_clearance
-        self.mover.follow(self.mover.line(T, T_down, self._q()), "place")
+        height = self.table.block_side / 2 + self.cfg.place_clearance
+        vertical_to(self.mover, self.rig.model, height, "place")
         return E.OK
 
     def _release(self) -> Event:
         b = self._current
         assert b is not None
         self.rig.arm.set_gripper(self.rig.servo_map.gripper.max_opening)
-        self._settle_gripper()
+        settle_gripper(self.rig.arm, self.rig.clock)
         self._holding = False
         self._filled[b.bin] = self._filled.get(b.bin, 0) + 1
         b.outcome, b.reason = "placed", ""
@@ -408,10 +369,7 @@ class PickAndPlace(StateMachine):
         return E.OK
 
     def _retreat(self) -> Event:
-        T = self.rig.model.fk(self._q(), "tool")
-        T_up = T.copy()
-        T_up[2, 3] = self.cfg.lift_height
-        self.mover.follow(self.mover.line(T, T_up, self._q()), "retreat")
+        vertical_to(self.mover, self.rig.model, self.cfg.lift_height, "retreat")
         return E.OK
 
     def _done(self) -> Event:
