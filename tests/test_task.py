@@ -311,12 +311,17 @@ def test_sorts_with_the_shipped_detector(tmp_path: Path, capsys) -> None:
 def test_hil_short_sort() -> None:
     from picker.rigs.hil import make_hil_rig
 
+    """``--count 1`` on the HIL rig: one block placed, the others seen are
+    ``not_requested`` (not failures), exit 0."""
     rig = make_hil_rig(None, 1, latency_ms=40.0)
     table = Table.from_scene(rig.scene)
-    label = rig.world.blocks[0].label
     cfg = TaskConfig(survey_yaws=(0.0,))
-    res = run_task(rig, table, make_request(table, None, label, 1), "truth", cfg=cfg)
+    res = run_task(rig, table, make_request(table, None, None, 1), "truth", cfg=cfg)
     assert res.report.state == "DONE", res.report.table()
-    assert res.exit_code == 0
-    assert [b.in_bin for b in rig.world.blocks if b.in_bin] == [f"{label} bin"]
+    assert res.exit_code == 0, res.report.table()
+    outcomes = [b.outcome for b in res.report.blocks]
+    assert outcomes.count("placed") == 1 and "failed" not in outcomes, res.report.table()
+    assert "not_requested" in outcomes
+    placed = next(b for b in res.report.blocks if b.outcome == "placed")
+    assert [b.in_bin for b in rig.world.blocks if b.in_bin] == [f"{placed.label} bin"]
     assert math.isfinite(res.report.sim_s)

@@ -24,9 +24,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "travel, then for each block: approach, align on its fiducials (IBVS), grasp and "
             "verify, carry it to the bin of its class and release. --sim runs in-process on "
             "the simulated arm (faster than real time), --hil drives the real Dynamixel "
-            "driver against the emulated servo bus, --port/--camera the real arm. Exit code "
-            "0: every requested feasible block placed; 1: some not (the report says why); "
-            "2: bad input; 3: FAULT (the arm was stopped); 130: interrupted."
+            "driver against the emulated servo bus, --port/--camera the real arm. Blocks "
+            "outside --only or beyond --count are reported not_requested (not failures, not "
+            "in the rate). Exit code 0: the request met (every requested block placed; with "
+            "--count N, N placed); 1: not (the report says why); 2: bad input; 3: FAULT (the "
+            "arm was stopped); 130: interrupted."
         ),
     )
     where = p.add_mutually_exclusive_group()

@@ -50,12 +50,19 @@ def load_detector(spec: str, rig: Rig):
     return Detector.load(spec)
 
 
-def exit_code(report: RunReport, interrupted: bool) -> int:
+def exit_code(report: RunReport, interrupted: bool, request: Request | None = None) -> int:
+    """``picker run``'s exit code: 0 when the request is met.
+
+    Met: every requested block placed (``not_requested`` ones do not count), or, with
+    ``--count N``, N blocks placed.
+    """
     if interrupted:
         return EXIT_INTERRUPTED
     if report.state == "FAULT":
         return EXIT_FAULT
-    if report.reason or any(b.outcome != "placed" for b in report.blocks):
+    if request is not None and request.count is not None and report.placed >= request.count:
+        return EXIT_OK
+    if report.reason or any(b.outcome != "placed" for b in report.requested):
         return EXIT_INCOMPLETE
     return EXIT_OK
 
@@ -77,4 +84,4 @@ def run_task(
             figures.mkdir(parents=True, exist_ok=True)
         task = PickAndPlace(rig, det, table, request, cfg, listener=listener, figures=figures)
         report = task.run()
-    return RunResult(report, exit_code(report, task.interrupted))
+    return RunResult(report, exit_code(report, task.interrupted, request))

@@ -30,6 +30,18 @@ def _same_block(report: RunReport, xy: np.ndarray, radius: float) -> BlockReport
     return report.blocks[min(near)[1]] if near else None
 
 
+def _note_unwanted(
+    report: RunReport, unwanted: list[Sighting], request: Request, side: float
+) -> None:
+    """Blocks of a class outside ``--only`` go in the report as ``not_requested``."""
+    for s in unwanted:
+        if _same_block(report, s.xy, side) is None:
+            b = BlockReport(new_name(report, s.label), s.label, request.sort.get(s.label, ""),
+                            (float(s.xy[0]), float(s.xy[1])), "not_requested",
+                            f"--only {request.only}")  # fmt: skip
+            report.blocks.append(b)
+
+
 def plan_blocks(
     report: RunReport,
     sightings: list[Sighting],
@@ -55,17 +67,22 @@ def plan_blocks(
     wanted = [s for s in seen if request.wants(s.label)]
     if request.only is not None and not wanted:
         report.reason = f"no {request.only} block in view {surveyed}"
+    _note_unwanted(report, [s for s in seen if not request.wants(s.label)], request, side)
     placed_before = sum(b.outcome == "placed" for b in report.blocks)
     fresh: list[tuple[Sighting, BlockReport]] = []
     for s in wanted:
         prev = _same_block(report, s.xy, side)
-        if prev is not None and prev.outcome is not None:
+        if prev is not None and prev.outcome not in (None, "not_requested"):
             continue  # placed, given up or infeasible: not tried again
         if prev is None:
             prev = BlockReport(
                 new_name(report, s.label), s.label, request.sort[s.label], tuple(s.xy)
             )
             report.blocks.append(prev)
+        elif prev.outcome == "not_requested":  # not wanted last time (--count, a label)
+            if prev.label != s.label:
+                prev.name, prev.label = new_name(report, s.label), s.label
+            prev.bin, prev.outcome, prev.reason = request.sort[s.label], None, ""
         prev.xy = (float(s.xy[0]), float(s.xy[1]))
         fresh.append((s, prev))
     seen_again = {id(b) for _, b in fresh}
@@ -81,7 +98,10 @@ def plan_blocks(
         else:
             b.outcome, b.reason = "infeasible", f.reason
     if request.count is not None:
-        feasible = feasible[: max(0, request.count - placed_before)]
+        n = max(0, request.count - placed_before)
+        for b in feasible[n:]:
+            b.outcome, b.reason = "not_requested", f"beyond --count {request.count}"
+        feasible = feasible[:n]
     if not feasible:
         return []
     blocks = np.array([b.xy for b in feasible])

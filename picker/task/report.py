@@ -5,7 +5,9 @@ from __future__ import annotations
 from collections import defaultdict
 from dataclasses import dataclass, field
 
-OUTCOMES = ("placed", "infeasible", "failed")
+#: A block's outcome. ``not_requested``: seen, but outside the request (another class than
+#: ``--only``, or beyond ``--count``); not a failure, and not counted in the rate.
+OUTCOMES = ("placed", "infeasible", "failed", "not_requested")
 
 
 @dataclass
@@ -13,7 +15,7 @@ class BlockReport:
     """One block's story.
 
     Attributes:
-        outcome: ``placed``, ``infeasible`` or ``failed`` (None while in progress).
+        outcome: one of :data:`OUTCOMES` (None while in progress).
         reason: why it was skipped or failed (empty when placed).
         phase_s: time spent per state [s, on the rig's clock].
         xy: where it was seen, base frame [m].
@@ -62,6 +64,11 @@ class RunReport:
     def placed(self) -> int:
         return sum(b.outcome == "placed" for b in self.blocks)
 
+    @property
+    def requested(self) -> list[BlockReport]:
+        """The blocks the request covers (every block but the ``not_requested`` ones)."""
+        return [b for b in self.blocks if b.outcome != "not_requested"]
+
     def to_json(self) -> dict:
         return {
             "state": self.state,
@@ -70,6 +77,7 @@ class RunReport:
             "order": self.order,
             "travel_m": round(self.travel_m, 4),
             "placed": self.placed,
+            "requested": len(self.requested),
             "duration_s": round(self.sim_s, 3),
             "events": self.events,
             "figures": self.figures,
@@ -81,7 +89,7 @@ class RunReport:
         if self.order:
             lines.append(f"pick order {' -> '.join(self.order)} (travel {self.travel_m:.3f} m)")
         head = (
-            f"{'block':<10} {'class':<8} {'bin':<12} {'outcome':<11} {'rms px':>7} "
+            f"{'block':<10} {'class':<8} {'bin':<12} {'outcome':<13} {'rms px':>7} "
             f"{'time s':>7}  reason"
         )
         lines += [head, "-" * len(head)]
@@ -89,9 +97,14 @@ class RunReport:
             rms = "" if b.final_rms_px is None else f"{b.final_rms_px:.3f}"
             t = sum(b.phase_s.values())
             lines.append(
-                f"{b.name:<10} {b.label:<8} {b.bin:<12} {b.outcome or 'failed':<11} {rms:>7} "
+                f"{b.name:<10} {b.label:<8} {b.bin:<12} {b.outcome or 'failed':<13} {rms:>7} "
                 f"{t:>7.2f}  {b.reason}"
             )
-        lines.append(f"{self.placed} of {len(self.blocks)} blocks placed in {self.sim_s:.1f} s")
+        skipped = len(self.blocks) - len(self.requested)
+        lines.append(
+            f"{self.placed} of {len(self.requested)} requested blocks placed"
+            + (f" ({skipped} not requested)" if skipped else "")
+            + f" in {self.sim_s:.1f} s"
+        )
         lines += [f"note: {e}" for e in self.events]
         return "\n".join(lines)

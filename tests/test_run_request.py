@@ -1,0 +1,92 @@
+"""What a request means: blocks outside ``--only``/``--count`` are ``not_requested`` (not
+failures, not in the rate), and the exit code is 0 when the request is met.
+
+The planning tests feed the planner sightings made from the simulator's truth (no run), so
+they are fast; one end-to-end run checks the command's report and exit code.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from picker.cli import main
+from picker.rigs.sim import make_rig
+from picker.task.config import Table, TaskConfig
+from picker.task.launch import EXIT_INCOMPLETE, EXIT_OK, exit_code, make_request
+from picker.task.locate import Sighting
+from picker.task.motion import Mover
+from picker.task.plan import plan_blocks
+from picker.task.report import RunReport
+
+
+def _truth_sightings(rig) -> list[Sighting]:
+    out = []
+    for b in rig.world.blocks:
+        xy = (np.linalg.inv(rig.world.T_world_base) @ b.T_world_block)[:2, 3]
+        out.append(Sighting(b.label, 1.0, (0, 0, 1, 1), xy.copy(), b.yaw, True))
+    return out
+
+
+def _plan(seed: int, only: str | None, count: int | None):
+    rig = make_rig(None, seed)
+    table = Table.from_scene(rig.scene)
+    request = make_request(table, None, only, count)
+    report = RunReport()
+    mover = Mover(rig, TaskConfig())
+    q0 = rig.q_home
+    queue = plan_blocks(
+        report, _truth_sightings(rig), table, request, mover, q0,
+        rig.model.fk(q0, "tool")[:2, 3], "after 3 survey poses",
+    )  # fmt: skip
+    return rig, request, report, queue
+
+
+def test_blocks_beyond_count_are_not_requested() -> None:
+    rig, request, report, queue = _plan(7, None, 2)
+    assert len(rig.world.blocks) == 5
+    assert len(queue) == 2
+    cut = [b for b in report.blocks if b.outcome == "not_requested"]
+    assert len(cut) == 5 - 2 - sum(b.outcome == "infeasible" for b in report.blocks)
+    assert all(b.reason == "beyond --count 2" for b in cut)
+    for b in queue:  # as the run would leave them
+        b.outcome = "placed"
+    assert [b.outcome for b in report.requested].count("placed") == 2
+    assert exit_code(report, False, request) == EXIT_OK
+    assert "2 of 2 requested blocks placed (3 not requested)" in report.table()
+
+
+def test_blocks_of_other_classes_are_not_requested_with_only() -> None:
+    rig = make_rig(None, 7)
+    label = rig.world.blocks[0].label
+    _, request, report, queue = _plan(7, label, None)
+    others = [b for b in rig.world.blocks if b.label != label]
+    assert others and {b.label for b in queue} == {label}
+    skipped = [b for b in report.blocks if b.outcome == "not_requested"]
+    assert sorted(b.label for b in skipped) == sorted(b.label for b in others)
+    assert all(b.reason == f"--only {label}" for b in skipped)
+    for b in queue:
+        b.outcome = "placed"
+    assert exit_code(report, False, request) == EXIT_OK
+
+
+def test_a_failed_requested_block_still_fails_the_run() -> None:
+    _, request, report, queue = _plan(7, None, 2)
+    queue[0].outcome, queue[1].outcome = "placed", "failed"
+    assert exit_code(report, False, request) == EXIT_INCOMPLETE
+
+
+def test_run_count_reports_not_requested_and_exits_0(capsys) -> None:
+    """``picker run --sim --seed 7 --count 1``: one block placed, the others reported
+    ``not_requested`` (neither failed nor in the rate), exit 0."""
+    code = main(
+        ["run", "--sim", "--seed", "7", "--count", "1", "--detector", "truth", "--json",
+         "--quiet"]
+    )  # fmt: skip
+    r = json.loads(capsys.readouterr().out)
+    assert code == 0, r
+    outcomes = sorted(b["outcome"] for b in r["blocks"])
+    assert outcomes.count("placed") == 1 and "failed" not in outcomes, outcomes
+    assert r["placed"] == 1 and r["requested"] == 1 + outcomes.count("infeasible")
+    assert outcomes.count("not_requested") == len(outcomes) - r["requested"] >= 1
