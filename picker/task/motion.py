@@ -48,7 +48,7 @@ class Mover:
         self.rig, self.cfg = rig, cfg
         self.model = rig.model
         self.held_depth = held_depth or (lambda: 0.0)
-        self.yaw_free = rig.model.nq < 5  # no wrist roll: the waist sets the jaw yaw
+        self.yaw_free = not rig.model.has_wrist_roll  # the waist sets the jaw yaw
 
     def check(self, q: np.ndarray, what: str = "goal") -> None:
         """Raise :class:`UnsafeCommandError` if ``q`` is outside the limits or too low."""
