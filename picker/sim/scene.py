@@ -7,6 +7,7 @@ colours as RGB 0-255 in the file and BGR inside (OpenCV's order).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from picker.config import (
     Anything,
+    Bool,
     Color,
     Int,
     Num,
@@ -41,6 +43,7 @@ class BinSpec:
     center: tuple[float, float]  # m, world x y
     size: tuple[float, float]  # m
     color: BGR
+    capacity: int | None = None  # blocks it holds; None: as many slots as its floor has
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,16 @@ class LightingSpec:
     gradient: tuple[float, float] = (0.0, 0.3)  # brightness change across the image
     noise_sigma: tuple[float, float] = (1.0, 3.0)  # grey levels
     blur_sigma: tuple[float, float] = (0.0, 0.5)  # px
+
+
+@dataclass(frozen=True)
+class SurveySpec:
+    """How the task surveys the table: its fixed waist turns (``cover`` false), or views
+    generated to cover the whole block region (``cover`` true; see picker.task.survey)."""
+
+    cover: bool = False
+    height: float = 0.25  # camera above the table [m]
+    overlap: float = 0.25  # share of a view's footprint shared with its neighbours
 
 
 @dataclass(frozen=True)
@@ -72,6 +85,11 @@ class Scene:
     yaw_deg: tuple[float, float]  # block yaw relative to the radial direction from the base
     bins: tuple[BinSpec, ...]
     lighting: LightingSpec = field(default_factory=LightingSpec)
+    #: block centres also within these distances [m] and bearings [rad] from the base
+    region_r: tuple[float, float] | None = None
+    region_bearing: tuple[float, float] | None = None
+    packing: str = "circles"  # min_gap between circumscribed circles, or between "squares"
+    survey: SurveySpec = field(default_factory=lambda: SurveySpec())
 
 
 def _bgr(rgb: tuple[int, int, int]) -> BGR:
@@ -109,6 +127,9 @@ SCENE_SCHEMA = Table(
                 "region_y": Pair(_PAIR_M.item, default=(-0.07, 0.07)),
                 "min_gap": Num(ge=0, le=_M, default=0.02),
                 "yaw_deg": Pair(Num(ge=-180, le=180), default=(-15.0, 15.0)),
+                "region_r": Pair(Num(ge=0, le=_M), default=None),
+                "region_bearing_deg": Pair(Num(ge=-180, le=180), default=None),
+                "packing": Str(choices=("circles", "squares"), default="circles"),
             }
         ),
         "bin": Tables(
@@ -119,9 +140,18 @@ SCENE_SCHEMA = Table(
                     "center": Pair(_PAIR_M.item, ordered=False, names=("x", "y")),
                     "size": Pair(Num(gt=0, le=_M), ordered=False, default=(0.08, 0.08)),
                     "color": Color(),
+                    "capacity": Int(ge=1, le=1000, default=None),
                 }
             ),
             default=(),
+        ),
+        "survey": Table(
+            {
+                "cover": Bool(default=False),
+                "height": Num(gt=0, le=1, default=0.25),
+                "overlap": Num(ge=0, lt=1, default=0.25),
+            },
+            default={},
         ),
         "lighting": Table(
             {
@@ -164,24 +194,8 @@ def load_scene(path: str | Path) -> Scene:
         raise config_error(
             path, "blocks", f"fiducials ({fid} m, inset {inset} m) do not fit on a {side} m face"
         )
-    bins = []
-    for i, b in enumerate(doc["bin"]):
-        if b["label"] not in classes:
-            raise config_error(
-                path,
-                f"bin[{i}].label",
-                f"label {b['label']!r} is not one of the classes {classes}",
-            )
-        bins.append(
-            BinSpec(
-                name=b["name"] or b["label"],
-                label=b["label"],
-                center=b["center"],
-                size=b["size"],
-                color=_bgr(b["color"]),
-            )
-        )
-    return Scene(
+    bearing = blocks["region_bearing_deg"]
+    scene = Scene(
         path=path,
         arm=arm,
         table_size=doc["table"]["size"],
@@ -196,9 +210,114 @@ def load_scene(path: str | Path) -> Scene:
         region_y=blocks["region_y"],
         min_gap=blocks["min_gap"],
         yaw_deg=blocks["yaw_deg"],
-        bins=tuple(bins),
+        bins=_bins(path, doc["bin"], classes),
         lighting=LightingSpec(**doc["lighting"]),
+        region_r=blocks["region_r"],
+        region_bearing=None
+        if bearing is None
+        else (math.radians(bearing[0]), math.radians(bearing[1])),
+        packing=blocks["packing"],
+        survey=SurveySpec(**doc["survey"]),
     )
+    check_layout(scene)
+    return scene
+
+
+def _bins(path: Path, docs: list[dict], classes: tuple[str, ...]) -> tuple[BinSpec, ...]:
+    """The bins, each labelled with a class of the scene; one name each."""
+    bins = []
+    for i, b in enumerate(docs):
+        if b["label"] not in classes:
+            raise config_error(
+                path,
+                f"bin[{i}].label",
+                f"label {b['label']!r} is not one of the classes {classes}",
+            )
+        name = b["name"] or b["label"]
+        if any(o.name == name for o in bins):
+            raise config_error(path, f"bin[{i}].name", f"two bins are named {name!r}")
+        bins.append(
+            BinSpec(name, b["label"], b["center"], b["size"], _bgr(b["color"]), b["capacity"])
+        )
+    unsorted = [c for c in classes if not any(b.label == c for b in bins)]
+    if bins and unsorted:  # a scene without bins is a picture, not a task
+        raise config_error(
+            path,
+            "bin",
+            f"no bin for the class(es) {', '.join(unsorted)}: their blocks would have "
+            "nowhere to go",
+        )
+    return tuple(bins)
+
+
+def check_layout(scene: Scene) -> None:
+    """Every block and bin lies on the table, and every block within the arm's reach.
+
+    Raises:
+        ConfigError: naming the block region's corner (or the bin) and its position.
+    """
+    half = np.array(scene.table_size) / 2
+    r = scene.block_side / 2
+    w, h = scene.table_size
+    for xy in region_corners(scene):
+        if np.any(np.abs(xy) > half - r):
+            raise config_error(
+                scene.path,
+                "blocks.region_x/region_y",
+                f"a block at ({xy[0]:.3f}, {xy[1]:.3f}) m would lie off the {w} x {h} m table "
+                f"(centred on the arm's base)",
+            )
+    for i, b in enumerate(scene.bins):
+        if np.any(np.abs(np.array(b.center)) + np.array(b.size) / 2 > half):
+            raise config_error(
+                scene.path,
+                f"bin[{i}].center",
+                f"bin {b.name!r} at ({b.center[0]:.3f}, {b.center[1]:.3f}) m does not lie on "
+                f"the {w} x {h} m table",
+            )
+    reach = reach_radius(scene.arm, scene.block_side / 2)
+    far = max(region_corners(scene), key=lambda xy: float(np.hypot(*xy)))
+    if scene.region_r is None and np.hypot(*far) > reach:
+        raise config_error(
+            scene.path,
+            "blocks.region_x/region_y",
+            f"a block at ({far[0]:.3f}, {far[1]:.3f}) m, {np.hypot(*far):.3f} m from the base, "
+            f"is beyond the reach of {scene.arm} ({reach:.3f} m at most)",
+        )
+    if scene.region_r is not None and scene.region_r[1] > reach:
+        raise config_error(
+            scene.path,
+            "blocks.region_r",
+            f"blocks up to {scene.region_r[1]} m from the base are beyond the reach of "
+            f"{scene.arm} ({reach:.3f} m at most)",
+        )
+
+
+def region_corners(scene: Scene) -> np.ndarray:
+    """The four corners of the block region's box (x, y) [m], 4 x 2."""
+    (x0, x1), (y0, y1) = scene.region_x, scene.region_y
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+
+def reach_radius(arm: str, z: float) -> float:
+    """An upper bound [m] on how far from the waist axis the tool reaches, pointing down, at
+    height ``z`` above the table: the links from the shoulder to the wrist pitch, stretched,
+    with the wrist-to-tool segment vertical (arm4, arm5: the tool is on the wrist's axis).
+    """
+    from picker.dynamixel.servo_map import load_servo_map
+    from picker.kinematics import ArmModel
+
+    servo_map = load_servo_map(data_path("hardware", f"{arm}.toml"))
+    model = ArmModel(servo_map.urdf, servo_map.joint_names)
+    q0 = np.zeros(model.nq)
+    joints = [T[:3, 3] for T in model.joint_poses(q0).values()]
+    tool = model.fk(q0, "tool")[:3, 3]
+    pitch = model.nq - 1 - int(model.has_wrist_roll)  # the last joint that is not a roll
+    chain = joints[1 : pitch + 1]
+    links = sum(float(np.linalg.norm(b - a)) for a, b in zip(chain, chain[1:], strict=False))
+    z_wrist = z + float(np.linalg.norm(tool - joints[pitch]))
+    offset = float(np.hypot(*joints[1][:2]))
+    return offset + math.sqrt(max(0.0, links**2 - (z_wrist - joints[1][2]) ** 2))
 
 
 def default_scene_path() -> Path:
