@@ -44,6 +44,24 @@ def trajectories_image(result: AlignResult, size: tuple[int, int] = (640, 480)) 
     return img
 
 
+def time_ticks(t_max: float, most: int = 6) -> list[float]:
+    """Tick positions [s] for a time axis of ``t_max`` seconds: a 1-2-5 step, at most ``most``.
+
+    Example:
+        >>> time_ticks(3.2)
+        [0.0, 1.0, 2.0, 3.0]
+        >>> time_ticks(31.0)
+        [0.0, 10.0, 20.0, 30.0]
+    """
+    step = next(
+        m * 10.0**d
+        for d in range(-3, 9)
+        for m in (1, 2, 5)
+        if int(t_max / (m * 10.0**d) + 1e-9) < most
+    )
+    return [k * step for k in range(int(t_max / step + 1e-9) + 1)]
+
+
 def error_image(
     result: AlignResult, size: tuple[int, int] = (640, 480), tol_px: float = 0.5
 ) -> np.ndarray:
@@ -79,18 +97,16 @@ def error_image(
             1,
             cv2.LINE_AA,
         )
-    for k in range(int(t_max) + 1):
+    for k in time_ticks(t_max):
         x, _ = xy(k, 10.0**lo)
         cv2.putText(
-            img,
-            f"{k}",
-            (x - 4, h - bottom + 16),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.4,
-            (0, 0, 0),
-            1,
+            img, f"{k:g}", (x - 4, h - bottom + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
             cv2.LINE_AA,
-        )
+        )  # fmt: skip
+    cv2.putText(
+        img, "time since the alignment began [s]", (left + (w - left - right) // 2 - 110, h - 8),
+        cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA,
+    )  # fmt: skip
     _, ytol = xy(0, tol_px)
     cv2.line(img, (left, ytol), (w - right, ytol), (40, 40, 220), 1, cv2.LINE_AA)
     pts = np.array([xy(a, b) for a, b in zip(t[good], e[good], strict=True)], np.int32)
