@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from picker.camera import CameraModel, sim_camera
-from picker.fiducials import FiducialConfig, extract, extract_blobs, load_config
+from picker.fiducials import FiducialConfig, extract, extract_blobs, find_squares, load_config
 from picker.fiducials.centroids import undistort_centroids
 from picker.paths import data_path
 from picker.poses import camera_down
@@ -182,3 +182,36 @@ def test_correction_grows_with_blob_size(cam) -> None:
     large = undistort_centroids(u0, np.diag([80.0, 80.0])[None], cam) - u0
     assert np.linalg.norm(small) > 0.05
     np.testing.assert_allclose(large, 4 * small, rtol=1e-6)
+
+
+class TestFindSquares:
+    """One square finder, one policy: corners always corrected for the lens."""
+
+    CENTRES = [(470.0, 330.0), (470.0, 430.0), (570.0, 430.0), (570.0, 330.0)]
+
+    def test_corners_at_the_true_centres_images(self, cfg, cam) -> None:
+        img, true_px = squares_on_normalized_plane(cam, self.CENTRES, 28.0)
+        (sq,) = find_squares(img, cfg, cam)
+        assert np.linalg.norm(sq.corners_px - true_px, axis=1).max() < 0.03
+        plain = extract(img, cfg)
+        assert plain is not None  # the uncorrected square is measurably elsewhere
+        assert np.linalg.norm(plain.corners_px - true_px, axis=1).max() > 0.3
+
+    def test_alignment_acquires_with_the_same_policy(self, cfg, cam) -> None:
+        """The aligner's acquisition finds the survey's square (corrected), whatever its
+        tracking setting: before, it took the uncorrected centroids (0.3+ px off here)."""
+        from picker.interfaces import Frame
+        from picker.kinematics import ArmModel
+        from picker.visual_servo.align import AlignConfig, Aligner
+
+        img, true_px = squares_on_normalized_plane(cam, self.CENTRES, 28.0)
+        model = ArmModel(data_path("hardware", "arm4.urdf"))
+        n = model.nq
+        aligner = Aligner(
+            None, None, None, model, cam,  # type: ignore[arg-type]  # acquire reads none
+            max_velocity=np.ones(n), tick_rad=np.full(n, 1e-3), fiducials=cfg,
+            config=AlignConfig(undistort_centroids=False),
+        )  # fmt: skip
+        sq = aligner.acquire(Frame(img, 0.0, 0))
+        np.testing.assert_array_equal(sq.corners_px, find_squares(img, cfg, cam)[0].corners_px)
+        assert np.linalg.norm(sq.corners_px - true_px, axis=1).max() < 0.03

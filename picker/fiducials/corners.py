@@ -19,7 +19,7 @@ from picker.camera import CameraModel
 from picker.fiducials.blobs import Blob, Roi, extract_blobs
 from picker.fiducials.config import FiducialConfig
 
-__all__ = ["Corners", "extract", "group_squares", "order_corners"]
+__all__ = ["Corners", "extract", "find_squares", "group_squares", "order_corners"]
 
 
 def order_corners(pts_4x2: np.ndarray) -> np.ndarray:
@@ -221,6 +221,42 @@ def group_squares(
             )
         )
     return out
+
+
+def find_squares(
+    image_bgr: np.ndarray, cfg: FiducialConfig, camera: CameraModel, roi: Roi | None = None
+) -> list[Corners]:
+    """Every block's fiducial square in ``image_bgr`` (or in ``roi``), best first.
+
+    The one way to find squares whose corners become geometry (a block's pose by IPPE, its
+    table position, a grasp pose): the survey, the alignment's acquisition and the
+    look-closer view all call it. Policy: centroids are always corrected for the lens's
+    distortion through ``camera`` (:func:`~picker.fiducials.centroids.undistort_centroids`),
+    because a square found anywhere in the frame is turned into a pose and a distorted
+    blob's pixel centroid is not the image of its centre (about 0.7 px off at the sim
+    camera's corners). The alignment loop's frame-to-frame tracking is not square finding:
+    it measures ROI blobs under its own, measured setting (``AlignConfig.undistort_centroids``).
+
+    Args:
+        image_bgr: H x W x 3 uint8 frame.
+        cfg: extraction and grouping thresholds.
+        camera: the frame's camera model (the controller's belief of the intrinsics).
+        roi: (x0, y0, x1, y1) px: only blobs inside are used, and squares are ranked by
+            closeness to its centre too (see :func:`group_squares`).
+
+    Returns:
+        Disjoint squares, best first (empty if none qualifies).
+
+    Example:
+        >>> from picker.camera import sim_camera
+        >>> from picker.fiducials import load_config
+        >>> img = np.full((480, 640, 3), 200, np.uint8)  # grey card, four 20 px red squares
+        >>> for x, y in [(270, 190), (350, 190), (270, 270), (350, 270)]:
+        ...     img[y : y + 20, x : x + 20] = (25, 20, 200)
+        >>> [round(sq.side_px, 1) for sq in find_squares(img, load_config(), sim_camera())]
+        [80.0]
+    """
+    return group_squares(extract_blobs(image_bgr, cfg, roi, camera), cfg, roi)
 
 
 def extract(

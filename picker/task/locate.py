@@ -16,7 +16,7 @@ import numpy as np
 
 from picker.camera import CameraModel
 from picker.detection.detector import Detection
-from picker.fiducials import Corners, FiducialConfig, extract_blobs, group_squares
+from picker.fiducials import Corners, FiducialConfig, find_squares
 from picker.kinematics import ArmModel
 from picker.visual_servo.depth import square_pose
 from picker.visual_servo.features import normalized_from_pixels
@@ -67,7 +67,7 @@ def locate(
 ) -> list[Sighting]:
     """Table positions of the detected blocks seen with the arm at ``q``."""
     T_base_camera = model.fk(q, "camera")
-    squares = group_squares(extract_blobs(image, fiducials, camera=camera), fiducials)
+    squares = find_squares(image, fiducials, camera)
     # Pair boxes and squares nearest first: a box may hold a neighbour's square too.
     pairs = []
     for di, d in enumerate(detections):

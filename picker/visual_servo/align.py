@@ -55,7 +55,7 @@ from picker.fiducials import (
     CornerTracker,
     FiducialConfig,
     extract_blobs,
-    group_squares,
+    find_squares,
     load_config,
 )
 from picker.interfaces import Arm, Camera, Clock, Frame, Rig
@@ -197,9 +197,13 @@ class Aligner:
     def acquire(
         self, frame: Frame, choose: Callable[[list[Corners]], Corners] | None = None
     ) -> Corners:
-        """The block to align on: the complete square nearest the image centre (or ``choose``)."""
-        blobs = extract_blobs(frame.image, self.fcfg, camera=self._centroid_camera)
-        squares = group_squares(blobs, self.fcfg)
+        """The block to align on: the complete square nearest the image centre (or ``choose``).
+
+        Squares are found by :func:`~picker.fiducials.find_squares` (centroids corrected
+        for the lens, as everywhere a square becomes a pose); the loop's tracking then
+        measures under ``AlignConfig.undistort_centroids``.
+        """
+        squares = find_squares(frame.image, self.fcfg, self.camera_model)
         if not squares:
             raise AlignError("no complete fiducial square (4 red corners) in view")
         if choose is not None:

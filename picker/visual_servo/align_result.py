@@ -58,7 +58,8 @@ class AlignConfig:
     fine_exit_px: float = 3.0  # above this the fine phase gives way to servoing again
     fine_average: int = 4  # frames at rest averaged before each tick step
     fine_damping: float = 0.01
-    # Centroids corrected for the lens's distortion bias (picker.fiducials): off in the loop.
+    # Centroids corrected for the lens's distortion bias (picker.fiducials) in the loop's
+    # tracking: off. (Acquisition always corrects: picker.fiducials.find_squares.)
     # Near the image centre, where s* lies, the bias is under 0.05 px; with it on, bench
     # align measured 99.5 % (arm4) and 98.5 % (arm5, 3 of 200 seeds ending 0.50-0.58 px)
     # against 99.5 % and 100 % off: the fine phase at the tick-grid floor re-rolls its
