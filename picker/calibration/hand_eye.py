@@ -33,6 +33,8 @@ from picker.errors import ConfigError, PickerError
 from picker.geometry import inv_T, make_T
 
 __all__ = [
+    "MAX_PAIR_MM",
+    "MAX_PAIR_ROT_DEG",
     "METHODS",
     "HandEyeError",
     "HandEyeResult",
@@ -53,8 +55,18 @@ METHODS = {
 }
 
 
+#: Refusal limits on the residual of any pose pair [deg, mm]. Measured worst pairs: good
+#: rendered data 0.10 deg / 0.54 mm (chessboard), 0.21 deg / 1.1 mm (ChArUco); ViSP's real
+#: Franka data 1.05 deg / 10.5 mm (park), 1.3 deg / 14.5 mm (andreff). One wrongly paired
+#: view gives 33-66 deg / 100-290 mm, random poses 127 deg / 1.2 m. The limits are about
+#: four times the real arm's worst and 25 times the simulator's.
+MAX_PAIR_ROT_DEG = 5.0
+MAX_PAIR_MM = 50.0
+
+
 class HandEyeError(PickerError):
-    """Hand-eye inputs that cannot make a calibration (too few, unpaired, degenerate)."""
+    """Hand-eye inputs that cannot make a calibration (too few, unpaired, degenerate,
+    residuals no real rig gives)."""
 
 
 def pose_from_vector(v: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -236,6 +248,9 @@ def calibrate_hand_eye(
     T_camera_board: Sequence[np.ndarray],
     method: str = "park",
     names: Sequence[str] | None = None,
+    *,
+    max_pair_deg: float = MAX_PAIR_ROT_DEG,
+    max_pair_mm: float = MAX_PAIR_MM,
 ) -> HandEyeResult:
     """Solve ``AX = XB`` for the camera mount ``X = T_flange_camera``.
 
@@ -244,10 +259,13 @@ def calibrate_hand_eye(
         T_camera_board: board poses in the camera, same order.
         method: park, horaud, tsai, andreff or daniilidis.
         names: labels of the views (for the report).
+        max_pair_deg, max_pair_mm: refuse a mount with any pair's residual beyond these
+            (see :data:`MAX_PAIR_ROT_DEG`, :data:`MAX_PAIR_MM` for why the defaults).
 
     Raises:
-        HandEyeError: unknown method, unequal counts, fewer than 3 views, or rotations too
-            alike to determine the mount.
+        HandEyeError: unknown method, unequal counts, fewer than 3 views, rotations too
+            alike to determine the mount, or residuals beyond the limits (the worst pairs
+            and views named).
     """
     if method not in METHODS:
         raise HandEyeError(f"unknown hand-eye method {method!r}; choose from {', '.join(METHODS)}")
@@ -270,26 +288,71 @@ def calibrate_hand_eye(
         method=METHODS[method],
     )
     X = make_T(R, t.ravel())
-    rot, trans = [], []
+    rot, trans = _pair_residuals(T_base_flange, T_camera_board, X)
+    boards = [Tf @ X @ Tc for Tf, Tc in zip(T_base_flange, T_camera_board, strict=True)]
+    M = _mean_pose(boards)
+    b_rot = [_angle_deg((inv_T(M) @ B)[:3, :3]) for B in boards]
+    b_trans = [1e3 * float(np.linalg.norm(B[:3, 3] - M[:3, 3])) for B in boards]
+    result = HandEyeResult(
+        T_flange_camera=X,
+        method=method,
+        pair_rot_deg=rot[np.triu_indices(n, 1)],
+        pair_trans_mm=trans[np.triu_indices(n, 1)],
+        board_rot_deg=np.array(b_rot),
+        board_trans_mm=np.array(b_trans),
+        names=list(names) if names is not None else [f"view{i}" for i in range(n)],
+    )
+    _check_residuals(result.names, rot, trans, max_pair_deg, max_pair_mm)
+    return result
+
+
+def _pair_residuals(
+    T_base_flange: Sequence[np.ndarray], T_camera_board: Sequence[np.ndarray], X: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric n x n matrices of the pair residuals ``(AX)^-1 XB``: angle [deg], mm."""
+    n = len(T_base_flange)
+    rot, trans = np.zeros((n, n)), np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1, n):
             A = inv_T(T_base_flange[i]) @ T_base_flange[j]
             B = T_camera_board[i] @ inv_T(T_camera_board[j])
             E = inv_T(A @ X) @ (X @ B)
-            rot.append(_angle_deg(E[:3, :3]))
-            trans.append(1e3 * float(np.linalg.norm(E[:3, 3])))
-    boards = [Tf @ X @ Tc for Tf, Tc in zip(T_base_flange, T_camera_board, strict=True)]
-    M = _mean_pose(boards)
-    b_rot = [_angle_deg((inv_T(M) @ B)[:3, :3]) for B in boards]
-    b_trans = [1e3 * float(np.linalg.norm(B[:3, 3] - M[:3, 3])) for B in boards]
-    return HandEyeResult(
-        T_flange_camera=X,
-        method=method,
-        pair_rot_deg=np.array(rot),
-        pair_trans_mm=np.array(trans),
-        board_rot_deg=np.array(b_rot),
-        board_trans_mm=np.array(b_trans),
-        names=list(names) if names is not None else [f"view{i}" for i in range(n)],
+            rot[i, j] = rot[j, i] = _angle_deg(E[:3, :3])
+            trans[i, j] = trans[j, i] = 1e3 * float(np.linalg.norm(E[:3, 3]))
+    return rot, trans
+
+
+def _check_residuals(
+    names: Sequence[str], rot: np.ndarray, trans: np.ndarray, max_deg: float, max_mm: float
+) -> None:
+    """Refuse residuals beyond ``max_deg`` / ``max_mm`` on any pair, naming the worst pairs
+    and the views whose median pair is beyond them (the ones out of line with the rest)."""
+    bad = (rot > max_deg) | (trans > max_mm) | ~np.isfinite(rot) | ~np.isfinite(trans)
+    if not bad.any():
+        return
+    i_up, j_up = np.triu_indices(len(names), 1)
+    score = np.maximum(rot / max_deg, trans / max_mm)[i_up, j_up]
+    worst = [k for k in np.argsort(-score)[:3] if bad[i_up[k], j_up[k]]]
+    pairs = ", ".join(
+        f"{names[i_up[k]]}-{names[j_up[k]]} {rot[i_up[k], j_up[k]]:.1f} deg "
+        f"{trans[i_up[k], j_up[k]]:.1f} mm"
+        for k in worst
+    )
+    off_diag = ~np.eye(len(names), dtype=bool)
+    median_deg = np.array([np.median(r[m]) for r, m in zip(rot, off_diag, strict=True)])
+    median_mm = np.array([np.median(t[m]) for t, m in zip(trans, off_diag, strict=True)])
+    out = [names[i] for i in np.flatnonzero((median_deg > max_deg) | (median_mm > max_mm))]
+    who = (
+        f"views out of line with the rest: {', '.join(out)}"
+        if out and len(out) < len(names)
+        else "every view is out of line with the rest (poses of another session?)"
+        if out
+        else "no single view is out of line with the rest"
+    )
+    raise HandEyeError(
+        f"hand-eye refused: pair residuals beyond what a real rig gives ({max_deg:g} deg / "
+        f"{max_mm:g} mm over any pair), worst pairs {pairs}; {who}. Are the pose files "
+        "paired with the right images, and did the board and camera stay put?"
     )
 
 

@@ -225,7 +225,14 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
             f"RMS <= {args.max_pnp_rms:g} px): check --size (inner corners), --square and "
             "--calibration"
         )
-    result = he.calibrate_hand_eye(T_flange, T_board, args.method, names)
+    result = he.calibrate_hand_eye(
+        T_flange,
+        T_board,
+        args.method,
+        names,
+        max_pair_deg=args.max_residual_deg,
+        max_pair_mm=args.max_residual_mm,
+    )
     result.pnp_rms_px = rms
     out = result.to_json()
     if reference is not None:
@@ -358,6 +365,18 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         type=positive_float,
         default=2.0,
         help="skip views whose board pose reprojects worse than this [px] (default 2)",
+    )
+    p.add_argument(
+        "--max-residual-deg",
+        type=positive_float,
+        default=5.0,
+        help="refuse when any pose pair's rotation residual exceeds this [deg] (default 5)",
+    )
+    p.add_argument(
+        "--max-residual-mm",
+        type=positive_float,
+        default=50.0,
+        help="refuse when any pose pair's translation residual exceeds this [mm] (default 50)",
     )
     p.add_argument("--views", type=positive_int, default=20, help="--sim: views to collect")
     p.add_argument("--seed", type=seed, default=1, help="--sim: world and lighting seed")
