@@ -9,7 +9,10 @@ bin. The total travel of an order ``b_1 .. b_n`` from the start point ``s`` is::
 (distances in the table plane, m). The block-to-bin legs are the same for every order, so
 the problem is a shortest Hamiltonian path over the "bin of the last block -> next block"
 legs, solved exactly by Held-Karp dynamic programming (O(n^2 2^n): instant for a table of
-blocks).
+blocks) up to :data:`MAX_EXACT` blocks. A crowded table has more: above that, nearest
+neighbour from every first block, each improved by 2-opt and or-opt moves on the same travel
+until none shortens it (a few per cent above the exact optimum at worst on random tables of
+10-12 blocks; ``tests/test_order.py``). :func:`order_method` says which was used.
 """
 
 from __future__ import annotations
@@ -54,11 +57,12 @@ def plan_order(
     n = len(blocks)
     if n == 0:
         return [], 0.0
-    if n > MAX_EXACT:
-        raise ValueError(f"{n} blocks: exact ordering is for at most {MAX_EXACT}")
     s = np.asarray(start, float)
     first = np.linalg.norm(blocks - s, axis=1)
     leg = np.linalg.norm(bins[:, None, :] - blocks[None, :, :], axis=2)  # bin(i) -> block(j)
+    if n > MAX_EXACT:
+        order = heuristic_order(first, leg)
+        return order, travel(s, blocks, bins, order)
     full = 1 << n
     cost = np.full((full, n), math.inf)
     parent = np.full((full, n), -1, dtype=int)
@@ -87,3 +91,58 @@ def plan_order(
         j = int(pj)
     order.reverse()
     return order, travel(s, blocks, bins, order)
+
+
+def order_method(n: int) -> str:
+    """How :func:`plan_order` orders ``n`` blocks (for the report)."""
+    if n <= MAX_EXACT:
+        return "exact (Held-Karp)"
+    return "heuristic (nearest neighbour, then 2-opt and or-opt)"
+
+
+def _path_cost(first: np.ndarray, leg: np.ndarray, order: list[int]) -> float:
+    o = np.asarray(order)
+    return float(first[o[0]] + leg[o[:-1], o[1:]].sum())
+
+
+def _nearest_neighbour(first: np.ndarray, leg: np.ndarray, j: int) -> list[int]:
+    order, left = [j], set(range(len(first))) - {j}
+    while left:
+        j = min(left, key=lambda k: leg[order[-1], k])
+        order.append(j)
+        left.remove(j)
+    return order
+
+
+def _improve(first: np.ndarray, leg: np.ndarray, order: list[int]) -> list[int]:
+    """2-opt (reverse a run) and or-opt (move a run of 1-3 elsewhere) until no move shortens
+    the path. The legs are not symmetric (bin -> block), so every move is priced whole."""
+    best, n = _path_cost(first, leg, order), len(order)
+    better = True
+    while better:
+        better = False
+        for i in range(n - 1):
+            for k in range(i + 1, n):
+                moves = [order[:i] + order[i : k + 1][::-1] + order[k + 1 :]]
+                if k - i < 3:  # the run order[i..k], moved to every other gap
+                    run, rest = order[i : k + 1], order[:i] + order[k + 1 :]
+                    moves += [rest[:g] + run + rest[g:] for g in range(len(rest) + 1) if g != i]
+                for m in moves:
+                    c = _path_cost(first, leg, m)
+                    if c < best - 1e-12:
+                        best, order, better = c, m, True
+    return order
+
+
+def heuristic_order(first: np.ndarray, leg: np.ndarray) -> list[int]:
+    """A short order for many blocks: nearest neighbour from each first block, improved by
+    :func:`_improve`; the shortest kept.
+
+    Args:
+        first: (N,) travel from the start to each block [m].
+        leg: N x N travel from the bin of block i to block j [m].
+    """
+    n = len(first)
+    starts = sorted(range(n), key=lambda j: first[j])[: 8 if n <= 30 else 2]  # time bound
+    tries = [_improve(first, leg, _nearest_neighbour(first, leg, j)) for j in starts]
+    return min(tries, key=lambda o: _path_cost(first, leg, o))

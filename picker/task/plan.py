@@ -14,7 +14,7 @@ from picker.task.config import Request, Table
 from picker.task.feasibility import check_block
 from picker.task.locate import Sighting, merge
 from picker.task.motion import Mover
-from picker.task.order import plan_order
+from picker.task.order import MAX_EXACT, order_method, plan_order
 from picker.task.report import BlockReport, RunReport
 
 
@@ -107,6 +107,8 @@ def plan_blocks(
     blocks = np.array([b.xy for b in feasible])
     bins = np.array([table.bin(b.bin).center for b in feasible])
     order, length = plan_order(start_xy, blocks, bins)
+    if len(feasible) > MAX_EXACT:
+        report.events.append(f"pick order of {len(feasible)} blocks: {order_method(len(feasible))}")
     queue = [feasible[i] for i in order]
     report.order = [b.name for b in queue]
     report.travel_m = length
