@@ -35,3 +35,24 @@ def resolve(path: str | Path, domain: str) -> Path:
         return p
     shipped = data_path(domain, *p.parts[1:] if p.parts and p.parts[0] == domain else p.parts)
     return shipped if shipped.exists() else p
+
+
+def default_scene_path() -> Path:
+    """The scene every command uses without ``--scene``: ``sim/default.toml``.
+
+    Example:
+        >>> default_scene_path().name
+        'default.toml'
+    """
+    return data_path("sim", "default.toml")
+
+
+def sim_camera_path() -> Path:
+    """The simulated camera's calibration, ``calibration/sim_camera.yaml`` (load it with
+    :func:`picker.camera.sim_camera`).
+
+    Example:
+        >>> sim_camera_path().name
+        'sim_camera.yaml'
+    """
+    return data_path("calibration", "sim_camera.yaml")

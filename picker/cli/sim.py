@@ -11,7 +11,7 @@ import cv2
 from picker.cli import group
 from picker.cli.options import positive_int, seed
 from picker.fileio import atomic_write_bytes, atomic_write_text, check_destination
-from picker.paths import data_path
+from picker.paths import default_scene_path
 
 
 def add_rerun_args(p: argparse.ArgumentParser) -> None:
@@ -38,11 +38,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "camera model, with randomised lighting and sensor noise)."
         ),
     )
-    p.add_argument(
-        "--scene",
-        default=str(data_path("sim", "default.toml")),
-        help="scene file (default: %(default)s)",
-    )
+    p.add_argument("--scene", help="scene file (default: sim/default.toml)")
     p.add_argument(
         "--seed",
         type=seed,
@@ -80,12 +76,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from picker.camera import load_camera
+    from picker.camera import sim_camera
     from picker.rigs.sim import make_rig
     from picker.sim.scene import load_scene
     from picker.viz.rerun_log import draw_truth, log_rig
 
-    scene = Path(args.scene)
+    scene = Path(args.scene) if args.scene else default_scene_path()
     # Every destination checked before the render (and before a HIL emulator starts).
     out = check_destination(args.out, (".png",), what="--out")
     if args.truth:
@@ -114,7 +110,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         if rig is not None:
             log_rig(rec, rig, frame.image, truth)
         else:  # HIL: the rig is closed; log what the camera saw
-            cam = load_camera(data_path("calibration", "sim_camera.yaml"))
+            cam = sim_camera()
             rec.log_blocks(truth, load_scene(scene).block_side)
             rec.log_camera(truth.T_world_camera, cam.K, (cam.width, cam.height), frame.image)
         rec.close()
