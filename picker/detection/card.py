@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import warnings
 from pathlib import Path
 from pickle import UnpicklingError
 from typing import Any
@@ -33,22 +34,81 @@ def save_weights(folder: str | Path, model: torch.nn.Module, cfg: ModelConfig) -
     return path
 
 
+def read_torch_file(path: Path, what: str) -> dict[str, Any]:
+    """The dict stored in a torch file, loaded tensors-only (nothing in it is executed).
+
+    Args:
+        path: the file.
+        what: how messages name it ("picker detector weights").
+
+    Raises:
+        ModelCardError: missing, empty, damaged, not a torch file, or not a dict; the
+            message names the file and the problem in one line (never torch's advice to
+            load untrusted files with ``weights_only=False``).
+    """
+    if not path.is_file():
+        raise ModelCardError(path, f"no {what} file")
+    size = path.stat().st_size
+    if size == 0:
+        raise ModelCardError(path, f"empty file (0 bytes), not a {what} file")
+    try:
+        with warnings.catch_warnings():  # torch warns about pickle protocols it meets
+            warnings.simplefilter("ignore")
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+    except UnpicklingError:
+        raise ModelCardError(
+            path, f"not a {what} file ({size} bytes): not a torch file of tensors and numbers"
+        ) from None
+    except (RuntimeError, OSError):  # torch's zip reader: a cut-short or overwritten archive
+        raise ModelCardError(
+            path, f"not a {what} file ({size} bytes): a damaged or truncated torch archive"
+        ) from None
+    except (EOFError, KeyError, ValueError, TypeError, OverflowError, IndexError):
+        raise ModelCardError(path, f"not a {what} file ({size} bytes): not a torch file") from None
+    if not isinstance(blob, dict):
+        raise ModelCardError(path, f"not a {what} file: holds a {type(blob).__name__}, not a dict")
+    return blob
+
+
+def check_state(path: Path, state: Any, key: str = "state_dict") -> dict[str, torch.Tensor]:
+    """A state dict's tensors, refused where one holds NaN or infinity (a diverged or
+    damaged training: its detections would be garbage, or NMS fails on NaN boxes).
+
+    Raises:
+        ModelCardError: not a dict of tensors, or a non-finite tensor (named).
+    """
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
+        raise ModelCardError(path, "expected a dict of named tensors", key=key)
+    for name, t in state.items():
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            bad = int((~torch.isfinite(t)).sum())
+            raise ModelCardError(
+                path, f"tensor {name} holds {bad} NaN or infinite values of {t.numel()}", key=key
+            )
+    return state
+
+
 def load_weights(folder: str | Path) -> tuple[ModelConfig, dict[str, torch.Tensor]]:
     """(config, state dict) of a weights file.
 
     Raises:
-        ModelCardError: missing or unreadable.
+        ModelCardError: missing, unreadable, a config of the wrong shape, or weights that
+            are not finite.
     """
     path = Path(folder) / WEIGHTS if Path(folder).is_dir() else Path(folder)
-    if not path.is_file():
-        raise ModelCardError(path, "no weights file")
+    what = "picker detector weights"
+    blob = read_torch_file(path, what)
+    if "config" not in blob or "state_dict" not in blob:
+        raise ModelCardError(path, f"not a {what} file: no config and state_dict in it")
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        return ModelConfig.from_dict(blob["config"]), blob["state_dict"]
-    except (KeyError, RuntimeError, ValueError, TypeError, EOFError, UnpicklingError) as e:
+        cfg = ModelConfig.from_dict(blob["config"])
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
         raise ModelCardError(
-            path, f"not a picker detector weights file: {str(e).partition(chr(10))[0]}"
+            path, f"malformed model config ({type(e).__name__}: {e})", key="config"
         ) from None
+    return cfg, check_state(path, blob["state_dict"])
 
 
 def write_card(folder: str | Path, card: dict[str, Any]) -> None:
@@ -62,18 +122,45 @@ def read_card(folder: str | Path) -> dict[str, Any]:
     """The ``model.json`` of a model folder.
 
     Raises:
-        ModelCardError: missing, not JSON, or without ``classes`` / ``input_size``.
+        ModelCardError: missing, not UTF-8 JSON, not an object, or without a list of class
+            names and an input size of two positive integers.
     """
     path = Path(folder) / CARD
     try:
         card = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ModelCardError(path, "no model card beside the weights") from None
+    except UnicodeDecodeError as e:
+        raise ModelCardError(path, f"not UTF-8 text (byte {e.start}: {e.reason})") from None
     except json.JSONDecodeError as e:
         raise ModelCardError(path, f"not valid JSON: {e}") from None
+    except OSError as e:
+        raise ModelCardError(path, f"cannot read: {e.strerror or e}") from None
+    if not isinstance(card, dict):
+        raise ModelCardError(path, f"expected a JSON object, got {type(card).__name__}")
     for key in ("classes", "input_size"):
         if key not in card:
             raise ModelCardError(path, "missing", key=key)
+    classes, size = card["classes"], card["input_size"]
+    if (
+        not isinstance(classes, list)
+        or not classes
+        or not all(isinstance(c, str) and c for c in classes)
+        or len(set(classes)) != len(classes)
+    ):
+        raise ModelCardError(
+            path, f"expected a list of distinct class names, got {classes!r}", key="classes"
+        )
+    if not (
+        isinstance(size, list)
+        and len(size) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)
+    ):
+        raise ModelCardError(
+            path,
+            f"expected [width, height] in px (positive integers), got {size!r}",
+            key="input_size",
+        )
     return card
 
 

@@ -106,7 +106,8 @@ class Detector:
             model.load_state_dict(state)
         except RuntimeError as e:
             raise ModelCardError(
-                folder / "model.pt", f"weights do not fit the model: {e}"
+                folder / "model.pt",
+                f"weights do not fit the model: {str(e).strip().splitlines()[-1].strip()}",
             ) from None
         classifier = None
         if (folder / CLASSIFIER).is_file():

@@ -59,6 +59,17 @@ class ModelConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> ModelConfig:
+        """The config stored in a weights file.
+
+        Raises:
+            ValueError: classes that are not a list of names, or an input size that is not
+                two positive integers (KeyError / TypeError for missing or odd fields).
+        """
+        classes, size = d["classes"], d["input_size"]
+        if not isinstance(classes, list | tuple) or not all(isinstance(c, str) for c in classes):
+            raise ValueError(f"classes: expected a list of names, got {classes!r}")
+        if len(size) != 2 or not all(int(v) == v and v > 0 for v in size):
+            raise ValueError(f"input_size: expected two positive integers, got {size!r}")
         return ModelConfig(
             classes=tuple(d["classes"]),
             input_size=(int(d["input_size"][0]), int(d["input_size"][1])),

@@ -21,6 +21,7 @@ from torch import nn
 from torch.nn import functional as F
 from torchvision.models import mobilenet_v3_small
 
+from picker.detection.card import check_state, read_torch_file
 from picker.detection.data import LabelledSet, load_datasets
 from picker.detection.evaluate import iou_matrix
 from picker.detection.model import BN_MOMENTUM, ModelConfig
@@ -152,8 +153,9 @@ def pretrain(
     tr_idx, va_idx = np.flatnonzero(~val), np.flatnonzero(val)
     model = CropClassifier(len(data.classes))
     if opts.init:
-        blob = torch.load(opts.init, map_location="cpu", weights_only=False)
-        state = blob.get("state_dict", blob.get("model"))
+        init = Path(opts.init)
+        blob = read_torch_file(init, "picker detector weights")
+        state = check_state(init, blob.get("state_dict", blob.get("model")))
         pre = "backbone.body."
         model.features.load_state_dict(
             {k[len(pre) :]: v for k, v in state.items() if k.startswith(pre)}

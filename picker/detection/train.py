@@ -23,7 +23,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from picker.detection.card import WEIGHTS, read_card, save_weights, write_card
+from picker.detection.card import (
+    WEIGHTS,
+    check_state,
+    read_card,
+    read_torch_file,
+    save_weights,
+    write_card,
+)
 from picker.detection.data import LabelledSet, check_classes, load_datasets
 from picker.detection.evaluate import evaluate, predict_records
 from picker.detection.model import (
@@ -130,7 +137,7 @@ def train(
     ckpt_path = out / CHECKPOINT
     ckpt = None
     if resume and ckpt_path.is_file():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        ckpt = read_torch_file(ckpt_path, "picker detector checkpoint")
         cfg = ModelConfig.from_dict(ckpt["config"])
         check_classes(data, cfg.classes, data_paths[0])
     else:
@@ -254,9 +261,12 @@ def _init_from(model, cfg: ModelConfig, path: str, reset_head: bool) -> dict | N
     p = Path(path)
     if p.is_dir():
         p = p / WEIGHTS
-    blob = torch.load(p, map_location="cpu", weights_only=False)
-    state = blob.get("state_dict", blob.get("model"))
-    other = ModelConfig.from_dict(blob["config"])
+    blob = read_torch_file(p, "picker detector weights")
+    state = check_state(p, blob.get("state_dict", blob.get("model")))
+    try:
+        other = ModelConfig.from_dict(blob["config"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelCardError(p, f"malformed model config ({e})", key="config") from None
     if (other.classes, other.input_size) != (cfg.classes, cfg.input_size):
         raise ModelCardError(p, f"initial weights are for {other.classes} {other.input_size}")
     if reset_head:

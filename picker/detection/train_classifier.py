@@ -22,7 +22,6 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from pickle import UnpicklingError
 from typing import Any
 
 import cv2
@@ -30,7 +29,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from picker.detection.card import read_card, write_card
+from picker.detection.card import check_state, read_card, read_torch_file, write_card
 from picker.detection.classifier import (
     ClassifierConfig,
     CropClassifier,
@@ -171,16 +170,17 @@ def load_classifier(path: str | Path) -> CropClassifier:
     """The class stage stored at ``path`` (``classifier.pt``), in eval mode.
 
     Raises:
-        ModelCardError: unreadable, or weights that do not fit their config.
+        ModelCardError: unreadable, not finite, or weights that do not fit their config.
     """
     path = Path(path)
+    what = "picker class-stage weights"
+    blob = read_torch_file(path, what)
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
         model = CropClassifier(ClassifierConfig.from_dict(blob["config"]))
-        model.load_state_dict(blob["state_dict"])
-    except (KeyError, RuntimeError, ValueError, TypeError, OSError, EOFError, UnpicklingError) as e:
+        model.load_state_dict(check_state(path, blob.get("state_dict")))
+    except (KeyError, RuntimeError, ValueError, TypeError, IndexError) as e:
         raise ModelCardError(
-            path, f"not a picker class-stage weights file: {str(e).partition(chr(10))[0]}"
+            path, f"not a {what} file: {type(e).__name__}: {str(e).partition(chr(10))[0]}"
         ) from None
     return model.eval()
 
@@ -217,7 +217,7 @@ def train_classifier(
     ckpt_path = model_dir / CHECKPOINT
     step, seconds, history = 0, 0.0, []
     if resume and ckpt_path.is_file():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        ckpt = read_torch_file(ckpt_path, "picker class-stage checkpoint")
         model.load_state_dict(ckpt["model"])
         optim.load_state_dict(ckpt["optim"])
         step, seconds, history = ckpt["step"], ckpt["seconds"], ckpt["history"]
