@@ -113,7 +113,7 @@ def test_malformed_files_are_named(tmp_path: Path) -> None:
     doc = json.loads((d / "annotations.json").read_text())
     doc["annotations"][0]["bbox"] = [1, 2, 0, 5]
     (d / "annotations.json").write_text(json.dumps(doc))
-    with pytest.raises(DatasetError, match=r"annotations.json: annotations\[0\].bbox"):
+    with pytest.raises(DatasetError, match=r"annotations.json: annotations\[0\] \(id 1\)\.bbox"):
         load_dataset(d)
     v = _voc_folder(tmp_path)
     (v / "a.xml").write_text("<annotation><filename>a.jpg</filename></annotation>")

@@ -104,3 +104,145 @@ def test_a_damaged_model_folder_is_one_line_naming_the_file(
     assert fragment in line, line
     # torch's advice about weights_only=False is for its own users, not ours
     assert "weights_only" not in line and not line.endswith(": ")
+
+
+def _coco(tmp_path: Path, image: dict | None = None, ann: dict | None = None) -> Path:
+    d = tmp_path / "coco"
+    _image(d / "images" / "x.jpg")
+    im = {"id": 7, "file_name": "x.jpg", "width": 64, "height": 48} | (image or {})
+    a = {"id": 3, "image_id": 7, "category_id": 1, "bbox": [10, 5, 20, 10], "iscrowd": 0}
+    doc = {
+        "images": [im],
+        "annotations": [a | (ann or {})],
+        "categories": [{"id": 1, "name": "cat"}],
+    }
+    # json.dumps writes NaN and Infinity, which Python's reader takes back (as other tools do)
+    (d / "annotations.json").write_text(json.dumps(doc).replace('"1e400"', "1e400"))
+    return d
+
+
+COCO_CASES = {
+    "NaN box": ({}, {"bbox": [float("nan"), 5, 20, 10]}, "annotations[0] (id 3).bbox"),
+    "inf box": ({}, {"bbox": [10, 5, float("inf"), 10]}, "not finite"),
+    "1e400 box": ({}, {"bbox": [10, 5, "1e400", 10]}, "not finite"),
+    "box outside": ({}, {"bbox": [50, 5, 40, 10]}, "lies outside its 64 x 48 image"),
+    "negative box": ({}, {"bbox": [-30, 5, 20, 10]}, "lies outside"),
+    "empty box": ({}, {"bbox": [10, 5, 0, 10]}, "is empty"),
+    "string box": ({}, {"bbox": "10 5 20 10"}, "bbox: expected a list"),
+    "bool coordinates": ({}, {"bbox": [True, 5, 20, 10]}, "expected [x, y, w, h]"),
+    "iscrowd text": ({}, {"iscrowd": "yes"}, "iscrowd: expected 0 or 1"),
+    "zero width": ({"width": 0}, {}, "images[0] (id 7).width/height"),
+    "negative height": ({"height": -48}, {}, "image size 64 x -48"),
+    "string width": ({"width": "64"}, {}, "expected positive integers"),
+    "NaN width": ({"width": float("nan")}, {}, "expected positive integers"),
+    "fractional width": ({"width": 64.5}, {}, "expected positive integers"),
+}
+
+
+@pytest.mark.parametrize("case", list(COCO_CASES))
+def test_a_damaged_coco_file_names_file_item_field_and_value(case: str, tmp_path: Path) -> None:
+    from picker.detection.data import load_dataset
+    from picker.detection.errors import DatasetError
+
+    image, ann, fragment = COCO_CASES[case]
+    d = _coco(tmp_path, image, ann)
+    with pytest.raises(DatasetError) as e:
+        load_dataset(d)
+    assert str(e.value).startswith(str(d / "annotations.json")), e.value
+    assert fragment in str(e.value), e.value
+
+
+@pytest.mark.parametrize(
+    "doc, fragment",
+    [
+        ([1, 2], "expected a JSON object, got list"),
+        ({"images": {}, "categories": []}, "images: expected a list"),
+        ({"images": [], "categories": [], "annotations": 5}, "annotations: expected a list"),
+        ({"images": [], "categories": [], "info": 5}, "info: expected an object"),
+        ({"images": [5], "categories": []}, "images[0]: expected an object"),
+        ({"images": [], "categories": [], "annotations": ["x"]}, "expected an object"),
+        (
+            {
+                "images": [{"id": 1, "file_name": "a", "width": 9, "height": 9}] * 2,
+                "categories": [],
+            },
+            "image id 1 given twice",
+        ),
+    ],
+)
+def test_coco_of_wrong_types_is_an_error_not_a_traceback(
+    doc: object, fragment: str, tmp_path: Path
+) -> None:
+    from picker.detection.coco import read_coco
+    from picker.detection.errors import DatasetError
+
+    f = tmp_path / "a.json"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(DatasetError, match=rf"^{f}: .*{__import__('re').escape(fragment)}"):
+        read_coco(f)
+
+
+def test_coco_not_utf8_is_an_error(tmp_path: Path) -> None:
+    from picker.detection.coco import read_coco
+    from picker.detection.errors import DatasetError
+
+    f = tmp_path / "a.json"
+    f.write_bytes(b'{"images": "\xff"}')
+    with pytest.raises(DatasetError, match="not UTF-8 text"):
+        read_coco(f)
+
+
+VOC = (
+    "<annotation><filename>a.jpg</filename><size><width>{w}</width><height>{h}</height>"
+    "</size><object><name>cat</name><bndbox><xmin>{x0}</xmin><ymin>2</ymin><xmax>{x1}</xmax>"
+    "<ymax>20</ymax></bndbox></object></annotation>"
+)
+
+
+@pytest.mark.parametrize(
+    "w, h, x0, x1, fragment",
+    [
+        ("nan", 48, 1, 20, "size/width: expected a finite number, got 'nan'"),
+        ("1e400", 48, 1, 20, "got '1e400'"),
+        (64, "inf", 1, 20, "size/height: expected a finite number"),
+        (0, 48, 1, 20, "image size 0 x 48"),
+        (-64, 48, 1, 20, "expected positive integers"),
+        (64.5, 48, 1, 20, "expected positive integers"),
+        (64, 48, "nan", 20, "object[0]/bndbox/xmin: expected a finite number"),
+        (64, 48, 1, "1e400", "xmax: expected a finite number"),
+        (64, 48, 1, 90, "object[0] (cat)/bndbox: box (0, 1, 90, 20) lies outside its 64 x 48"),
+        (64, 48, 30, 20, "is empty"),
+    ],
+)
+def test_a_damaged_voc_file_names_file_field_and_value(
+    w: object, h: object, x0: object, x1: object, fragment: str, tmp_path: Path
+) -> None:
+    from picker.detection.data import load_dataset
+    from picker.detection.errors import DatasetError
+
+    d = tmp_path / "voc"
+    _image(d / "a.jpg")
+    (d / "a.xml").write_text(VOC.format(w=w, h=h, x0=x0, x1=x1))
+    with pytest.raises(DatasetError) as e:
+        load_dataset(d)
+    assert str(e.value).startswith(str(d / "a.xml")) and fragment in str(e.value), e.value
+
+
+def test_merge_refuses_a_nan_box_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--merge`` wrote NaN into annotations.json (which then scored mAP 1.0)."""
+    src = _coco(tmp_path, {}, {"bbox": [float("nan"), 5, 20, 10]})
+    out = tmp_path / "merged"
+    rc = main(["detector", "dataset", "--merge", str(src), "--out", str(out)])
+    line = _one_line_error(capsys, rc)
+    assert "bbox" in line and "not finite" in line
+    assert not (out / "annotations.json").exists()
+
+
+def test_a_good_set_still_merges_with_finite_json(tmp_path: Path) -> None:
+    src = _coco(tmp_path, {}, {"bbox": [0, 0, 64, 48]})  # the whole image: on the edges
+    out = tmp_path / "merged"
+    assert main(["detector", "dataset", "--merge", str(src), "--out", str(out)]) == 0
+    doc = json.loads((out / "annotations.json").read_text())
+    assert doc["annotations"][0]["bbox"] == [0, 0, 64, 48]

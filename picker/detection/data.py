@@ -7,6 +7,7 @@ marks a box that is neither a miss nor a false positive (COCO ``iscrowd``, VOC
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,52 @@ class LabelledSet:
         return LabelledSet(self.classes, train, self.sources), LabelledSet(
             self.classes, val, self.sources
         )
+
+
+#: How far (px) a box may reach past its image's edges: labelling tools round outwards.
+EDGE_SLACK = 1.0
+
+
+def check_size(path: str | Path, width: object, height: object, key: str) -> tuple[int, int]:
+    """An image's (width, height): positive integers (a float such as 64.0 counts).
+
+    Raises:
+        DatasetError: naming the file, ``key`` and the values.
+    """
+    ok = all(
+        isinstance(v, int | float)
+        and not isinstance(v, bool)
+        and math.isfinite(v)
+        and v == int(v)
+        and v > 0
+        for v in (width, height)
+    )
+    if not ok:
+        w, h = (f"{v:g}" if isinstance(v, float) else repr(v) for v in (width, height))
+        raise DatasetError(path, f"image size {w} x {h}: expected positive integers (px)", key=key)
+    return int(width), int(height)  # type: ignore[call-overload]  # checked numbers
+
+
+def check_box(
+    path: str | Path, box: tuple[float, float, float, float], size: tuple[int, int], key: str
+) -> None:
+    """Refuse a box (x0, y0, x1, y1) that is not finite, empty, or outside its image.
+
+    NaN passes every comparison (a NaN box scored mAP 1.0), so finiteness comes first.
+
+    Raises:
+        DatasetError: naming the file, ``key`` and the box.
+    """
+    x0, y0, x1, y1 = box
+    w, h = size
+    shown = f"({x0:g}, {y0:g}, {x1:g}, {y1:g})"
+    if not all(math.isfinite(v) for v in box):
+        raise DatasetError(path, f"box {shown} is not finite", key=key)
+    if x1 <= x0 or y1 <= y0:
+        raise DatasetError(path, f"box {shown} is empty (size {x1 - x0:g} x {y1 - y0:g})", key=key)
+    e = EDGE_SLACK
+    if x0 < -e or y0 < -e or x1 > w + e or y1 > h + e:
+        raise DatasetError(path, f"box {shown} lies outside its {w} x {h} image", key=key)
 
 
 def load_dataset(path: str | Path) -> LabelledSet:

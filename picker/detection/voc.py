@@ -6,10 +6,11 @@ edges: (xmin - 1, ymin - 1, xmax, ymax). ``difficult`` boxes are kept as ``ignor
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from picker.detection.data import Annotation, ImageRecord, LabelledSet
+from picker.detection.data import Annotation, ImageRecord, LabelledSet, check_box, check_size
 from picker.detection.errors import DatasetError
 
 _IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
@@ -25,9 +26,12 @@ def _text(node: ET.Element, tag: str, path: Path, where: str) -> str:
 def _number(node: ET.Element, tag: str, path: Path, where: str) -> float:
     s = _text(node, tag, path, where)
     try:
-        return float(s)
+        v = float(s)
     except ValueError:
         raise DatasetError(path, f"expected a number, got {s!r}", key=f"{where}/{tag}") from None
+    if not math.isfinite(v):  # "nan", "inf", "1e400"
+        raise DatasetError(path, f"expected a finite number, got {s!r}", key=f"{where}/{tag}")
+    return v
 
 
 def _image_path(xml: Path, filename: str | None) -> Path:
@@ -47,7 +51,8 @@ def read_voc_file(xml: Path) -> ImageRecord:
     """One VOC annotation file.
 
     Raises:
-        DatasetError: not XML, a missing field, or a box of non-positive size.
+        DatasetError: not XML, a missing field, a size that is not positive integers, or
+            a box that is not finite, empty or outside the image.
     """
     try:
         root = ET.parse(xml).getroot()
@@ -58,8 +63,12 @@ def read_voc_file(xml: Path) -> ImageRecord:
     size = root.find("size")
     if size is None:
         raise DatasetError(xml, "missing", key="annotation/size")
-    w = int(_number(size, "width", xml, "size"))
-    h = int(_number(size, "height", xml, "size"))
+    w, h = check_size(
+        xml,
+        _number(size, "width", xml, "size"),
+        _number(size, "height", xml, "size"),
+        "size/width,height",
+    )
     rec = ImageRecord(path=path, width=w, height=h)
     for i, obj in enumerate(root.findall("object")):
         where = f"object[{i}]"
@@ -71,8 +80,7 @@ def read_voc_file(xml: Path) -> ImageRecord:
         y0 = _number(bb, "ymin", xml, f"{where}/bndbox") - 1
         x1 = _number(bb, "xmax", xml, f"{where}/bndbox")
         y1 = _number(bb, "ymax", xml, f"{where}/bndbox")
-        if x1 <= x0 or y1 <= y0:
-            raise DatasetError(xml, f"empty box {x0, y0, x1, y1}", key=f"{where}/bndbox")
+        check_box(xml, (x0, y0, x1, y1), (w, h), f"{where} ({name})/bndbox")
         d = obj.find("difficult")
         difficult = d is not None and (d.text or "0").strip() == "1"
         rec.annotations.append(Annotation((x0, y0, x1, y1), name, difficult))
