@@ -86,15 +86,6 @@ def cmd_bench_pick(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     if args.graph:
         check_destination(args.graph, (".dot", ".mmd"), what="--graph")
-    # Destinations checked before the rig opens (and before the task's heavy imports).
-    if args.rerun_save:
-        check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
-    if args.figures:
-        check_folder(args.figures, what="--figures")
-    from picker.task import launch
-    from picker.task.config import Table
-
-    if args.graph:
         from picker.fileio import atomic_write_text
         from picker.task.states import graph
 
@@ -102,11 +93,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         atomic_write_text(args.graph, graph(fmt))
         print(f"wrote the state diagram ({fmt}) to {args.graph}")
         return 0
-    if not args.quiet:
-        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    rig, scene = _open_rig(args)
+    # Everything is checked before the rig opens (on the real arm: before the port opens
+    # and torque comes on): destinations, the request, the files, the detector.
+    _check_options(args)
+    scene = _load_scene(args)
+    from picker.task import launch
+    from picker.task.config import Table
+
     table = Table.from_scene(scene)
     request = launch.make_request(table, args.sort, args.only, args.count)
+    models = _real_models(args) if args.port else None
+    detector = args.detector if args.detector == "truth" else launch.load_detector(args.detector)
+    if not args.quiet:
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     listener = None
     if args.rerun_save:
         from picker.viz.task_log import TaskRecorder
@@ -114,9 +113,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         listener = TaskRecorder(args.rerun_save)
     figures = Path(args.figures) if args.figures else None
     try:
+        # run_task holds the rig in a `with` from here on: on_stop on every way out
         res = launch.run_task(
-            rig, table, request, args.detector, listener=listener, figures=figures
-        )
+            _open_rig(args, scene, models), table, request, detector,
+            listener=listener, figures=figures,
+        )  # fmt: skip
     finally:
         if listener is not None:
             listener.close()
@@ -127,34 +128,53 @@ def cmd_run(args: argparse.Namespace) -> int:
     return res.exit_code
 
 
-def _open_rig(args: argparse.Namespace) -> tuple[Rig, Scene]:
+def _check_options(args: argparse.Namespace) -> None:
+    """The options that need no file read: destinations, and which backend goes with what."""
+    if args.rerun_save:
+        check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
+    if args.figures:
+        check_folder(args.figures, what="--figures")
+    if args.port and not args.intrinsics:
+        raise PickerError("--port needs --intrinsics FILE (the camera's calibration)")
+    if args.port and args.detector == "truth":
+        raise PickerError("--detector truth needs a simulated camera (--sim or --hil)")
+
+
+def _load_scene(args: argparse.Namespace) -> Scene:
     from picker.sim.scene import load_scene
 
+    return load_scene(args.scene if args.scene else _default_scene())
+
+
+def _real_models(args: argparse.Namespace) -> tuple:
+    """The real arm's servo map, arm model and camera model, checked before the port opens."""
+    from picker.rigs.real import load_models
+
+    return load_models(args.servo_map, args.intrinsics, args.mount)
+
+
+def _open_rig(args: argparse.Namespace, scene: Scene, models: tuple | None) -> Rig:
+    """The rig the options name; the last step before the task (nothing checked after)."""
     if args.port:
-        if not args.intrinsics:
-            raise PickerError("--port needs --intrinsics FILE (the camera's calibration)")
         from picker.hardware.opencv_camera import OpenCVCamera
         from picker.rigs.real import make_real_rig
 
-        scene = load_scene(args.scene) if args.scene else load_scene(_default_scene())
         camera = OpenCVCamera(int(args.camera) if args.camera.isdigit() else args.camera)
         try:
-            rig = make_real_rig(
-                args.servo_map, camera, args.intrinsics, mount=args.mount, port=args.port
-            )
+            return make_real_rig(
+                args.servo_map, camera, args.intrinsics, mount=args.mount, port=args.port,
+                models=models,
+            )  # fmt: skip
         except BaseException:
             camera.close()
             raise
-        return rig, scene
     if args.hil:
         from picker.rigs.hil import make_hil_rig
 
-        hil = make_hil_rig(args.scene, args.seed, arm=args.arm)
-        return hil, hil.scene
+        return make_hil_rig(scene, args.seed, arm=args.arm)
     from picker.rigs.sim import make_rig
 
-    sim = make_rig(args.scene, args.seed, arm=args.arm)
-    return sim, sim.scene
+    return make_rig(scene, args.seed, arm=args.arm)
 
 
 def _default_scene() -> Path:

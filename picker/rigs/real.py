@@ -16,7 +16,7 @@ from picker.calibration.mount import calibrated_model
 from picker.camera import CameraModel, load_camera
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
-from picker.errors import ConfigError, PickerError
+from picker.errors import ConfigError
 from picker.hardware.arm import DynamixelArm
 from picker.interfaces import Camera, JointVector
 from picker.kinematics import ArmModel
@@ -76,6 +76,7 @@ def make_real_rig(
     *,
     mount: str | Path | None = None,
     port: str | None = None,
+    models: tuple[ServoMap, ArmModel, CameraModel] | None = None,
 ) -> RealRig:
     """Open the arm and check the camera against its calibration; nothing moves yet.
 
@@ -86,12 +87,14 @@ def make_real_rig(
         mount: the hand-eye camera mount file (default: ``calibration/camera_mount.yaml``
             if it exists, else the URDF's nominal mount).
         port: serial device (default: the servo map's).
+        models: what :func:`load_models` returned for these files, when the caller has
+            already checked them (so that they are read once).
 
     Raises:
         ConfigError: a file is missing, malformed or does not match the hardware.
         PickerError: the arm does not answer as its servo map says (nothing moved).
     """
-    sm, model, cam_model = load_models(servo_map, intrinsics, mount)
+    sm, model, cam_model = models or load_models(servo_map, intrinsics, mount)
     frame = camera.read()
     h, w = frame.image.shape[:2]
     if (w, h) != (cam_model.width, cam_model.height):
@@ -105,7 +108,8 @@ def make_real_rig(
     try:
         arm.open()
         arm.enable()
-    except PickerError:
+    except BaseException:  # Ctrl-C too: stop what enable() started (best effort), close
+        arm.stop()
         arm.detach()
         raise
     files = {"servo_map": str(sm.path), "intrinsics": str(intrinsics), "mount": str(mount)}

@@ -16,6 +16,7 @@ from picker.interfaces import Rig
 from picker.task.config import Request, Table, TaskConfig, parse_sort
 from picker.task.machine import PickAndPlace, TaskListener
 from picker.task.report import RunReport
+from picker.task.runner import BlockDetector
 
 #: Exit codes of ``picker run``.
 EXIT_OK, EXIT_INCOMPLETE, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 3, 130
@@ -37,12 +38,13 @@ def make_request(table: Table, sort: str | None, only: str | None, count: int | 
     return Request(parse_sort(sort, table.classes, bins), only, count, table.classes)
 
 
-def load_detector(spec: str, rig: Rig):
-    """``truth`` (the simulator's ground truth, sim rigs only) or a model folder."""
+def load_detector(spec: str, rig: Rig | None = None) -> BlockDetector:
+    """``truth`` (the simulator's ground truth, sim rigs only: needs the rig) or a model
+    folder (loaded without a rig, so that a bad one is found before the rig opens)."""
     if spec == "truth":
         from picker.rigs.truth_detector import TruthDetector
 
-        if not hasattr(rig.camera, "last_truth"):
+        if rig is None or not hasattr(rig.camera, "last_truth"):
             raise PickerError("--detector truth needs a simulated camera (--sim or --hil)")
         return TruthDetector(rig.camera)  # type: ignore[arg-type]
     from picker.detection.detector import Detector
@@ -71,15 +73,20 @@ def run_task(
     rig: Rig,
     table: Table,
     request: Request,
-    detector: str = "blocks",
+    detector: str | BlockDetector = "blocks",
     *,
     cfg: TaskConfig | None = None,
     listener: TaskListener | None = None,
     figures: Path | None = None,
 ) -> RunResult:
-    """Run the pick-and-place task on an open rig; the rig is closed afterwards."""
+    """Run the pick-and-place task on an open rig; the rig is closed afterwards (also when
+    this raises), as its servo map's ``on_stop`` says.
+
+    Args:
+        detector: a detector, or its spec for :func:`load_detector`.
+    """
     with rig:
-        det = load_detector(detector, rig)
+        det = load_detector(detector, rig) if isinstance(detector, str) else detector
         if figures is not None:
             figures.mkdir(parents=True, exist_ok=True)
         task = PickAndPlace(rig, det, table, request, cfg, listener=listener, figures=figures)
