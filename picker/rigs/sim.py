@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from picker.calibration.mount import calibrated_model
 from picker.camera import CameraModel, load_camera
 from picker.clock import SimClock
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
@@ -94,8 +93,9 @@ def make_rig(
         seed: draws the world (blocks) and the per-frame lighting.
         arm: an arm description name in ``hardware/`` (overrides the scene's).
         camera: the true camera: a file or model (default ``calibration/sim_camera.yaml``).
-        belief_model: the controller's arm model (default: the true one, with the hand-eye
-            mount of ``calibration/camera_mount.yaml`` when that file exists).
+        belief_model: the controller's arm model (default: the true one, the arm
+            description's own camera mount: a hand-eye file measured on a real arm,
+            ``calibration/camera_mount.yaml``, describes that arm, not the simulator).
         belief_camera: the controller's camera model (default: the true one).
 
     Example:
@@ -121,7 +121,7 @@ def make_rig(
         scene=scene,
         world=world,
         servo_map=servo_map,
-        model=belief_model or calibrated_model(model),
+        model=belief_model or model,
         clock=clock,
         arm=sim_arm,
         camera=cam,
