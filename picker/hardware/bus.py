@@ -7,6 +7,14 @@ communication result and every status error byte, retries timeouts and corrupt p
 :class:`ServoBusError` naming the servo, the instruction, the SDK's result text and the
 retries made when the budget runs out.
 
+Late is not lost: on a loaded host (or behind a USB adapter's latency timer) a status packet
+can come after the SDK's timeout. After a timeout the bus waits for the late packet (one
+more timeout, at most 50 ms) and discards it, and once a retry succeeds it waits again for
+a late packet it has not seen, so none is read as the answer to the next instruction (the
+protocols carry no sequence number). Each retry doubles the latency allowance (up to 4x);
+every retry is logged (``picker.hardware.bus``, WARNING). A servo that does not answer at
+all is still named after ``retries`` retries, within about 0.6 s at the SDK's latency.
+
 Reading back: Protocol 2.0 uses Sync Read (Bulk Read when the servos' register layouts
 differ); Protocol 1.0 has no Sync Read, so Bulk Read. The SDK's group readers drop each
 status packet's error byte, which is where Protocol 1.0 reports alarms, so the bus sends
@@ -18,6 +26,7 @@ parameters with ``GroupBulkRead`` and calls ``bulkReadTx`` itself.)
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any, Protocol
@@ -36,7 +45,7 @@ from dynamixel_sdk import (
 
 from picker.clock import WallClock
 from picker.dynamixel.control_table import Register, decode_errors, decode_status_error_p2
-from picker.errors import PickerError
+from picker.errors import PickerError, servo_label
 from picker.hardware.errors import PortLostError, ServoBusError, ServoSetupError
 from picker.hardware.ports import (
     PORT_FAULTS,
@@ -52,6 +61,13 @@ __all__ = ["BusStats", "DynamixelBus", "PortLostError", "Reply", "ServoBusError"
 
 #: Communication results worth sending the instruction again for.
 _RETRYABLE = frozenset({COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_TX_FAIL, COMM_PORT_BUSY})
+#: Each retry after a timeout doubles the latency allowance, up to this factor: a host
+#: that was busy once is likely busy a little longer (34, 66, 130, 130 ms at the SDK's).
+_MAX_LATENCY_FACTOR = 4.0
+#: Longest wait for a timed-out try's late status packet [s] (at most one status timeout).
+_LATE_WAIT_S = 0.05
+
+log = logging.getLogger("picker.hardware.bus")
 
 
 class _PacketHandler(Protocol):
@@ -111,6 +127,8 @@ class DynamixelBus:
         #: Set once the port has failed at the OS level; every later use raises it again.
         self.lost: PortLostError | None = None
         self._clock = WallClock()
+        #: How long to wait, once this transaction succeeds, for a late answer owed [s].
+        self._late_s = 0.0
 
     # -- port --------------------------------------------------------------------------------
 
@@ -150,28 +168,75 @@ class DynamixelBus:
             self.lost = PortLostError(self.port_name, fault_reason(e), instruction)
             raise self.lost from e
 
-    def recover(self) -> None:
+    def recover(self, *, late_s: float = 0.0) -> bool:
         """Make the port usable after a failed or interrupted transaction.
 
         The SDK marks the port busy between sending and receiving; an exception or Ctrl-C in
         between leaves it marked. Replies to the failed instruction may still be arriving
         (the rest of a group read, say), so wait until the line has been quiet for 2 ms
-        (at most 50 ms) and discard what came, so a retry never takes a stale status packet
-        for its answer.
+        and discard what came, so a retry never takes a stale status packet for its answer.
+
+        Args:
+            late_s: after a timeout, how long a late status packet may still take [s]: the
+                wait for its first byte (the 2 ms of quiet count from there). Without it
+                the wait is at most 50 ms.
+
+        Returns:
+            whether anything came (and was discarded).
         """
         port = self._port()
         port.is_using = False
         ser = port.ser
         t0 = last = self._clock.now()
+        seen = False
         with self._os_faults("recovery"):
             while True:
                 now = self._clock.now()
                 if ser.in_waiting:
                     ser.reset_input_buffer()
-                    last = now
-                elif now - last >= 0.002 or now - t0 >= 0.05:
+                    last, seen = now, True
+                else:
+                    awaiting_late = late_s > 0 and not seen
+                    if (now - t0 >= late_s) if awaiting_late else (now - last >= 0.002):
+                        break
+                if now - t0 >= late_s + 0.05:
                     break
                 self._clock.sleep(0.0005)
+        return seen
+
+    def _latency(self, attempt: int) -> float:
+        """The latency allowance [ms] for try ``attempt`` (0 = the first send)."""
+        return self.latency_ms * min(2.0**attempt, _MAX_LATENCY_FACTOR)
+
+    def _retry(self, what: str, text: str, attempt: int, timed_out: bool) -> None:
+        """Log retry ``attempt`` (1-based) of ``what``, wait out a late answer, widen the
+        status timeout for the next try."""
+        port = self._port()
+        waited = port.window_ms if timed_out else 0.0
+        after = f" after {waited:.0f} ms" if timed_out else ""
+        log.warning("%s: %s%s; retry %d of %d", what, text, after, attempt, self.retries)
+        self.stats.retries += 1
+        # A late answer is waited for and discarded, so the retry gets its own.
+        late_s = min(waited / 1000.0, _LATE_WAIT_S)
+        if not self.recover(late_s=late_s) and timed_out:
+            self._late_s = late_s  # not seen: it may yet come, after the retry's
+        port.latency_ms = self._latency(attempt)
+
+    def _begin(self) -> LatencyPortHandler:
+        """Start a transaction: the first try's latency allowance, no late answers owed."""
+        port = self._port()
+        port.latency_ms = self.latency_ms
+        self._late_s = 0.0
+        return port
+
+    def _settle(self) -> None:
+        """After a transaction that succeeded on a retry after a timeout whose late answer
+        did not show: it may still be on its way (or have been the one taken, the retry's
+        own still coming); wait for it and discard it, so the next instruction cannot take
+        it for its own."""
+        if self._late_s > 0:
+            self.recover(late_s=self._late_s)
+            self._late_s = 0.0
 
     def echoes(self) -> bool:
         """Whether the line sends our own bytes back (a loopback, not a bus): see
@@ -219,17 +284,19 @@ class DynamixelBus:
         self, servo_id: int, instruction: str, send: Callable[[], tuple[Any, int, int]]
     ) -> Any:
         """Run ``send`` (returns payload, result, error) with retries; return the payload."""
-        self._port()
+        self._begin()
         text = ""
         attempt = 0
         while True:
             self.stats.transactions += 1
             with self._os_faults(instruction):
                 payload, result, error = send()
+            timed_out = result == COMM_RX_TIMEOUT
             if result == COMM_SUCCESS:
                 self.last_error[servo_id] = error
                 problem = self._status_problem(error)
                 if problem is None:
+                    self._settle()
                     return payload
                 kind, text = problem
                 if kind == "rejected":
@@ -245,8 +312,12 @@ class DynamixelBus:
             if attempt >= self.retries:
                 break
             attempt += 1
-            self.stats.retries += 1
-            self.recover()
+            self._retry(
+                f"servo {servo_label(servo_id, self.names)}: {instruction}",
+                text,
+                attempt,
+                timed_out,
+            )
         self.stats.failures += 1
         raise ServoBusError((servo_id,), instruction, text, attempt, self.names)
 
@@ -273,7 +344,11 @@ class DynamixelBus:
         """READ one register; returns its value (signed where the table says so)."""
 
         def send() -> tuple[Any, int, int]:
-            return self.ph.readTxRx(self._port(), servo_id, reg.addr, reg.size)
+            data, result, error = self.ph.readTxRx(self._port(), servo_id, reg.addr, reg.size)
+            if result == COMM_SUCCESS and len(data) != reg.size:
+                # Another instruction's status packet (a stale one): never decode it as ours.
+                return data, COMM_RX_CORRUPT, error
+            return data, result, error
 
         data = self._transact(servo_id, f"READ {reg.name}", send)
         return reg.decode(bytes(data))
@@ -298,7 +373,7 @@ class DynamixelBus:
         Only a failed send can be detected here; see :class:`picker.hardware.arm.DynamixelArm` for
         how lost broadcast writes are caught by reading the goal back.
         """
-        port = self._port()
+        port = self._begin()
         group = GroupSyncWrite(port, self.ph, reg.addr, reg.size)
         for sid, v in values.items():
             if not group.addParam(sid, list(reg.encode(v))):
@@ -321,8 +396,7 @@ class DynamixelBus:
                     self.names,
                 )
             attempt += 1
-            self.stats.retries += 1
-            self.recover()
+            self._retry(f"SYNC_WRITE {reg.name}", self.ph.getTxRxResult(result), attempt, False)
 
     def count_lost_write(self, servo_ids: Sequence[int], reg: Register, attempt: int) -> None:
         """Count a Sync Write that reading back showed lost; raise once ``attempt`` has used
@@ -356,14 +430,16 @@ class DynamixelBus:
         Raises:
             ServoBusError: naming the servos still unread when the retries ran out.
         """
-        port = self._port()
+        port = self._begin()
         pending = list(spans)
         out: dict[int, Reply] = {}
         attempt = 0
         while True:
+            timeouts = self.stats.timeouts
             with self._os_faults(self._group_name(spans)):
                 failed, text, retryable = self._read_group_once(port, pending, spans, out)
             if failed is None:
+                self._settle()
                 return out
             # Retry the failed servo last, so the servos after it (whose packets may have been
             # swallowed while waiting for it) are read before it can time out again.
@@ -372,8 +448,8 @@ class DynamixelBus:
                 self.stats.failures += 1
                 raise ServoBusError([failed], self._group_name(spans), text, attempt, self.names)
             attempt += 1
-            self.stats.retries += 1
-            self.recover()
+            what = f"servo {servo_label(failed, self.names)}: {self._group_name(spans)}"
+            self._retry(what, text, attempt, self.stats.timeouts > timeouts)
 
     def _group_name(self, spans: Mapping[int, tuple[int, int]]) -> str:
         uniform = len(set(spans.values())) == 1

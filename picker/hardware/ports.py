@@ -137,6 +137,8 @@ class LatencyPortHandler(PortHandler):
     def __init__(self, port_name: str, latency_ms: float = SDK_LATENCY_MS) -> None:
         super().__init__(port_name)
         self.latency_ms = float(latency_ms)
+        #: The status timeout last set [ms] (kept after it expires).
+        self.window_ms = 0.0
 
     def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 (SDK name)
         """The SDK's setupPort, opening the port by URL (a path opens as before).
@@ -159,6 +161,8 @@ class LatencyPortHandler(PortHandler):
     def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 (SDK name)
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + self.latency_ms * 2.0 + 2.0
+        # The SDK zeroes packet_timeout once it expires; the bus needs to know what it was.
+        self.window_ms = self.packet_timeout
 
 
 def open_port(name: str, baud: int, *, latency_ms: float = SDK_LATENCY_MS) -> LatencyPortHandler:

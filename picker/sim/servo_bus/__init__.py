@@ -17,8 +17,9 @@ and temperature), :mod:`~picker.sim.servo_bus.dispatch` (the instruction table),
 :mod:`~picker.sim.servo_bus.link` (the pty and its thread) and
 :mod:`~picker.sim.servo_bus.local` (an in-process ``emu://`` port for deterministic tests).
 
-Faults: ``drop`` / ``corrupt`` probabilities per status packet, :attr:`EmulatedServo.silent`
-(a disconnected servo), :meth:`EmulatedServo.inject_alarm` and
+Faults (:mod:`~picker.sim.servo_bus.faults`): ``drop`` / ``corrupt`` probabilities per
+status packet, :meth:`ServoBusEmulator.delay_status` (answers late, as from a loaded host),
+:attr:`EmulatedServo.silent` (a disconnected servo), :meth:`EmulatedServo.inject_alarm` and
 :meth:`ServoBusEmulator.schedule_alarm` (an alarm after N seconds on the emulator's clock).
 Obstacles: :meth:`ServoBusEmulator.set_obstacle` stalls a servo where something blocks it
 (fingers on a block), its present load rising towards its torque limit.

@@ -11,7 +11,6 @@ real driver and the SDK open as they open ``/dev/ttyUSB0``) or an in-process pys
 from __future__ import annotations
 
 import math
-import random
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,6 +21,7 @@ from picker.dynamixel import packets as pk
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
 from picker.interfaces import Clock
 from picker.sim.servo_bus.dispatch import dispatch
+from picker.sim.servo_bus.faults import StatusFaults
 from picker.sim.servo_bus.motion import STEP_PERIOD_S, Obstacle
 from picker.sim.servo_bus.servo import EmulatedServo, ServoBusEmulatorError
 
@@ -59,8 +59,9 @@ class ServoBusEmulator:
             no servo here, or for a silent one), ``errors`` (status packets with an error
             set), ``tx_overflow`` (status bytes the reader never took), ``internal_errors``
             (exceptions the serving thread survived: emulator bugs, see ``last_error``),
-            ``bytes_in`` / ``bytes_out`` (bytes of instructions received, of status packets
-            sent: what the line carried).
+            ``delayed`` (instructions answered late, :meth:`delay_status`), ``bytes_in`` /
+            ``bytes_out`` (bytes of instructions received, of status packets sent: what
+            the line carried).
         on_step: called with ``{id: present position ticks}`` after every motion step, so
             the simulated arm can follow the emulated joints.
     """
@@ -106,9 +107,6 @@ class ServoBusEmulator:
         ids = [s.id for s in servos]
         if len(set(ids)) != len(ids):
             raise ServoBusEmulatorError(f"duplicate servo IDs in {ids}")
-        for name, p in (("drop", drop), ("corrupt", corrupt)):
-            if not 0.0 <= p <= 1.0:
-                raise ServoBusEmulatorError(f"{name} probability must be in [0, 1], got {p}")
         if transport not in ("pty", "local"):
             raise ServoBusEmulatorError(f"transport must be 'pty' or 'local', got {transport!r}")
         self.protocol: float = protocols.pop()
@@ -116,9 +114,8 @@ class ServoBusEmulator:
         self.lock = threading.RLock()
         for s in servos:
             s.lock = self.lock
-        self.drop = drop
-        self.corrupt = corrupt
-        self._rng = random.Random(seed)
+        #: Dropped, corrupted and late status packets (:mod:`~picker.sim.servo_bus.faults`).
+        self.faults = StatusFaults(drop, corrupt, seed)
         self.clock: Clock = clock or WallClock()
         self._t_model = self.clock.now()
         self.on_step: Callable[[dict[int, int]], None] | None = None
@@ -136,6 +133,7 @@ class ServoBusEmulator:
                 "internal_errors",
                 "bytes_in",
                 "bytes_out",
+                "delayed",
             ),
             0,
         )
@@ -190,6 +188,26 @@ class ServoBusEmulator:
             )
         with self.lock:
             self._alarm_schedule.append((self.clock.now() + after_s, servo_id, name))
+
+    def delay_status(self, seconds: float, *, count: int = 1, servo_id: int | None = None) -> None:
+        """Answer the next ``count`` instructions (of those ``servo_id`` answers, or of
+        any) ``seconds`` late: a loaded host or a slow adapter, as a driver's timeout sees
+        it. The first status packet of each waits; a group read's others follow it.
+        """
+        if servo_id is not None and servo_id not in self.servos:
+            raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
+        with self.lock:
+            self.faults.delay_status(seconds, count=count, servo_id=servo_id)
+
+    @property
+    def drop(self) -> float:
+        """Probability that a status packet is not sent."""
+        return self.faults.drop
+
+    @property
+    def corrupt(self) -> float:
+        """Probability that one bit of a status packet is flipped."""
+        return self.faults.corrupt
 
     def advance(self) -> None:
         """Step the motion up to the clock's present, in :data:`STEP_PERIOD_S` steps."""
@@ -255,20 +273,20 @@ class ServoBusEmulator:
         out: list[tuple[float, bytes]] = []
         for p in pkts:
             self.stats["packets_in"] += 1
-            for delay, sid, error, data in dispatch(p, self.protocol, self._servos, self.stats):
+            answers = dispatch(p, self.protocol, self._servos, self.stats)
+            late = self.faults.lateness([a[1] for a in answers]) if answers else 0.0
+            if late:
+                self.stats["delayed"] += 1
+            for delay, sid, error, data in answers:
                 raw = pk.status_packet(self.protocol, sid, error, data)
                 if error:
                     self.stats["errors"] += 1
-                if self.drop and self._rng.random() < self.drop:
-                    self.stats["dropped"] += 1
+                sent = self.faults.apply(raw, self.stats)
+                if sent is None:
                     continue
-                if self.corrupt and self._rng.random() < self.corrupt:
-                    flipped = bytearray(raw)
-                    flipped[self._rng.randrange(len(raw))] ^= 1 << self._rng.randrange(8)
-                    raw = bytes(flipped)
-                    self.stats["corrupted"] += 1
-                self.stats["bytes_out"] += len(raw)
-                out.append((delay, raw))
+                self.stats["bytes_out"] += len(sent)
+                out.append((delay + late, sent))
+                late = 0.0  # the rest of the batch follows the first at once
         self.stats["bad_checksum"] = self._parser.bad_checksum
         self.stats["garbage_bytes"] = self._parser.garbage
         return out
