@@ -141,9 +141,10 @@ def _check_options(args: argparse.Namespace) -> None:
 
 
 def _load_scene(args: argparse.Namespace) -> Scene:
+    from picker.paths import default_scene_path
     from picker.sim.scene import load_scene
 
-    return load_scene(args.scene if args.scene else _default_scene())
+    return load_scene(args.scene if args.scene else default_scene_path())
 
 
 def _real_models(args: argparse.Namespace) -> tuple:
@@ -175,9 +176,3 @@ def _open_rig(args: argparse.Namespace, scene: Scene, models: tuple | None) -> R
     from picker.rigs.sim import make_rig
 
     return make_rig(scene, args.seed, arm=args.arm)
-
-
-def _default_scene() -> Path:
-    from picker.paths import data_path
-
-    return data_path("sim", "default.toml")

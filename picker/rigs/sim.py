@@ -16,7 +16,7 @@ from picker.clock import SimClock
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
 from picker.interfaces import JointVector
 from picker.kinematics import ArmModel
-from picker.paths import data_path
+from picker.paths import data_path, default_scene_path, sim_camera_path
 from picker.poses import survey_configuration
 from picker.sim.arm import SimArm
 from picker.sim.camera import SimCamera
@@ -66,13 +66,11 @@ def load_rig_parts(
 ) -> tuple[Scene, ServoMap, ArmModel, CameraModel]:
     """Scene, servo map, kinematic model and camera model, defaults filled in."""
     if not isinstance(scene, Scene):
-        scene = load_scene(scene if scene is not None else data_path("sim", "default.toml"))
+        scene = load_scene(scene if scene is not None else default_scene_path())
     servo_map = load_servo_map(data_path("hardware", f"{arm or scene.arm}.toml"))
     model = ArmModel(servo_map.urdf, servo_map.joint_names)
     if not isinstance(camera, CameraModel):
-        camera = load_camera(
-            camera if camera is not None else data_path("calibration", "sim_camera.yaml")
-        )
+        camera = load_camera(camera if camera is not None else sim_camera_path())
     return scene, servo_map, model, camera
 
 
