@@ -62,3 +62,41 @@ def test_plan_reports_the_heuristic(monkeypatch: pytest.MonkeyPatch) -> None:
     )
     assert len(queue) == 16 and report.travel_m > 0
     assert any("heuristic" in e for e in report.events), report.events
+
+
+def test_count_takes_the_blocks_of_least_travel() -> None:
+    """With ``count`` the chosen blocks are the ones of least travel (bin legs included),
+    exact and heuristic alike: here the first block in the list is the far one."""
+    blocks = np.array([[0.28, -0.2], [0.15, 0.05], [0.2, 0.2], [0.12, 0.1]])
+    bins = np.array([[0.06, 0.2]] * 4)
+    order, length = plan_order([0.2, 0.0], blocks, bins, count=1)
+    best = min(range(4), key=lambda j: travel([0.2, 0.0], blocks, bins, [j]))
+    assert order == [best] and best != 0
+    order2, length2 = plan_order([0.2, 0.0], blocks, bins, count=2)
+    pairs = [(a, b) for a in range(4) for b in range(4) if a != b]
+    assert length2 == pytest.approx(min(travel([0.2, 0.0], blocks, bins, p) for p in pairs))
+    rng = np.random.default_rng(2)
+    big, big_bins = _table(rng, 16)
+    o, _ = plan_order([0.2, 0.0], big, big_bins, count=3)  # heuristic (16 > MAX_EXACT)
+    assert len(set(o)) == 3
+    nearest = min(range(16), key=lambda j: travel([0.2, 0.0], big, big_bins, [j]))
+    assert travel([0.2, 0.0], big, big_bins, o) <= travel([0.2, 0.0], big, big_bins, [0, 1, 2])
+    assert plan_order([0.2, 0.0], big, big_bins, count=1)[0] == [nearest]
+
+
+def test_plan_with_count_skips_the_far_first_seen_block(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--count 1`` took the first block seen; now the one of least travel."""
+    from picker.task import plan
+    from picker.task.config import BinPlace, Request, Table
+    from picker.task.feasibility import Feasibility
+    from picker.task.locate import Sighting
+    from picker.task.report import RunReport
+
+    monkeypatch.setattr(plan, "check_block", lambda *a, **k: Feasibility(True))
+    far, near = np.array([0.25, -0.08]), np.array([0.16, 0.07])
+    sightings = [Sighting("cat", 0.9, (0, 0, 1, 1), p, 0.0, True) for p in (far, near)]
+    table = Table(0.03, 0.02, ("cat",), (BinPlace("cat bin", "cat", (0.06, 0.2), (0.08, 0.08)),))
+    report = RunReport()
+    req = Request({"cat": "cat bin"}, count=1)
+    queue = plan.plan_blocks(report, sightings, table, req, None, None, np.array([0.2, 0.0]), "x")
+    assert [b.xy for b in queue] == [tuple(near)]

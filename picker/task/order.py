@@ -38,7 +38,10 @@ def travel(
 
 
 def plan_order(
-    start: Sequence[float] | np.ndarray, blocks: np.ndarray, bins: np.ndarray
+    start: Sequence[float] | np.ndarray,
+    blocks: np.ndarray,
+    bins: np.ndarray,
+    count: int | None = None,
 ) -> tuple[list[int], float]:
     """The order of least total travel, and that travel [m].
 
@@ -46,6 +49,8 @@ def plan_order(
         start: (2,) where the arm starts, table plane [m].
         blocks: N x 2 block positions [m].
         bins: N x 2 the bin each block goes to [m].
+        count: pick only this many: the ``count`` blocks (and their order) of least travel,
+            block-to-bin legs included (they differ between blocks); None: all of them.
 
     Example:
         >>> blocks = np.array([[0.3, 0.0], [0.1, 0.0]]); bins = np.array([[0.3, 0.1], [0.1, 0.1]])
@@ -55,20 +60,35 @@ def plan_order(
     blocks = np.asarray(blocks, float).reshape(-1, 2)
     bins = np.asarray(bins, float).reshape(-1, 2)
     n = len(blocks)
-    if n == 0:
+    m = n if count is None else max(0, min(int(count), n))
+    if m == 0:
         return [], 0.0
     s = np.asarray(start, float)
-    first = np.linalg.norm(blocks - s, axis=1)
-    leg = np.linalg.norm(bins[:, None, :] - blocks[None, :, :], axis=2)  # bin(i) -> block(j)
-    if n > MAX_EXACT:
-        order = heuristic_order(first, leg)
-        return order, travel(s, blocks, bins, order)
+    own = np.linalg.norm(bins - blocks, axis=1)  # block j to its bin
+    first = np.linalg.norm(blocks - s, axis=1) + own
+    leg = np.linalg.norm(bins[:, None, :] - blocks[None, :, :], axis=2) + own[None, :]
+    order = held_karp(first, leg, m) if n <= MAX_EXACT else heuristic_order(first, leg, m)
+    return order, travel(s, blocks, bins, order)
+
+
+def held_karp(first: np.ndarray, leg: np.ndarray, m: int) -> list[int]:
+    """The exact shortest path through ``m`` of the N blocks (dynamic programming over the
+    subsets of at most ``m``: O(N^2 2^N)).
+
+    Args:
+        first: (N,) cost of taking block j first [m].
+        leg: N x N cost of taking block j after block i [m].
+    """
+    n = len(first)
     full = 1 << n
     cost = np.full((full, n), math.inf)
     parent = np.full((full, n), -1, dtype=int)
     for j in range(n):
         cost[1 << j, j] = first[j]
+    size = [bin(mask).count("1") for mask in range(full)]
     for mask in range(full):
+        if size[mask] >= m:
+            continue  # complete: not extended
         for j in range(n):
             c = cost[mask, j]
             if not math.isfinite(c) or not mask & (1 << j):
@@ -81,16 +101,16 @@ def plan_order(
                 if v < cost[m2, k]:
                     cost[m2, k] = v
                     parent[m2, k] = j
-    last = int(np.argmin(cost[full - 1]))
-    order, mask = [], full - 1
-    j = last
+    ends = [(cost[mask, j], mask, j) for mask in range(full) if size[mask] == m for j in range(n)]
+    _, mask, j = min(ends)
+    order = []
     while j >= 0:
-        order.append(j)
+        order.append(int(j))
         pj = parent[mask, j]
         mask &= ~(1 << j)
         j = int(pj)
     order.reverse()
-    return order, travel(s, blocks, bins, order)
+    return order
 
 
 def order_method(n: int) -> str:
@@ -105,9 +125,9 @@ def _path_cost(first: np.ndarray, leg: np.ndarray, order: list[int]) -> float:
     return float(first[o[0]] + leg[o[:-1], o[1:]].sum())
 
 
-def _nearest_neighbour(first: np.ndarray, leg: np.ndarray, j: int) -> list[int]:
+def _nearest_neighbour(first: np.ndarray, leg: np.ndarray, j: int, m: int) -> list[int]:
     order, left = [j], set(range(len(first))) - {j}
-    while left:
+    while left and len(order) < m:
         j = min(left, key=lambda k: leg[order[-1], k])
         order.append(j)
         left.remove(j)
@@ -134,15 +154,36 @@ def _improve(first: np.ndarray, leg: np.ndarray, order: list[int]) -> list[int]:
     return order
 
 
-def heuristic_order(first: np.ndarray, leg: np.ndarray) -> list[int]:
+def _swap_in(first: np.ndarray, leg: np.ndarray, order: list[int]) -> list[int]:
+    """Of a partial order, replace a chosen block by one left out while that shortens it."""
+    best = _path_cost(first, leg, order)
+    better = True
+    while better:
+        better = False
+        for out in set(range(len(first))) - set(order):
+            for i in range(len(order)):
+                o = order[:i] + [out] + order[i + 1 :]
+                c = _path_cost(first, leg, o)
+                if c < best - 1e-12:
+                    best, order, better = c, _improve(first, leg, o), True
+                    best = _path_cost(first, leg, order)
+                    break
+    return order
+
+
+def heuristic_order(first: np.ndarray, leg: np.ndarray, m: int | None = None) -> list[int]:
     """A short order for many blocks: nearest neighbour from each first block, improved by
-    :func:`_improve`; the shortest kept.
+    :func:`_improve` (and, for ``m`` of them, by swapping blocks in); the shortest kept.
 
     Args:
-        first: (N,) travel from the start to each block [m].
-        leg: N x N travel from the bin of block i to block j [m].
+        first: (N,) cost of taking block j first [m].
+        leg: N x N cost of taking block j after block i [m].
+        m: how many to take (default all).
     """
     n = len(first)
+    m = n if m is None else m
     starts = sorted(range(n), key=lambda j: first[j])[: 8 if n <= 30 else 2]  # time bound
-    tries = [_improve(first, leg, _nearest_neighbour(first, leg, j)) for j in starts]
+    tries = [_improve(first, leg, _nearest_neighbour(first, leg, j, m)) for j in starts]
+    if m < n:
+        tries = [_swap_in(first, leg, o) for o in tries]
     return min(tries, key=lambda o: _path_cost(first, leg, o))

@@ -97,16 +97,18 @@ def plan_blocks(
             feasible.append(b)
         else:
             b.outcome, b.reason = "infeasible", f.reason
-    if request.count is not None:
-        n = max(0, request.count - placed_before)
-        for b in feasible[n:]:
-            b.outcome, b.reason = "not_requested", f"beyond --count {request.count}"
-        feasible = feasible[:n]
+    # --count k: the k blocks of least travel (and their order), not the first k seen
+    count = None if request.count is None else max(0, request.count - placed_before)
     if not feasible:
         return []
     blocks = np.array([b.xy for b in feasible])
     bins = np.array([table.bin(b.bin).center for b in feasible])
-    order, length = plan_order(start_xy, blocks, bins)
+    order, length = plan_order(start_xy, blocks, bins, count)
+    for i in sorted(set(range(len(feasible))) - set(order)):
+        feasible[i].outcome = "not_requested"
+        feasible[i].reason = f"beyond --count {request.count} (farther to travel)"
+    if not order:
+        return []
     if len(feasible) > MAX_EXACT:
         report.events.append(f"pick order of {len(feasible)} blocks: {order_method(len(feasible))}")
     queue = [feasible[i] for i in order]
