@@ -22,7 +22,7 @@ import numpy as np
 
 from picker.calibration.boards import Board, detect
 from picker.calibration.hand_eye import board_pose
-from picker.calibration.intrinsics import ImageError, list_images
+from picker.calibration.images import ImageError, list_images
 from picker.camera import CameraModel
 from picker.fileio import atomic_write_bytes
 from picker.geometry import transform_points
@@ -110,7 +110,8 @@ def check_calibration(
     """Check a calibration on a folder of board images and write the figures.
 
     Raises:
-        ImageError: no images, or an image whose size differs from the calibration's.
+        ImageError: no images, an image whose size differs from the calibration's, or no
+            image in which the board is found (the images named; no summary is written).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -142,6 +143,14 @@ def check_calibration(
         report.views.append(v)
         if log is not None:
             log(f"[{i + 1}/{len(paths)}] {p.name}: " + (v.reason or f"RMS {v.rms_px:.3f} px"))
+    if not any(v.detected_px is not None for v in report.views):
+        listed = ", ".join(f"{v.name} ({v.reason})" for v in report.views[:5])
+        more = f" and {len(report.views) - 5} more" if len(report.views) > 5 else ""
+        raise ImageError(
+            f"{images}: the board ({board.describe()}) was found in none of the "
+            f"{len(report.views)} images, nothing to check: {listed}{more}; check --pattern, "
+            "--size (chessboard: inner corners) and the folder"
+        )
     report.summary_path = out / "summary.png"
     _write_png(report.summary_path, summary_figure(report))
     return report

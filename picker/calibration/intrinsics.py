@@ -26,10 +26,18 @@ import cv2
 import numpy as np
 
 from picker.calibration.boards import Board, Detection, detect, edge_width_px
+from picker.calibration.images import (
+    IMAGE_SUFFIXES,
+    ImageError,
+    list_images,
+    natural_key,
+    read_images,
+)
 from picker.camera import CameraModel
 from picker.errors import PickerError
 
 __all__ = [
+    "IMAGE_SUFFIXES",
     "ImageError",
     "IntrinsicsResult",
     "TooFewViewsError",
@@ -38,15 +46,12 @@ __all__ = [
     "coverage",
     "detect_views",
     "list_images",
+    "natural_key",
+    "read_images",
 ]
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
 #: Names of the parameters in ``cv2.calibrateCameraExtended``'s stdDeviationsIntrinsics.
 _STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
-
-
-class ImageError(PickerError):
-    """A folder of images is missing, empty, or its images cannot be used."""
 
 
 class TooFewViewsError(PickerError):
@@ -132,34 +137,6 @@ class IntrinsicsResult:
         }
 
 
-def list_images(folder: str | Path) -> list[Path]:
-    """The image files in a folder, sorted by name (natural order: img2 before img10).
-
-    Raises:
-        ImageError: not a folder, or no image files in it.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise ImageError(f"{folder}: not a folder of images")
-    files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
-    if not files:
-        raise ImageError(f"{folder}: no images (looked for {', '.join(IMAGE_SUFFIXES)})")
-    return sorted(files, key=natural_key)
-
-
-def natural_key(p: Path) -> tuple:
-    """Sort key that orders embedded numbers numerically (``img2`` < ``img10``)."""
-    import re
-
-    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name))
-
-
-def read_images(paths: Iterable[Path]) -> Iterable[tuple[str, np.ndarray | None]]:
-    """``(name, BGR image or None when unreadable)`` for each path."""
-    for p in paths:
-        yield p.name, cv2.imread(str(p), cv2.IMREAD_COLOR)
-
-
 def detect_views(
     images: Iterable[tuple[str, np.ndarray | None]],
     board: Board,
@@ -174,39 +151,62 @@ def detect_views(
         images: ``(name, image)`` pairs; an image of None counts as unreadable.
         board: the board.
         max_edge_width_px: views blurrier than this are rejected.
-        expect_size: ``(width, height)`` every image must have (default: the first
-            readable image's).
+        expect_size: ``(width, height)`` every image must have. Default: the size most
+            of the images with a board have (most images when none has one), so that one
+            odd image, first or not, is the one rejected.
         progress: called after each image with its index and record.
 
     Returns:
         The records and the image size.
     """
     records: list[ViewRecord] = []
-    size = expect_size
+    sizes: list[tuple[int, int] | None] = []
     for i, (name, image) in enumerate(images):
         rec = ViewRecord(name)
+        sizes.append(None if image is None else (image.shape[1], image.shape[0]))
         if image is None:
             rec.reason = "unreadable (not an image OpenCV can decode)"
-        elif size is not None and (image.shape[1], image.shape[0]) != tuple(size):
-            rec.reason = (
-                f"image size {image.shape[1]}x{image.shape[0]} differs from {size[0]}x{size[1]}"
-            )
+        elif expect_size is not None and sizes[-1] != tuple(expect_size):
+            rec.reason = _size_reason(sizes[-1], expect_size)
         else:
-            size = (image.shape[1], image.shape[0])
-            det = detect(board, image)
-            if det is None:
-                rec.reason = f"pattern not found ({board.describe()})"
-            else:
-                rec.detection = det
-                rec.edge_width_px = edge_width_px(image, det)
-                if rec.edge_width_px > max_edge_width_px:
-                    rec.reason = (
-                        f"blurred (edge width {rec.edge_width_px:.1f} px > {max_edge_width_px:.1f})"
-                    )
+            _screen(rec, image, board, max_edge_width_px)
         records.append(rec)
         if progress is not None:
             progress(i, rec)
+    size = expect_size or _common_size(records, sizes)
+    if expect_size is None and size is not None:
+        for rec, sz in zip(records, sizes, strict=True):
+            if sz is not None and sz != size:
+                rec.reason, rec.detection = _size_reason(sz, size), None
     return records, size
+
+
+def _size_reason(size: tuple[int, int], expected: tuple[int, int]) -> str:
+    return f"image size {size[0]}x{size[1]} differs from {expected[0]}x{expected[1]}"
+
+
+def _screen(rec: ViewRecord, image: np.ndarray, board: Board, max_edge_width_px: float) -> None:
+    """Detect the board in one image; a miss or a blurred board sets ``rec.reason``."""
+    det = detect(board, image)
+    if det is None:
+        rec.reason = f"pattern not found ({board.describe()})"
+        return
+    rec.detection = det
+    rec.edge_width_px = edge_width_px(image, det)
+    if rec.edge_width_px > max_edge_width_px:
+        rec.reason = f"blurred (edge width {rec.edge_width_px:.1f} px > {max_edge_width_px:.1f})"
+
+
+def _common_size(
+    records: Sequence[ViewRecord], sizes: Sequence[tuple[int, int] | None]
+) -> tuple[int, int] | None:
+    """The size most images with a board have (ties: most images, then the first seen)."""
+    seen = [s for s in sizes if s is not None]
+    if not seen:
+        return None
+    with_board = [s for r, s in zip(records, sizes, strict=True) if r.detection is not None]
+    order = list(dict.fromkeys(seen))
+    return max(order, key=lambda s: (with_board.count(s), seen.count(s), -order.index(s)))
 
 
 def _flags(model: int, fix_aspect: bool) -> int:
@@ -318,8 +318,15 @@ def _check_count(
     for r in cand:
         r.reason = "usable, but too few usable views to calibrate"
     found = sum(r.detection is not None for r in records)
+    odd = [r for r in records if r.reason.startswith("image size ")]
     hint = ""
-    if found == 0 and records:
+    if odd:
+        hint = (
+            f"; {len(odd)} of another size: "
+            + ", ".join(f"{r.name} ({r.reason.split()[2]})" for r in odd[:5])
+            + (" ..." if len(odd) > 5 else "")
+        )
+    elif found == 0 and records:
         hint = (
             f"; the pattern was found in none of the {len(records)} images: check --pattern "
             "and --size (chessboard: inner corners, e.g. 9x6; ChArUco: squares, e.g. 7x5)"
