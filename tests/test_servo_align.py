@@ -10,18 +10,44 @@ import cv2
 import numpy as np
 import pytest
 
-from picker.bench.trials import BENCH_PERTURBATION, run_trial
+from picker.bench.trials import BENCH_PERTURBATION, align_config, run_trial
 from picker.cli import main
 from picker.errors import ConfigError
 from picker.fiducials import order_corners
 from picker.geometry import inv_T, transform_points
 from picker.rigs.sim import make_rig
-from picker.visual_servo.align import AlignConfig, AlignOutcome
+from picker.visual_servo.align import AlignOutcome
 from picker.visual_servo.depth import square_object_points
 from picker.visual_servo.desired import desired_features
 from picker.visual_servo.teach import load_taught
 
 SIDE = 0.021  # fiducial centre to centre on the default blocks
+
+
+@pytest.fixture(scope="module")
+def inset_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default scene with fiducials 2.5 mm in from the edges: a 19 mm square."""
+    from picker.paths import default_scene_path
+
+    text = default_scene_path().read_text()
+    assert "fiducial_inset = 0.0015" in text
+    path = tmp_path_factory.mktemp("scene") / "inset.toml"
+    path.write_text(text.replace("fiducial_inset = 0.0015", "fiducial_inset = 0.0025"))
+    return path
+
+
+class TestSquareSideFromTheScene:
+    """The loop's fiducial square comes from the scene, never from a default."""
+
+    def test_align_config_reads_the_scene(self, inset_scene: Path) -> None:
+        assert align_config().square_side == pytest.approx(SIDE, abs=1e-12)
+        assert align_config(inset_scene).square_side == pytest.approx(0.019, abs=1e-12)
+        assert align_config(inset_scene, law="pbvs").law == "pbvs"
+
+    def test_a_config_for_other_blocks_is_refused(self, inset_scene: Path) -> None:
+        """Before, run_trial replaced the caller's square side silently."""
+        with pytest.raises(ValueError, match="not the scene's fiducial square"):
+            run_trial(0, scene=inset_scene, config=align_config())
 
 
 class TestDesiredFeatures:
@@ -63,7 +89,7 @@ class TestDesiredFeatures:
 
 @pytest.mark.parametrize("arm", ["arm4", "arm5"])
 def test_closed_loop_converges(arm: str) -> None:
-    tr = run_trial(3, arm=arm, config=AlignConfig())
+    tr = run_trial(3, arm=arm, config=align_config())
     r = tr.result
     assert r.converged, r.reason
     assert r.final_error_px <= 0.5

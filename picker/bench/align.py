@@ -10,8 +10,8 @@ from dataclasses import asdict
 import numpy as np
 
 from picker.bench.baseline import hsv_components_ms
-from picker.bench.trials import BENCH_PERTURBATION, run_trial
-from picker.visual_servo.align import AlignConfig, AlignError
+from picker.bench.trials import BENCH_PERTURBATION, align_config, run_trial
+from picker.visual_servo.align import AlignError
 
 BENCH_NOISE_PX = 0.3
 BENCH_START_JITTER = 0.08  # rad, per joint, around the survey pose
@@ -28,7 +28,7 @@ def bench_align(
     declares convergence within 10 sim seconds without losing the block. The final RMS
     error is measured on the renderer's true fiducial centres against s*.
     """
-    cfg = AlignConfig()
+    cfg = align_config()  # the default scene's blocks
     ok: list[bool] = []
     rms: list[float] = []
     conv: list[float] = []

@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,8 +22,10 @@ from picker.camera import CameraModel
 from picker.geometry import exp_twist
 from picker.interfaces import Frame
 from picker.kinematics import ArmModel
+from picker.paths import default_scene_path
 from picker.rigs.sim import SimRig, make_rig
 from picker.sim.render import FrameTruth
+from picker.sim.scene import Scene, load_scene
 from picker.visual_servo.align import (
     AlignConfig,
     Aligner,
@@ -63,6 +67,19 @@ def perturbed_models(
         [direction() * rng.uniform(0, p.mount_m), direction() * rng.uniform(0, p.mount_rad)]
     )
     return model.with_frame_offset("camera", exp_twist(xi)), cam
+
+
+def scene_square_side(scene: Scene) -> float:
+    """The scene's fiducial square: distance between adjacent fiducial centres [m]."""
+    return fiducial_square_side(scene.block_side, scene.fiducial_side, scene.fiducial_inset)
+
+
+def align_config(scene: str | Path | Scene | None = None, **options: Any) -> AlignConfig:
+    """The alignment parameters for ``scene``'s blocks (default ``sim/default.toml``):
+    ``square_side`` from the scene, the rest from ``options`` or the defaults."""
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene if scene is not None else default_scene_path())
+    return AlignConfig(square_side=scene_square_side(scene), **options)
 
 
 @dataclass
@@ -114,7 +131,7 @@ def run_trial(
     seed: int,
     *,
     arm: str | None = None,
-    scene: str | None = None,
+    scene: str | Path | Scene | None = None,
     config: AlignConfig | None = None,
     noise_px: float = 0.0,
     perturbation: Perturbation = Perturbation(),
@@ -125,8 +142,14 @@ def run_trial(
     """Build a rig from ``seed``, perturb the controller, jitter the start pose, align.
 
     Args:
+        scene: scene file or Scene (default ``sim/default.toml``).
+        config: the loop's parameters (default :func:`align_config` of the scene); its
+            ``square_side`` must be the scene's.
         noise_px: sigma of the centroid noise added to each measurement [px].
         start_jitter: uniform +-range added to each survey joint angle [rad].
+
+    Raises:
+        ValueError: ``config.square_side`` is not the scene's fiducial square.
     """
     rng = np.random.default_rng(seed + 1_000_003)
     rig = make_rig(scene, seed, arm=arm)
@@ -138,11 +161,13 @@ def run_trial(
     rig.model, rig.camera_model = perturbed_models(
         rig.true_model, rig.camera.model, perturbation, rng
     )
-    s = rig.scene
-    cfg = replace(
-        config or AlignConfig(),
-        square_side=fiducial_square_side(s.block_side, s.fiducial_side, s.fiducial_inset),
-    )
+    side = scene_square_side(rig.scene)
+    cfg = config if config is not None else AlignConfig(square_side=side)
+    if not math.isclose(cfg.square_side, side, rel_tol=1e-9):
+        raise ValueError(
+            f"AlignConfig.square_side {cfg.square_side} m is not the scene's fiducial square "
+            f"({side} m, {rig.scene.path})"
+        )
     truths: list[FrameTruth] = []
 
     def record(frame: Frame) -> None:

@@ -118,8 +118,7 @@ def _need_sim(args: argparse.Namespace, what: str) -> None:
 
 def cmd_align(args: argparse.Namespace) -> int:
     _need_sim(args, "picker servo align")
-    from picker.bench.trials import BENCH_PERTURBATION, Perturbation, run_trial
-    from picker.visual_servo.align import AlignConfig
+    from picker.bench.trials import BENCH_PERTURBATION, Perturbation, align_config, run_trial
     from picker.visual_servo.teach import load_taught
     from picker.viz.align_plot import save_alignment_png
     from picker.viz.rerun_log import log_alignment, log_sim_frame
@@ -139,7 +138,7 @@ def cmd_align(args: argparse.Namespace) -> int:
         args.seed,
         arm=args.arm,
         scene=args.scene,
-        config=AlignConfig(law=args.law),
+        config=align_config(args.scene, law=args.law),
         noise_px=args.noise,
         perturbation=BENCH_PERTURBATION if args.perturb else Perturbation(),
         on_frame=log,
@@ -175,12 +174,13 @@ def cmd_align(args: argparse.Namespace) -> int:
 
 def cmd_teach(args: argparse.Namespace) -> int:
     _need_sim(args, "picker servo teach")
+    from picker.bench.trials import scene_square_side
     from picker.rigs.sim import make_rig
     from picker.visual_servo.teach import save_taught, teach_at_planned_pose
 
     check_destination(args.out, (".json",), what="--out")
     rig = make_rig(None, args.seed, arm=args.arm)
-    pixels, q = teach_at_planned_pose(rig)
+    pixels, q = teach_at_planned_pose(rig, scene_square_side(rig.scene))
     save_taught(args.out, pixels, arm=rig.servo_map.name, seed=args.seed, q=q.round(6).tolist())
     print(f"taught s* {np.round(pixels, 2).tolist()} -> {args.out}", file=sys.stdout)
     return 0

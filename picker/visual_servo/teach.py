@@ -26,16 +26,23 @@ def teach(camera: Camera, cfg: FiducialConfig) -> np.ndarray:
     # the taught s* and the features it is compared with agree
     from picker.visual_servo.align_result import AlignConfig
 
-    lens = camera.model if AlignConfig().undistort_centroids else None
+    lens = camera.model if AlignConfig.undistort_centroids else None
     square = extract(camera.read().image, cfg, camera=lens)
     if square is None:
         raise AlignError("teach: no complete fiducial square (4 red corners) in view")
     return square.corners_px
 
 
-def teach_at_planned_pose(rig: Rig, settle_s: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+def teach_at_planned_pose(
+    rig: Rig, square_side: float, settle_s: float = 3.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Move to the planned desired pose above the block nearest the image centre, then
     teach what the camera sees there.
+
+    Args:
+        rig: the arm and camera.
+        square_side: the block's fiducial square (adjacent fiducial centres) [m].
+        settle_s: wait after the move [s].
 
     Returns:
         the taught s* (4 x 2 px) and the joint angles it was taught at [rad].
@@ -44,10 +51,10 @@ def teach_at_planned_pose(rig: Rig, settle_s: float = 3.0) -> tuple[np.ndarray, 
         AlignError: no complete fiducial square in view (before or after the move).
         UnreachableError: no reachable desired pose above the block.
     """
-    from picker.visual_servo.align import Aligner
+    from picker.visual_servo.align import AlignConfig, Aligner
     from picker.visual_servo.features import normalized_from_pixels
 
-    aligner = Aligner.from_rig(rig)
+    aligner = Aligner.from_rig(rig, AlignConfig(square_side=square_side))
     square = aligner.acquire(rig.camera.read())
     xy = normalized_from_pixels(rig.camera_model, square.corners_px)
     plan = aligner.plan(xy, rig.arm.read_positions())
