@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from picker.cli import main
 from picker.rigs.sim import make_rig
@@ -90,3 +91,36 @@ def test_run_count_reports_not_requested_and_exits_0(capsys) -> None:
     assert outcomes.count("placed") == 1 and "failed" not in outcomes, outcomes
     assert r["placed"] == 1 and r["requested"] == 1 + outcomes.count("infeasible")
     assert outcomes.count("not_requested") == len(outcomes) - r["requested"] >= 1
+
+
+def _scene_with_bins(bins):
+    from dataclasses import replace
+
+    from picker.paths import default_scene_path
+    from picker.sim.scene import load_scene
+
+    scene = load_scene(default_scene_path())
+    return replace(scene, bins=tuple(bins(scene.bins)))
+
+
+def test_a_class_without_a_bin_is_refused_by_name() -> None:
+    """Its blocks used to vanish from the report (and ``--only turtle`` said no turtle was
+    in view although one was)."""
+    from picker.errors import ConfigError
+
+    scene = _scene_with_bins(lambda bins: [b for b in bins if b.label != "turtle"])
+    assert "turtle" in scene.classes
+    with pytest.raises(ConfigError, match=r"default.toml: bin: no bin for the class\(es\) turtle"):
+        Table.from_scene(scene)
+
+
+def test_two_bins_of_one_name_are_refused_by_name() -> None:
+    from dataclasses import replace
+
+    from picker.errors import ConfigError
+
+    def rename(bins):
+        return [replace(b, name="bin A") if i < 2 else b for i, b in enumerate(bins)]
+
+    with pytest.raises(ConfigError, match="two bins are named 'bin A'"):
+        Table.from_scene(_scene_with_bins(rename))

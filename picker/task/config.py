@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from picker.errors import PickerError
+from picker.errors import ConfigError, PickerError
 
 
 @dataclass(frozen=True)
@@ -93,6 +93,7 @@ class BinPlace:
     label: str
     center: tuple[float, float]  # base frame [m]
     size: tuple[float, float]  # [m]
+    capacity: int | None = None  # blocks it holds (None: its slots, picker.task.bins)
 
     def contains(self, xy: Sequence[float], margin: float = 0.0) -> bool:
         return (
@@ -112,9 +113,16 @@ class Table:
 
     @staticmethod
     def from_scene(scene: object) -> Table:
+        """The task's view of a scene.
+
+        Raises:
+            ConfigError: two bins share a name, or a class has no bin (its blocks would be
+                left out of the task), naming them and the scene file.
+        """
         from picker.visual_servo.align_result import fiducial_square_side
 
         s = scene
+        _check_bins(s)
         return Table(
             block_side=s.block_side,  # type: ignore[attr-defined]
             square_side=fiducial_square_side(
@@ -124,10 +132,27 @@ class Table:
             ),
             classes=tuple(s.classes),  # type: ignore[attr-defined]
             bins=tuple(
-                BinPlace(b.name, b.label, tuple(b.center), tuple(b.size))
+                BinPlace(b.name, b.label, tuple(b.center), tuple(b.size), b.capacity)
                 for b in s.bins  # type: ignore[attr-defined]
             ),
         )
 
     def bin(self, name: str) -> BinPlace:
         return next(b for b in self.bins if b.name == name)
+
+
+def _check_bins(scene: object) -> None:
+    path = getattr(scene, "path", "scene")
+    names = [b.name for b in scene.bins]  # type: ignore[attr-defined]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ConfigError(path, f"two bins are named {', '.join(map(repr, twice))}", key="bin")
+    labels = {b.label for b in scene.bins}  # type: ignore[attr-defined]
+    binless = [c for c in scene.classes if c not in labels]  # type: ignore[attr-defined]
+    if binless:
+        raise ConfigError(
+            path,
+            f"no bin for the class(es) {', '.join(binless)} (bins: "
+            f"{', '.join(names) or 'none'}): the task would have nowhere to put their blocks",
+            key="bin",
+        )
