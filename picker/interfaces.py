@@ -10,10 +10,14 @@ raise the same errors (:mod:`picker.errors`: ``ArmNotEnabledError``, ``ServoAlar
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, Self, runtime_checkable
 
+import numpy as np
+
 from picker.arrays import ImageBGR, JointVector
+from picker.errors import MotionTimeoutError
 
 if TYPE_CHECKING:
     from picker.camera import CameraModel
@@ -167,3 +171,49 @@ class Rig(Protocol):
     def close(self) -> None: ...
     def __enter__(self) -> Self: ...
     def __exit__(self, *exc: object) -> None: ...
+
+
+def wait_until_arrived(
+    sample: Callable[[], tuple[JointVector, bool]],
+    target: JointVector,
+    joint_names: Sequence[str],
+    clock: Clock,
+    *,
+    timeout: float,
+    tol: float,
+    period: float = 0.01,
+) -> JointVector:
+    """Sample until the arm has arrived at ``target``: the one ``move_to`` loop of every arm.
+
+    Arrived means every joint within ``tol`` of its target, ``|q - target| <= tol`` [rad]
+    (inclusive), and nothing moving, both from the same sample. Timed out means a sample
+    that had not arrived taken ``>= timeout`` seconds after the first (inclusive), so one
+    sample is always taken, even with ``timeout = 0``. Between samples the clock sleeps
+    ``period`` (less near the deadline, at least 1 ms).
+
+    Args:
+        sample: one look at the arm: ``(joint angles [rad], still moving)``; a backend
+            that commands every cycle sends the command in here too.
+        target: where the joints were sent [rad] (already clamped to the limits).
+        joint_names: to name the joint furthest off on a timeout.
+
+    Returns:
+        the joint angles of the sample that arrived [rad].
+
+    Raises:
+        MotionTimeoutError: naming the joint furthest from its target.
+    """
+    target = np.asarray(target, dtype=float)
+    t0 = clock.now()
+    while True:
+        pos, moving = sample()
+        off = np.abs(np.asarray(pos, dtype=float) - target)
+        if np.all(off <= tol) and not moving:
+            return pos
+        elapsed = clock.now() - t0
+        if elapsed >= timeout:
+            worst = int(np.argmax(off))
+            raise MotionTimeoutError(
+                joint_names[worst], float(pos[worst]), float(target[worst]), timeout
+            )
+        clock.sleep(max(min(period, timeout - elapsed), 1e-3))

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from picker.clock import WallClock
 from picker.dynamixel.servo_map import ServoMap
-from picker.errors import ArmNotEnabledError, MotionTimeoutError, PickerError, ServoAlarm
+from picker.errors import ArmNotEnabledError, PickerError, ServoAlarm
 from picker.hardware.bus import BusStats, DynamixelBus, ServoBusError
 from picker.hardware.ports import SDK_LATENCY_MS
 from picker.hardware.readback import (
@@ -50,7 +50,7 @@ from picker.hardware.setup import (
     write_each,
     write_motion_profile,
 )
-from picker.interfaces import ArmStatus, Clock, GripperState
+from picker.interfaces import ArmStatus, Clock, GripperState, wait_until_arrived
 
 
 class DynamixelArm:
@@ -420,7 +420,8 @@ class DynamixelArm:
     ) -> NDArray[np.float64]:
         """Command ``q`` cycle after cycle (every ``period`` s) until every joint is within
         ``tol`` [rad] of it and the servos have stopped (their moving flags, read in the
-        same cycle), so the arm is at rest when it returns.
+        same cycle), so the arm is at rest when it returns
+        (:func:`picker.interfaces.wait_until_arrived`).
 
         ``q`` is clamped to the limits first, so a target beyond them ends at the limit.
 
@@ -433,15 +434,11 @@ class DynamixelArm:
             ArmNotEnabledError, ServoAlarm, ServoBusError: as :meth:`command_positions`.
         """
         target = np.clip(np.asarray(q, dtype=float), self._lower, self._upper)
-        t0 = self.clock.now()
-        while True:
+
+        def cycle() -> tuple[NDArray[np.float64], bool]:
             self.command_positions(target)
-            pos = self.positions
-            if np.all(np.abs(pos - target) <= tol) and not any(self._last.moving.values()):
-                return pos
-            if self.clock.now() - t0 > timeout:
-                worst = int(np.argmax(np.abs(pos - target)))
-                raise MotionTimeoutError(
-                    self.joint_names[worst], float(pos[worst]), float(target[worst]), timeout
-                )
-            self.clock.sleep(period)
+            return self.positions, any(self._last.moving.values())
+
+        return wait_until_arrived(
+            cycle, target, self.joint_names, self.clock, timeout=timeout, tol=tol, period=period
+        )

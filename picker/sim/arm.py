@@ -26,8 +26,15 @@ import math
 import numpy as np
 
 from picker.dynamixel.servo_map import ServoMap
-from picker.errors import ArmNotEnabledError, MotionTimeoutError, PickerError, ServoAlarm
-from picker.interfaces import ArmStatus, Clock, GripperState, JointVector, ServoStatus
+from picker.errors import ArmNotEnabledError, PickerError, ServoAlarm
+from picker.interfaces import (
+    ArmStatus,
+    Clock,
+    GripperState,
+    JointVector,
+    ServoStatus,
+    wait_until_arrived,
+)
 from picker.kinematics import ArmModel
 from picker.sim.grasp import Grasp, GraspTolerance
 from picker.sim.servo_thermal import ServoLoadModel
@@ -211,7 +218,9 @@ class SimArm:
         return gap
 
     def move_to(self, q: JointVector, *, timeout: float = 10.0, tol: float = 0.01) -> JointVector:
-        """Send ``q`` (clamped to the limits) and wait on the clock until the joints arrive.
+        """Send ``q`` (clamped to the limits) and wait on the clock until the joints arrive
+        (:func:`picker.interfaces.wait_until_arrived`: within ``tol``, inclusive, and
+        nothing moving).
 
         Returns:
             the joint angles read on arrival [rad].
@@ -222,18 +231,14 @@ class SimArm:
             ServoAlarm: a servo alarm stopped the arm on the way.
         """
         self.command_positions(q)
-        target = self._goal.copy()
-        t0 = self.clock.now()
-        while True:
-            pos = self.read_positions()
-            if np.all(np.abs(pos - target) <= tol) and not self.is_moving():
-                return pos
-            if self.clock.now() - t0 >= timeout:
-                worst = int(np.argmax(np.abs(pos - target)))
-                raise MotionTimeoutError(
-                    self.joint_names[worst], float(pos[worst]), float(target[worst]), timeout
-                )
-            self.clock.sleep(min(0.01, max(timeout - (self.clock.now() - t0), 1e-3)))
+        return wait_until_arrived(
+            lambda: (self.read_positions(), self.is_moving()),
+            self._goal.copy(),
+            self.joint_names,
+            self.clock,
+            timeout=timeout,
+            tol=tol,
+        )
 
     def stop(self) -> list[PickerError]:
         """Stop as the servo map's ``on_stop`` says: hold where the arm is, or torque off."""
