@@ -443,3 +443,32 @@ def test_cli_rejects_bad_alarm() -> None:
     )  # fmt: skip
     assert proc.returncode == 2
     assert "servo 2: no alarm 'encoder' on protocol 1.0" in proc.stderr
+
+
+# -- the package's own API --------------------------------------------------------------------
+
+_DRIVER_AND_BUS = ("picker/hardware", "picker/sim/servo_bus", "picker/dynamixel")
+
+
+def test_no_private_attribute_is_read_across_objects() -> None:
+    """The dispatch, the driver and the protocol code use each other's public methods only
+    (``servo._get`` in the dispatch was the last private read)."""
+    import ast
+
+    found = []
+    for folder in _DRIVER_AND_BUS:
+        for p in sorted((ROOT / folder).glob("*.py")):
+            for n in ast.walk(ast.parse(p.read_text())):
+                private = isinstance(n, ast.Attribute) and n.attr.startswith("_")
+                if private and not n.attr.startswith("__"):
+                    own = isinstance(n.value, ast.Name) and n.value.id in ("self", "cls")
+                    if not own:
+                        found.append(f"{p.relative_to(ROOT)}:{n.lineno} {ast.unparse(n)}")
+    assert not found, "\n".join(found)
+
+
+def test_register_value_reads_by_name_with_a_default() -> None:
+    servo = EmulatedServo(3, "MX-28", registers={"return_delay_time": 7})
+    assert servo.register_value("return_delay_time") == 7
+    assert servo.register_value("id") == 3
+    assert servo.register_value("profile_velocity", 99) == 99  # a P2 register: not on P1

@@ -53,14 +53,14 @@ class Instruction:
 
 def answers(servo: EmulatedServo, kind: str) -> bool:
     """Whether the status return level lets ``servo`` answer a ``kind`` instruction."""
-    level = servo._get("status_return_level", 2)
+    level = servo.register_value("status_return_level", 2)
     return kind == "ping" or (kind == "read" and level >= 1) or level >= 2
 
 
 def answer(servo: EmulatedServo, result: str | None, data: bytes) -> Answer:
     """The status ``servo`` sends for an instruction that ended with ``result``."""
     # ID, error and delay as they are now: a REBOOT or FACTORY_RESET that follows changes them.
-    delay = servo._get("return_delay_time") * 2e-6
+    delay = servo.register_value("return_delay_time") * 2e-6
     return delay, servo.id, servo.status_error(result), bytes(data)
 
 
@@ -68,7 +68,7 @@ def answer(servo: EmulatedServo, result: str | None, data: bytes) -> Answer:
 
 
 def _ping(ins: Instruction, s: EmulatedServo) -> None:
-    data = bytes(s.memory[0:2]) + bytes([s._get("firmware_version")]) if ins.p2 else b""
+    data = bytes(s.memory[0:2]) + bytes([s.register_value("firmware_version")]) if ins.p2 else b""
     ins.reply(s, "ping", None, data)
 
 

@@ -72,7 +72,7 @@ class ServoMotion:
     def id(self) -> int:
         raise NotImplementedError
 
-    def _get(self, name: str, default: int = 0) -> int:
+    def register_value(self, name: str, default: int = 0) -> int:
         raise NotImplementedError
 
     def _raw_write(self, name: str, value: int) -> None:
@@ -82,22 +82,28 @@ class ServoMotion:
         raise NotImplementedError
 
     def _si(self, name: str) -> float:
-        return to_si(self.table[name], self._get(name))
+        return to_si(self.table[name], self.register_value(name))
 
     def speed_limit(self) -> float:
         """Speed the goal is followed at [ticks/s]: moving speed (P1, 0 = no-load speed) or
         profile velocity (P2, 0 = velocity limit), never above the no-load speed."""
         if self.protocol < 2:
-            v = self._si("moving_speed") if self._get("moving_speed") & 0x3FF else _NO_LOAD_RAD_S
+            v = (
+                self._si("moving_speed")
+                if self.register_value("moving_speed") & 0x3FF
+                else _NO_LOAD_RAD_S
+            )
         else:
-            name = "profile_velocity" if self._get("profile_velocity") else "velocity_limit"
+            name = (
+                "profile_velocity" if self.register_value("profile_velocity") else "velocity_limit"
+            )
             v = self._si(name)
         return min(abs(v), _NO_LOAD_RAD_S) / tick_rad(self.model)
 
     def acceleration_limit(self) -> float:
         """The profile's acceleration [ticks/s^2]; 0 when unlimited (register value 0)."""
         name = "goal_acceleration" if self.protocol < 2 else "profile_acceleration"
-        if not self.table.has(name) or not self._get(name):
+        if not self.table.has(name) or not self.register_value(name):
             return 0.0
         return self._si(name) / tick_rad(self.model)
 
@@ -111,8 +117,8 @@ class ServoMotion:
         """The position controller's output per tick of position error [fraction of max
         torque]: P1 ``p_gain / 8``, P2 ``position_p_gain / 128``, in PWM counts per tick."""
         if self.protocol < 2:
-            return self._get("p_gain") / 8.0 * to_si(self.table["torque_limit"], 1)
-        return self._get("position_p_gain") / 128.0 * to_si(self.table["pwm_limit"], 1)
+            return self.register_value("p_gain") / 8.0 * to_si(self.table["torque_limit"], 1)
+        return self.register_value("position_p_gain") / 128.0 * to_si(self.table["pwm_limit"], 1)
 
     def hold(self) -> None:
         """The profile stops where the horn is (torque off, power on, a new position)."""
@@ -126,7 +132,7 @@ class ServoMotion:
             return
         with self.lock:
             self._elapsed += dt
-            if self._get("torque_enable") == 1:
+            if self.register_value("torque_enable") == 1:
                 self._move(dt)
             else:
                 self.hold()
@@ -134,14 +140,14 @@ class ServoMotion:
             # First-order thermal model towards ambient + rise * |load| (exact for any dt).
             target = AMBIENT_C + THERMAL_RISE_C * abs(self._load)
             self._temp += (target - self._temp) * (1.0 - math.exp(-dt / THERMAL_TAU_S))
-            too_hot = self._temp > self._get("temperature_limit", 80)
+            too_hot = self._temp > self.register_value("temperature_limit", 80)
             if too_hot and "overheating" not in self._alarms:
                 self._alarms.add("overheating")
                 self._update_alarm_registers()
             self._publish()
 
     def _move(self, dt: float) -> None:
-        goal = float(self._get("goal_position"))
+        goal = float(self.register_value("goal_position"))
         if self.protocol < 2:
             goal = min(max(goal, 0.0), float(self.table.resolution - 1))
         self._profile(goal, dt)
@@ -197,10 +203,12 @@ class ServoMotion:
         if t.has("present_load"):
             self._raw_write("present_load", from_si(t["present_load"], self._load))
         else:  # X-series report current: full load ~ the current limit.
-            self._raw_write("present_current", round(self._load * self._get("current_limit")))
+            self._raw_write(
+                "present_current", round(self._load * self.register_value("current_limit"))
+            )
         self._raw_write("present_temperature", round(self._temp))
-        goal = self._get("goal_position")
-        moving = self._get("torque_enable") == 1 and (
+        goal = self.register_value("goal_position")
+        moving = self.register_value("torque_enable") == 1 and (
             abs(goal - self._ref) >= 0.5 or self._ref_v != 0.0
         )
         self._raw_write("moving", int(moving))

@@ -141,7 +141,10 @@ class EmulatedServo(ServoMotion):
         r = self.table.registers.get(name) or self.table[name]  # the KeyError names the model
         self.memory[r.addr : r.addr + r.size] = r.encode(value)
 
-    def _get(self, name: str, default: int = 0) -> int:
+    def register_value(self, name: str, default: int = 0) -> int:
+        """A register's value by name, or ``default`` where this model has no such register
+        (:meth:`read` raises instead). No locking: the bus dispatch and the motion step,
+        its callers, already hold the bus's lock."""
         r = self.table.registers.get(name)  # one lookup: the motion model reads every step
         if r is None:
             return default
@@ -196,12 +199,12 @@ class EmulatedServo(ServoMotion):
 
     def _shutdown_active(self) -> bool:
         if self.protocol < 2:
-            return bool(self._alarm_bits() & self._get("shutdown"))
-        return bool(self._get("hardware_error_status") & self._get("shutdown"))
+            return bool(self._alarm_bits() & self.register_value("shutdown"))
+        return bool(self.register_value("hardware_error_status") & self.register_value("shutdown"))
 
     def _update_alarm_registers(self) -> None:
         if self.protocol >= 2:
-            latched = self._get("hardware_error_status") | self._alarm_bits()
+            latched = self.register_value("hardware_error_status") | self._alarm_bits()
             self._raw_write("hardware_error_status", latched)
         if self._shutdown_active():
             self._raw_write("torque_enable", 0)
@@ -211,7 +214,7 @@ class EmulatedServo(ServoMotion):
         """The status packet's error byte for an instruction that ended with ``result``."""
         if self.protocol < 2:
             return self._alarm_bits() | (_P1_RESULT_BITS[result] if result else 0)
-        alert = ALERT_BIT_P2 if self._get("hardware_error_status") else 0
+        alert = ALERT_BIT_P2 if self.register_value("hardware_error_status") else 0
         return alert | (_P2_RESULT_CODES[result] if result else 0)
 
     # ----------------------------------------------------------------- boot, reset
@@ -231,7 +234,7 @@ class EmulatedServo(ServoMotion):
         self._pending = None
         self.hold()
         if self.table.has("torque_limit"):
-            self._raw_write("torque_limit", self._get("max_torque", 1023))
+            self._raw_write("torque_limit", self.register_value("max_torque", 1023))
         self._raw_write("goal_position", round(self._pos))
         self._publish()
 
@@ -244,7 +247,7 @@ class EmulatedServo(ServoMotion):
         """FACTORY_RESET: everything to factory values; P2 ``option`` 0x01 keeps the ID,
         0x02 keeps ID and baud rate (P1 resets everything, ID becomes 1)."""
         with self.lock:
-            sid, baud = self.id, self._get("baud_rate")
+            sid, baud = self.id, self.register_value("baud_rate")
             self._power_on(keep_eeprom=False)
             if self.protocol >= 2 and option in (0x01, 0x02):
                 self._raw_write("id", sid)
@@ -276,7 +279,7 @@ class EmulatedServo(ServoMotion):
             a = r.end
         new = bytearray(self.memory)
         new[addr:end] = data
-        torque_on = self._get("torque_enable") == 1
+        torque_on = self.register_value("torque_enable") == 1
         for r in touched:
             if not r.writable:
                 return "access"
@@ -347,7 +350,7 @@ class EmulatedServo(ServoMotion):
 
     def clear_multi_turn(self) -> str | None:
         """CLEAR (P2, option 0x01): present position back into one turn; fails while moving."""
-        if self._get("moving"):
+        if self.register_value("moving"):
             return "result_fail"
         self._pos = math.fmod(self._pos, self.table.resolution)
         if self._pos < 0:
