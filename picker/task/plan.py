@@ -8,8 +8,11 @@ reported. The feasible blocks are ordered by :func:`~picker.task.order.plan_orde
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from picker.task.bins import capacity, full_reason
 from picker.task.config import Request, Table
 from picker.task.feasibility import check_block
 from picker.task.locate import Sighting, merge
@@ -40,6 +43,30 @@ def _note_unwanted(
                             (float(s.xy[0]), float(s.xy[1])), "not_requested",
                             f"--only {request.only}")  # fmt: skip
             report.blocks.append(b)
+
+
+def _within_capacity(
+    report: RunReport, feasible: list[BlockReport], table: Table
+) -> list[BlockReport]:
+    """The blocks whose bins have room (the nearest to the bin kept); the rest reported.
+
+    A bin holds :func:`~picker.task.bins.capacity` blocks; those placed already count.
+    """
+    keep = []
+    for bin_ in table.bins:
+        mine = [b for b in feasible if b.bin == bin_.name]
+        placed = sum(b.outcome == "placed" and b.bin == bin_.name for b in report.blocks)
+        room = max(0, capacity(bin_, table.block_side) - placed)
+        mine.sort(key=lambda b: math.dist(b.xy, bin_.center))
+        keep += mine[:room]
+        for b in mine[room:]:
+            b.outcome, b.reason, b.failed_in = (
+                "failed",
+                full_reason(bin_, table.block_side),
+                "SELECT",
+            )
+    kept = {id(b) for b in keep}
+    return [b for b in feasible if id(b) in kept]
 
 
 def plan_blocks(
@@ -97,6 +124,7 @@ def plan_blocks(
             feasible.append(b)
         else:
             b.outcome, b.reason = "infeasible", f.reason
+    feasible = _within_capacity(report, feasible, table)
     # --count k: the k blocks of least travel (and their order), not the first k seen
     count = None if request.count is None else max(0, request.count - placed_before)
     if not feasible:

@@ -17,6 +17,7 @@ from picker.camera import CameraModel
 from picker.detection.detector import Detection
 from picker.fiducials import Corners
 from picker.kinematics import ArmModel
+from picker.task.bins import slot
 from picker.task.config import BinPlace
 from picker.task.feasibility import grasp_yaw, tool_yaw
 from picker.task.locate import wrap_quarter
@@ -77,13 +78,14 @@ def label_at(detections: list[Detection], corners_px: np.ndarray) -> str | None:
 
 
 def bin_slot(bin_: BinPlace, side: float, k: int) -> tuple[float, float]:
-    """Where in the bin the ``k``-th block goes: the four quarters in turn, then again.
+    """Where in the bin the ``k``-th block goes: its ``k``-th slot (:mod:`picker.task.bins`).
+
+    Raises:
+        BinFullError: every slot is taken (the plan leaves such blocks out; see plan.py).
 
     Example:
         >>> b = BinPlace("cat bin", "cat", (0.06, 0.2), (0.08, 0.08))
         >>> [tuple(round(v, 3) for v in bin_slot(b, 0.03, k)) for k in range(2)]
         [(0.04, 0.18), (0.08, 0.22)]
     """
-    room = [max(0.0, (s - side) / 2 - 0.004) for s in bin_.size]
-    dx, dy = ((-1, -1), (1, 1), (-1, 1), (1, -1))[k % 4]
-    return bin_.center[0] + dx * min(room[0], 0.02), bin_.center[1] + dy * min(room[1], 0.02)
+    return slot(bin_, side, k)
