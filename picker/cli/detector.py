@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 
 from picker.cli import group
@@ -184,12 +185,32 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         return 0
     from picker.detection.make_dataset import render_dataset
 
-    data = render_dataset(
-        args.scene, args.n, args.seed, args.out, args.workers, image_size=args.image_size
-    )
+    # SIGTERM (``timeout``, ``systemctl stop``) stops the render as Ctrl-C does: workers
+    # terminated, a readable partial set; exit 143 (128 + 15) rather than 130.
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        data = render_dataset(
+            args.scene, args.n, args.seed, args.out, args.workers, image_size=args.image_size
+        )
+    except _Terminated:
+        print("picker: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    except KeyboardInterrupt:
+        print("picker: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     boxes = sum(len(im.annotations) for im in data.images)
     print(f"wrote {len(data)} images, {boxes} boxes, classes {list(data.classes)} -> {args.out}")
     return 0
+
+
+class _Terminated(BaseException):
+    """SIGTERM arrived (a BaseException, so no ``except Exception`` on the way eats it)."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise _Terminated
 
 
 def cmd_train(args: argparse.Namespace) -> int:

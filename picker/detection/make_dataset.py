@@ -3,6 +3,11 @@
 The COCO ``info`` records how it was made (scene, seed, count, the randomisation ranges and
 the command), which the model card copies. Images are rendered in worker processes; the
 result is the same for any number of workers (image i depends on (seed, i) only).
+
+Stopped early (Ctrl-C, SIGTERM, an error), the render ends at once: the workers, which
+never see Ctrl-C themselves (it is blocked while they start), are terminated, images
+without a label are removed, and ``annotations.json`` lists the images done so far with
+``info.interrupted`` set: a readable partial set.
 """
 
 from __future__ import annotations
@@ -10,9 +15,11 @@ from __future__ import annotations
 import multiprocessing as mp
 import platform
 import shlex
+import signal
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from picker.detection.config import Randomisation, load_randomisation
 from picker.detection.data import Annotation, ImageRecord, LabelledSet
@@ -25,10 +32,14 @@ _WORKER: SynthRenderer | None = None
 _OUT: Path | None = None
 
 
-def _init(scene_path: str, rand: Randomisation, out: str) -> None:
+def _init(scene_path: str, rand: Randomisation, out: str, worker: bool = True) -> None:
     global _WORKER, _OUT
     import cv2
 
+    if worker:
+        # Ctrl-C is the parent's to handle: a worker that took it would print a traceback
+        # and be replaced by the pool, rendering on.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     cv2.setNumThreads(1)
     _WORKER = SynthRenderer(load_scene(scene_path), rand)
     _OUT = Path(out)
@@ -38,13 +49,37 @@ def _render_one(job: tuple[int, int]) -> tuple[int, list[tuple]]:
     seed, index = job
     assert _WORKER is not None and _OUT is not None
     s = _WORKER.sample(seed, index)
-    name = f"images/{index:06d}.jpg"
-    atomic_write_bytes(_OUT / name, s.jpeg)
+    atomic_write_bytes(_OUT / _image_name(index), s.jpeg)
     anns = [
         (tuple(float(v) for v in b), lab, bool(g))
         for b, lab, g in zip(s.boxes, s.labels, s.ignore, strict=True)
     ]
     return index, anns
+
+
+def _image_name(index: int) -> str:
+    return f"images/{index:06d}.jpg"
+
+
+def _start_pool(workers: int, scene_path: Path, rand: Randomisation, out: Path) -> Any:
+    """A spawn pool whose workers start with SIGINT blocked (the mask is inherited), so a
+    Ctrl-C while they import is the parent's alone; one during the start is delivered to
+    the parent once it is unblocked."""
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        return mp.get_context("spawn").Pool(workers, _init, (str(scene_path), rand, str(out)))
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+
+def _remove_unlabelled(out: Path, n: int, done: set[int]) -> None:
+    """Delete this render's image files that have no labels (in flight when it stopped)
+    and the temporary files of interrupted writes."""
+    for i in range(n):
+        if i not in done:
+            (out / _image_name(i)).unlink(missing_ok=True)
+    for tmp in (out / "images").glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
 
 
 def render_dataset(
@@ -78,47 +113,65 @@ def render_dataset(
         rand = replace(rand, image_size=image_size)
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
-    w, h = rand.image_size
     jobs = [(seed, i) for i in range(n)]
     results: dict[int, list[tuple]] = {}
     bar = Progress(n, "render", unit="img") if progress else None
-    if workers <= 1:
-        _init(str(scene_path), rand, str(out))
-        it = map(_render_one, jobs)
-        pool = None
-    else:
-        pool = mp.get_context("spawn").Pool(workers, _init, (str(scene_path), rand, str(out)))
-        it = pool.imap(_render_one, jobs, chunksize=8)  # type: ignore[assignment]  # imap and map both iterate
-    try:
-        for index, anns in it:
-            results[index] = anns
-            if bar:
-                bar.update(1)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-    if bar:
-        bar.close()
-    images = [
-        ImageRecord(
-            out / f"images/{i:06d}.jpg", w, h, [Annotation(b, lab, g) for b, lab, g in results[i]]
-        )
-        for i in range(n)
-    ]
-    data = LabelledSet(sc.classes, images)
+    pool = None
     info = {
         "description": "picker synthetic block images",
         "scene": str(scene_path),
         "seed": seed,
         "n": n,
-        "image_size": [w, h],
+        "image_size": list(rand.image_size),
         "randomisation": rand.as_dict(),
         "command": command or shlex.join(["picker", *sys.argv[1:]]),
         "python": platform.python_version(),
     }
+    try:
+        if workers <= 1:
+            _init(str(scene_path), rand, str(out), worker=False)
+            it = map(_render_one, jobs)
+        else:
+            pool = _start_pool(workers, scene_path, rand, out)
+            # one image per task, as it finishes: a stop keeps every image rendered by then
+            it = pool.imap_unordered(_render_one, jobs)
+        for index, anns in it:
+            results[index] = anns
+            if bar:
+                bar.update(1)
+    except BaseException:
+        if pool is not None:
+            pool.terminate()  # SIGTERM to each worker: no traceback, no more writes
+            pool.join()
+        _remove_unlabelled(out, n, set(results))
+        partial = _labelled_set(sc.classes, out, rand.image_size, results)
+        _write(out, partial, info | {"interrupted": True, "rendered": len(results)})
+        where = out / "annotations.json"
+        print(f"\nrender stopped: {len(results)} of {n} images kept in {where}", file=sys.stderr)
+        raise
+    if pool is not None:
+        pool.close()
+        pool.join()
+    if bar:
+        bar.close()
+    data = _labelled_set(sc.classes, out, rand.image_size, results)
+    _write(out, data, info)
+    data.sources = [info]
+    return data
+
+
+def _labelled_set(
+    classes: tuple[str, ...], out: Path, size: tuple[int, int], results: dict[int, list[tuple]]
+) -> LabelledSet:
+    w, h = size
+    images = [
+        ImageRecord(out / _image_name(i), w, h, [Annotation(b, lab, g) for b, lab, g in anns])
+        for i, anns in sorted(results.items())
+    ]
+    return LabelledSet(classes, images)
+
+
+def _write(out: Path, data: LabelledSet, info: dict[str, Any]) -> None:
     from picker.detection.coco import write_coco
 
     write_coco(out / "annotations.json", data, info)
-    data.sources = [info]
-    return data
