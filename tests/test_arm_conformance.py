@@ -8,14 +8,26 @@ feedback that tells a grasped block from an empty close.
 
 from __future__ import annotations
 
+import math
+import typing
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from picker.errors import ArmNotEnabledError, MotionTimeoutError, ServoAlarm
-from picker.interfaces import Arm, Camera, Clock, GripperState, Rig
+from picker.camera import CameraModel
+from picker.errors import ArmNotEnabledError, MotionTimeoutError, PickerError, ServoAlarm
+from picker.interfaces import (
+    Arm,
+    ArmStatus,
+    Camera,
+    Clock,
+    Frame,
+    GripperState,
+    Rig,
+    ServoStatus,
+)
 from picker.sim.world import Block
 
 #: Tool frame -> block frame for a block held square between the fingers: block z (up)
@@ -97,6 +109,85 @@ class TestContract:
             arm.set_gripper(0.0)
         arm.enable()
         arm.command_positions(backend.rig.q_home)  # and fine again
+
+
+def _joint_vector(q: object, n: int) -> None:
+    """A joint vector as the protocol promises: float ndarray, shape (n,), finite."""
+    assert isinstance(q, np.ndarray) and q.dtype == np.float64 and q.shape == (n,)
+    assert np.all(np.isfinite(q))
+
+
+def _check_status(status: object, rig: Rig, torque: bool) -> None:
+    assert isinstance(status, ArmStatus) and status.torque_enabled is torque
+    assert [s.servo_id for s in status.servos] == [s.id for s in rig.servo_map.servos]
+    for s, mapped in zip(status.servos, rig.servo_map.servos, strict=True):
+        assert isinstance(s, ServoStatus) and s.name == mapped.name
+        assert isinstance(s.servo_id, int) and isinstance(s.position, float)
+        assert math.isfinite(s.position) and math.isfinite(s.temperature_c)
+        assert isinstance(s.load, float) and -1.0 <= s.load <= 1.0
+        assert isinstance(s.errors, tuple) and all(isinstance(e, str) for e in s.errors)
+        assert s.torque_enabled in (None, torque)
+    assert status.faulted is False
+
+
+#: Every member of the Arm and Camera protocols, each called by the test below (a member
+#: added to a protocol without a check here fails ``test_the_checks_cover_the_protocols``).
+ARM_MEMBERS = {
+    "joint_names", "read_positions", "command_positions", "set_gripper", "read_gripper",
+    "status", "is_moving", "move_to", "faulted", "stop", "disable", "enable", "close",
+}  # fmt: skip
+CAMERA_MEMBERS = {"model", "paced", "read", "close"}
+
+
+def test_the_checks_cover_the_protocols() -> None:
+    assert set(typing._get_protocol_attrs(Arm)) == ARM_MEMBERS
+    assert set(typing._get_protocol_attrs(Camera)) == CAMERA_MEMBERS
+
+
+class TestProtocolSurface:
+    """Every protocol method called on every backend, its return checked by type and
+    shape (``isinstance`` on a runtime-checkable protocol checks only the names)."""
+
+    def test_every_arm_member_returns_what_the_protocol_says(self, backend: Backend) -> None:
+        rig, arm = backend.rig, backend.rig.arm
+        n = rig.model.nq
+        g = rig.servo_map.gripper
+        assert isinstance(arm.joint_names, tuple) and len(arm.joint_names) == n
+        assert all(isinstance(name, str) for name in arm.joint_names)
+        q = arm.read_positions()
+        _joint_vector(q, n)
+        assert arm.command_positions(q) is None
+        assert arm.set_gripper(g.max_opening / 2) is None
+        grip = arm.read_gripper()
+        assert isinstance(grip, GripperState)
+        assert all(isinstance(v, float) for v in (grip.opening, grip.load, grip.goal))
+        assert 0.0 <= grip.opening <= g.max_opening + 1e-3 and isinstance(grip.moving, bool)
+        assert grip.goal == pytest.approx(g.max_opening / 2, abs=1e-3)
+        _check_status(arm.status(), rig, torque=True)
+        assert isinstance(arm.is_moving(), bool)
+        pos = arm.move_to(q, timeout=5.0, tol=0.01)
+        _joint_vector(pos, n)
+        np.testing.assert_allclose(pos, q, atol=0.01)
+        assert arm.faulted is None
+        stopped = arm.stop()
+        assert isinstance(stopped, list) and all(isinstance(e, PickerError) for e in stopped)
+        assert arm.disable() is None
+        _check_status(arm.status(), rig, torque=False)
+        assert arm.enable() is None
+        _check_status(arm.status(), rig, torque=True)
+        assert arm.close() is None
+        assert arm.close() is None  # and again: closing is idempotent
+
+    def test_every_camera_member_returns_what_the_protocol_says(self, backend: Backend) -> None:
+        cam = backend.rig.camera
+        assert isinstance(cam.model, CameraModel) and isinstance(cam.paced, bool)
+        first, second = cam.read(), cam.read()
+        for f in (first, second):
+            assert isinstance(f, Frame) and isinstance(f.t, float) and isinstance(f.index, int)
+            assert f.image.dtype == np.uint8
+            assert f.image.shape == (cam.model.height, cam.model.width, 3)
+        assert second.index > first.index and second.t >= first.t
+        assert cam.close() is None
 
 
 class TestMotion:
