@@ -95,7 +95,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``picker`` command; returns the exit code.
 
     A :class:`~picker.errors.PickerError` or an ``OSError`` is one line on stderr and exit
-    code 2 (``--debug``, anywhere on the line, adds the traceback); Ctrl-C is 130.
+    code 2 (``--debug``, anywhere on the line, adds the traceback); Ctrl-C is 130, and
+    SIGTERM 143 where the command turns it into :class:`~picker.task.interrupts.Terminated`.
     """
     args_in = list(sys.argv[1:] if argv is None else argv)
     # --debug may follow the subcommand too ("picker sim render --debug"): take it out first.
@@ -115,7 +116,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(_os_message(e), debug)
     except EOFError:
         return _fail("the input ended before the command had what it asked for", debug)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        from picker.task.interrupts import EXIT_TERMINATED, Terminated
+
+        if isinstance(e, Terminated):
+            print("picker: terminated (SIGTERM)", file=sys.stderr)
+            return EXIT_TERMINATED
         print("picker: interrupted", file=sys.stderr)
         return 130
 

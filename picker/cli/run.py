@@ -7,12 +7,16 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from picker.cli.options import positive_int, seed
 from picker.errors import PickerError
 from picker.fileio import check_destination, check_folder
 from picker.interfaces import Rig
 from picker.sim.scene import Scene
+
+if TYPE_CHECKING:
+    from picker.task.interrupts import SigtermGuard
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -28,7 +32,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "outside --only or beyond --count are reported not_requested (not failures, not "
             "in the rate). Exit code 0: the request met (every requested block placed; with "
             "--count N, N placed); 1: not (the report says why); 2: bad input; 3: FAULT (the "
-            "arm was stopped); 130: interrupted."
+            "arm was stopped); 130: Ctrl-C, 143: SIGTERM (the arm stopped as on a FAULT, the "
+            "report and recording written)."
         ),
     )
     where = p.add_mutually_exclusive_group()
@@ -93,6 +98,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         atomic_write_text(args.graph, graph(fmt))
         print(f"wrote the state diagram ({fmt}) to {args.graph}")
         return 0
+    from picker.task.interrupts import sigterm_raises
+
+    with sigterm_raises() as guard:  # SIGTERM stops the arm as Ctrl-C does (exit 143)
+        return _run(args, guard)
+
+
+def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     # Everything is checked before the rig opens (on the real arm: before the port opens
     # and torque comes on): destinations, the request, the files, the detector.
     _check_options(args)
@@ -119,6 +131,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             listener=listener, figures=figures,
         )  # fmt: skip
     finally:
+        guard.disarm()  # the arm is stopped: the report and recording are written whatever
         if listener is not None:
             listener.close()
     if args.json:

@@ -14,6 +14,7 @@ from pathlib import Path
 from picker.errors import PickerError
 from picker.interfaces import Rig
 from picker.task.config import Request, Table, TaskConfig, parse_sort
+from picker.task.interrupts import EXIT_TERMINATED
 from picker.task.machine import PickAndPlace, TaskListener
 from picker.task.report import RunReport
 from picker.task.runner import BlockDetector
@@ -52,14 +53,16 @@ def load_detector(spec: str, rig: Rig | None = None) -> BlockDetector:
     return Detector.load(spec)
 
 
-def exit_code(report: RunReport, interrupted: bool, request: Request | None = None) -> int:
+def exit_code(
+    report: RunReport, interrupted: bool, request: Request | None = None, terminated: bool = False
+) -> int:
     """``picker run``'s exit code: 0 when the request is met.
 
     Met: every requested block placed (``not_requested`` ones do not count), or, with
-    ``--count N``, N blocks placed.
+    ``--count N``, N blocks placed. Interrupted: 130 (Ctrl-C), 143 (SIGTERM).
     """
     if interrupted:
-        return EXIT_INTERRUPTED
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
     if report.state == "FAULT":
         return EXIT_FAULT
     if request is not None and request.count is not None and report.placed >= request.count:
@@ -91,4 +94,4 @@ def run_task(
             figures.mkdir(parents=True, exist_ok=True)
         task = PickAndPlace(rig, det, table, request, cfg, listener=listener, figures=figures)
         report = task.run()
-    return RunResult(report, exit_code(report, task.interrupted, request))
+    return RunResult(report, exit_code(report, task.interrupted, request, task.terminated))

@@ -15,6 +15,7 @@ from typing import Protocol
 
 from picker.errors import PickerError
 from picker.interfaces import Frame, Rig
+from picker.task.interrupts import Terminated
 from picker.task.report import BlockReport, RunReport
 from picker.task.states import TERMINAL, Event, State, next_state
 from picker.visual_servo.align_result import AlignResult
@@ -43,6 +44,7 @@ class StateMachine:
     listener: TaskListener | None
     report: RunReport
     interrupted: bool
+    terminated: bool = False  # the interrupt was SIGTERM
     _handlers: dict[State, Callable[[], Event]]
     _current: BlockReport | None
     _state: State
@@ -54,17 +56,17 @@ class StateMachine:
     def run(self) -> RunReport:
         """Run from INIT to DONE or FAULT; returns the report (also on a fault).
 
-        Ctrl-C anywhere (in a state's work or between states) goes to FAULT: the arm is
-        stopped and :attr:`interrupted` is set.
+        Ctrl-C or SIGTERM (:class:`~picker.task.interrupts.Terminated`) anywhere (in a
+        state's work or between states) goes to FAULT: the arm is stopped and
+        :attr:`interrupted` is set (and :attr:`terminated` for SIGTERM).
         """
         state = State.INIT
         t_start = self.rig.clock.now()
         while True:
             try:
                 dst = self._step(state)
-            except KeyboardInterrupt:
-                self.interrupted = True
-                self._fault_reason = "interrupted (Ctrl-C): arm stopped"
+            except KeyboardInterrupt as e:
+                self._interrupt(e)
                 dst = State.FAULT if state is not State.FAULT else None
             if dst is None:
                 break
@@ -80,11 +82,11 @@ class StateMachine:
         self._state = state
         try:
             event = self._handlers[state]()
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as e:
             if state is State.FAULT:
                 raise
-            self.interrupted = True
-            event, self._fault_reason = E.FAULT, "interrupted (Ctrl-C): arm stopped"
+            self._interrupt(e)
+            event = E.FAULT
         except PickerError as e:  # ArmError, StaleCameraError, UnsafeCommandError, ...
             event, self._fault_reason = E.FAULT, f"{state.value}: {e}"
         if self._current is not None:
@@ -97,6 +99,12 @@ class StateMachine:
             dst = next_state(state, event)
         self._log(state, event, dst, self._fault_reason if event is E.FAULT else self._why)
         return dst
+
+    def _interrupt(self, e: KeyboardInterrupt) -> None:
+        self.interrupted = True
+        self.terminated = isinstance(e, Terminated)
+        how = "terminated (SIGTERM)" if self.terminated else "interrupted (Ctrl-C)"
+        self._fault_reason = f"{how}: arm stopped"
 
     def _log(self, src: State, event: Event, dst: State, reason: str) -> None:
         t = self.rig.clock.now()

@@ -9,6 +9,7 @@ blocks), ``task/state`` (a text log line per transition, with its reason) and
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -33,16 +34,22 @@ class TaskRecorder:
         self.rr = rr
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        # Written beside the destination and moved over it by close(), once the run has
+        # begun: a run that fails before its first transition leaves an existing file as
+        # it was, and a reader never sees half a recording under the destination's name.
+        self.partial = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
         self.rec = rr.RecordingStream("picker-run")
-        self.rec.save(str(self.path))
+        self.rec.save(str(self.partial))
         self.every, self.quality = every, jpeg_quality
         self._n = 0
+        self.started = False
 
     def _time(self, t: float) -> None:
         self.rec.set_time("clock", duration=t)
 
     def transition(self, t: float, src: str, event: str, dst: str, reason: str) -> None:
         """A state change (names as in :mod:`picker.task.states`)."""
+        self.started = True
         self._time(t)
         text = f"{src} --{event}--> {dst}" + (f": {reason}" if reason else "")
         level = "ERROR" if dst == "FAULT" else "INFO"
@@ -99,6 +106,13 @@ class TaskRecorder:
             if np.isfinite(s.features_px).all():
                 self.rec.log("camera/image/fiducials", self.rr.Points2D(s.features_px, radii=2.0))
 
-    def close(self) -> None:
+    def close(self) -> Path | None:
+        """Finish the file (its footer) and move it to the destination if the run began
+        (else drop it); returns the path written, or None."""
         self.rec.flush()
         self.rec.disconnect()
+        if not self.started:
+            self.partial.unlink(missing_ok=True)
+            return None
+        os.replace(self.partial, self.path)
+        return self.path
