@@ -246,3 +246,85 @@ def test_a_good_set_still_merges_with_finite_json(tmp_path: Path) -> None:
     assert main(["detector", "dataset", "--merge", str(src), "--out", str(out)]) == 0
     doc = json.loads((out / "annotations.json").read_text())
     assert doc["annotations"][0]["bbox"] == [0, 0, 64, 48]
+
+
+def _coco_doc(tmp_path: Path, anns: list[dict]) -> Path:
+    d = tmp_path / "set"
+    _image(d / "images" / "x.jpg", (320, 240))
+    doc = {
+        "images": [{"id": 1, "file_name": "x.jpg", "width": 320, "height": 240}],
+        "annotations": anns,
+        "categories": [{"id": 1, "name": "cat"}],
+    }
+    (d / "annotations.json").write_text(json.dumps(doc))
+    return d
+
+
+def test_eval_refuses_an_empty_set(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = _model_copy(tmp_path)
+    empty = tmp_path / "empty.json"
+    empty.write_text(json.dumps({"images": [], "categories": [{"id": 1, "name": "cat"}]}))
+    card = (folder / "model.json").read_bytes()
+    rc = main(["detector", "eval", "--weights", str(folder), "--data", str(empty), "--record"])
+    assert "no images to evaluate on" in _one_line_error(capsys, rc)
+    assert (folder / "model.json").read_bytes() == card  # no mAP 0.0 recorded
+
+
+def test_eval_record_refuses_a_set_without_boxes_that_count(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = _model_copy(tmp_path)
+    crowd = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [10, 10, 60, 60], "iscrowd": 1}
+    d = _coco_doc(tmp_path, [crowd])
+    card = (folder / "model.json").read_bytes()
+    rc = main(["detector", "eval", "--weights", str(folder), "--data", str(d), "--record"])
+    assert "no boxes that count" in _one_line_error(capsys, rc)
+    assert (folder / "model.json").read_bytes() == card
+
+
+def test_eval_record_keeps_the_previous_card(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = _model_copy(tmp_path)
+    box = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [10, 10, 60, 60], "iscrowd": 0}
+    d = _coco_doc(tmp_path, [box])
+    before = (folder / "model.json").read_bytes()
+    rc = main(["detector", "eval", "--weights", str(folder), "--data", str(d), "--record"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert (folder / "model.json.bak").read_bytes() == before
+    assert f"previous one kept as {folder / 'model.json.bak'}" in out
+    card = json.loads((folder / "model.json").read_text())
+    assert card["evaluation"]["images"] == 1 and card["evaluation"]["data"] == str(d)
+
+
+def _render(out: Path, n: int, *extra: str) -> int:
+    scene = str(data_path("sim", "default.toml"))
+    return main(["detector", "dataset", "--scene", scene, "--n", str(n), "--out", str(out), *extra])
+
+
+def test_dataset_refuses_a_non_empty_out_and_overwrite_leaves_no_stale_images(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "data"
+    assert _render(out, 3, "--image-size", "64x48") == 0
+    old = (out / "annotations.json").read_bytes()
+    capsys.readouterr()
+    line = _one_line_error(capsys, _render(out, 1, "--image-size", "64x48"))
+    assert f"--out {out}: folder is not empty" in line and "--overwrite" in line
+    assert (out / "annotations.json").read_bytes() == old  # untouched
+    assert _render(out, 1, "--image-size", "64x48", "--overwrite") == 0
+    assert (out / "annotations.json.bak").read_bytes() == old
+    assert sorted(f.name for f in (out / "images").iterdir()) == ["000000.jpg"]
+    assert len(json.loads((out / "annotations.json").read_text())["images"]) == 1
+
+
+def test_merge_refuses_a_non_empty_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    box = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [10, 10, 60, 60], "iscrowd": 0}
+    src = _coco_doc(tmp_path, [box])
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "annotations.json").write_text("{}")
+    rc = main(["detector", "dataset", "--merge", str(src), "--out", str(out)])
+    assert "folder is not empty" in _one_line_error(capsys, rc)
+    assert (out / "annotations.json").read_text() == "{}"

@@ -43,7 +43,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--scene", default="sim/default.toml", help="scene file (%(default)s)")
     p.add_argument("--n", type=_positive_int, default=3000, help="images (%(default)s)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed (%(default)s)")
-    p.add_argument("--out", required=True, help="dataset folder")
+    p.add_argument("--out", required=True, help="dataset folder (missing or empty)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the set in a non-empty --out (annotations.json kept as .bak)",
+    )
     p.add_argument("--workers", type=_positive_int, default=1, help="processes (%(default)s)")
     p.add_argument(
         "--image-size",
@@ -173,17 +178,24 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
+    from picker.detection.make_dataset import prepare_out, render_dataset
+
     if args.merge:
+        from pathlib import Path
+
         from picker.detection.coco import write_coco
         from picker.detection.data import load_datasets
 
-        data = load_datasets(args.merge)
-        from pathlib import Path
-
+        data = load_datasets(args.merge)  # every input read and checked before --out changes
+        bak = prepare_out(args.out, args.overwrite, keep_images=True)
         write_coco(Path(args.out) / "annotations.json", data, {"merged": args.merge})
         print(f"merged {len(data)} images, classes {list(data.classes)} -> {args.out}")
+        if bak:
+            print(f"previous annotations kept as {bak}")
         return 0
-    from picker.detection.make_dataset import render_dataset
+    bak = prepare_out(args.out, args.overwrite)
+    if bak:
+        print(f"previous annotations kept as {bak}", file=sys.stderr)
 
     # SIGTERM (``timeout``, ``systemctl stop``) stops the render as Ctrl-C does: workers
     # terminated, a readable partial set; exit 143 (128 + 15) rather than 130.
@@ -287,6 +299,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(res))
         return 0
+    if res.get("card_backup"):
+        print(f"recorded in the card; the previous one kept as {res['card_backup']}")
     print(f"images {res['images']}, boxes {res['boxes']}")
     print(f"mAP@0.5       {res['map50']}")
     print(f"mAP@[.5:.95]  {res['map50_95']}")

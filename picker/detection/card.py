@@ -111,11 +111,21 @@ def load_weights(folder: str | Path) -> tuple[ModelConfig, dict[str, torch.Tenso
     return cfg, check_state(path, blob["state_dict"])
 
 
-def write_card(folder: str | Path, card: dict[str, Any]) -> None:
-    """Write ``model.json`` and ``README.md`` (atomic)."""
+def write_card(folder: str | Path, card: dict[str, Any], backup: bool = False) -> Path | None:
+    """Write ``model.json`` and ``README.md`` (atomic).
+
+    Args:
+        folder: the model folder.
+        card: the card.
+        backup: keep the previous files as ``model.json.bak`` and ``README.md.bak``.
+
+    Returns:
+        The backup of ``model.json`` when one was made.
+    """
     folder = Path(folder)
-    atomic_write_text(folder / CARD, json.dumps(card, indent=2) + "\n")
-    atomic_write_text(folder / README, render_readme(card))
+    bak = atomic_write_text(folder / CARD, json.dumps(card, indent=2) + "\n", backup=backup)
+    atomic_write_text(folder / README, render_readme(card), backup=backup)
+    return bak
 
 
 def read_card(folder: str | Path) -> dict[str, Any]:

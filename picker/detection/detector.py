@@ -27,7 +27,7 @@ import torch
 from picker.detection.card import check_card, load_weights, read_card, write_card
 from picker.detection.classifier import CropClassifier
 from picker.detection.data import check_classes, load_datasets
-from picker.detection.errors import ModelCardError
+from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.evaluate import Prediction, evaluate, write_worst
 from picker.detection.inference import Boxes, agnostic_detections
 from picker.detection.model import ModelConfig, build_model
@@ -176,15 +176,25 @@ def evaluate_weights(
         weights: model folder.
         data_paths: datasets, merged.
         out: write the worst images (ground truth beside predictions) here.
-        record: add the figures to the model card as its ``evaluation``.
+        record: add the figures to the model card as its ``evaluation`` (the previous
+            card kept as ``model.json.bak``; ``card_backup`` in the result).
         class_views: crop symmetries the class stage averages over.
 
     Raises:
-        DatasetError: the data has a class the model does not.
+        DatasetError: the data has a class the model does not, or no images; or, to
+            record, no box that counts.
     """
     det = Detector.load(weights, score_threshold=0.0, class_views=class_views)
     data = load_datasets(data_paths)
     check_classes(data, det.classes, data_paths[0])
+    if not data.images:
+        raise DatasetError(data_paths[0], "no images to evaluate on")
+    scored = sum(1 for im in data.images for a in im.annotations if not a.ignore)
+    if record and scored == 0:
+        raise DatasetError(
+            data_paths[0],
+            "no boxes that count (all ignored or none): its mAP would be no figure to record",
+        )
     preds = [det.hypotheses(read_image(rec.path)) for rec in data.images]
     res = evaluate(data, preds, det.classes)
     res["data"] = ", ".join(str(p) for p in data_paths)
@@ -198,7 +208,7 @@ def evaluate_weights(
         folder = resolve(weights, "models")
         card = read_card(folder)
         card["evaluation"] = {k: v for k, v in res.items() if k != "worst_images"}
-        write_card(folder, card)
+        res["card_backup"] = str(write_card(folder, card, backup=True))
     return res
 
 

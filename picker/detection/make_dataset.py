@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import platform
+import re
 import shlex
+import shutil
 import signal
 import sys
 from dataclasses import replace
@@ -25,7 +27,8 @@ from picker.detection.config import Randomisation, load_randomisation
 from picker.detection.data import Annotation, ImageRecord, LabelledSet
 from picker.detection.progress import Progress
 from picker.detection.synth import SynthRenderer
-from picker.fileio import atomic_write_bytes
+from picker.errors import OutputError
+from picker.fileio import atomic_write_bytes, check_folder
 from picker.sim.scene import load_scene
 
 _WORKER: SynthRenderer | None = None
@@ -80,6 +83,42 @@ def _remove_unlabelled(out: Path, n: int, done: set[int]) -> None:
             (out / _image_name(i)).unlink(missing_ok=True)
     for tmp in (out / "images").glob(".*.tmp"):
         tmp.unlink(missing_ok=True)
+
+
+def prepare_out(out: str | Path, overwrite: bool, keep_images: bool = False) -> Path | None:
+    """Make ``out`` ready for a new set, before any work starts.
+
+    A missing or empty folder is used as is. A non-empty one is refused unless
+    ``overwrite``: then its ``annotations.json`` is kept as ``annotations.json.bak`` and
+    the images an earlier render wrote (``images/NNNNNN.jpg``) are removed, so no stale
+    image of the old set is left beside the new one (``keep_images`` for a merge, whose
+    inputs may be those images). Other files are not touched.
+
+    Returns:
+        The backup of the old annotations.json, if one was made.
+
+    Raises:
+        OutputError: ``out`` is a file, not writable, or not empty without ``overwrite``.
+    """
+    out = check_folder(out, what="--out")
+    old = sorted(out.iterdir()) if out.is_dir() else []
+    if not old:
+        return None
+    if not overwrite:
+        shown = ", ".join(p.name for p in old[:3]) + (", ..." if len(old) > 3 else "")
+        raise OutputError(
+            f"--out {out}: folder is not empty ({shown}); give --overwrite to replace the "
+            "set in it (its annotations.json is kept as annotations.json.bak)"
+        )
+    bak = None
+    if (out / "annotations.json").is_file():
+        bak = out / "annotations.json.bak"
+        shutil.copy2(out / "annotations.json", bak)
+    if not keep_images:
+        for f in (out / "images").glob("*.jpg"):
+            if re.fullmatch(r"\d{6}\.jpg", f.name):
+                f.unlink()
+    return bak
 
 
 def render_dataset(
