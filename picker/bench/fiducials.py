@@ -3,9 +3,9 @@
 Frames come from the simulated rig with the scene's lighting, noise and blur: half from
 jittered survey poses (many blocks, fiducials ~17-20 px), half from a camera 0.08-0.22 m
 above a random block, turned by a random yaw (the servoing range, fiducials up to ~50 px).
-Extraction is given the camera model, as the alignment loop gives it, so centroids are
-corrected for lens distortion; accuracy is reported over the whole image and separately
-for its outer fifth (:func:`in_border`), where distortion is strongest. Beside the time,
+Extraction is given the camera model, as :func:`picker.fiducials.find_squares` gives it, so
+centroids are corrected for lens distortion; accuracy is reported over the whole image and
+separately for its outer fifth (:func:`in_border`), where distortion is strongest. Beside the time,
 one full-frame HSV threshold + connected components on the same frame is timed
 (:func:`picker.bench.baseline.hsv_components`), and their ratio travels between machines.
 """
@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -168,7 +169,8 @@ def bench_fiducials(
         cfg: fiducial thresholds (None: ``calibration/fiducials.toml``).
         warmup: frames extracted first, untimed.
         undistort: give extraction the camera model (the distortion-corrected centroids,
-            as the alignment loop uses them); False measures the plain pixel centroids.
+            as :func:`~picker.fiducials.find_squares` uses them); False measures the plain
+            pixel centroids.
 
     Returns:
         JSON-ready dict: ``frames``, ``extract_ms_median``, ``extract_ms_p95``,
@@ -191,10 +193,54 @@ def bench_fiducials(
     rig = make_rig(scene, seed)
     rng = np.random.default_rng(seed)
     camera = rig.camera.model
-    model = camera if undistort else None
-    times, base, errs, errs_centre, errs_border = [], [], [], [], []
-    n_true = unmatched = 0
     views = list(sample_views(rig, frames, rng))
+    run = _extract_and_score(views, rig, cfg, camera if undistort else None, warmup)
+    ms = np.array(run.times) * 1e3
+    base_ms = float(np.median(run.base)) * 1e3
+    e = np.vstack(run.errs)
+    r = np.linalg.norm(e, axis=1)
+    return {
+        "frames": frames,
+        "extract_ms_median": round(float(np.median(ms)), 3),
+        "extract_ms_p95": round(float(np.percentile(ms, 95)), 3),
+        "centroid_rms_px": _rms(e),
+        "centroid_max_px": round(float(r.max()), 4) if len(r) else None,
+        "detected_fraction": round(len(e) / run.n_true, 4) if run.n_true else None,
+        "fiducials": run.n_true,
+        "unmatched_blobs": run.unmatched,
+        "centroid": cfg.centroid,
+        "centroid_rms_px_centre": _rms(np.vstack(run.centre)),
+        "centroid_rms_px_border": _rms(np.vstack(run.border)),
+        "baseline_ms_median": round(base_ms, 3),
+        "extract_ratio": round(float(np.median(ms)) / base_ms, 3),
+        "baseline": "full-frame HSV threshold + connected components, same frames",
+        "undistort": undistort,
+    }
+
+
+@dataclass
+class _Run:
+    """Per-frame timings [s] and centroid errors (M x 2 px) of one bench run."""
+
+    times: list[float] = field(default_factory=list)
+    base: list[float] = field(default_factory=list)
+    errs: list[np.ndarray] = field(default_factory=list)
+    centre: list[np.ndarray] = field(default_factory=list)
+    border: list[np.ndarray] = field(default_factory=list)
+    n_true: int = 0
+    unmatched: int = 0
+
+
+def _extract_and_score(
+    views: list[tuple[np.ndarray, FrameTruth]],
+    rig: SimRig,
+    cfg: FiducialConfig,
+    model: CameraModel | None,
+    warmup: int,
+) -> _Run:
+    """Extract every view (timed, the baseline right after) and score against the truth."""
+    camera = rig.camera.model
+    run = _Run()
     for image, _ in views[:warmup]:
         extract_blobs(image, cfg, camera=model)
         hsv_components(image)
@@ -204,33 +250,13 @@ def bench_fiducials(
         t1 = time.perf_counter()
         hsv_components(image)
         t2 = time.perf_counter()
-        times.append(t1 - t0)
-        base.append(t2 - t1)
+        run.times.append(t1 - t0)
+        run.base.append(t2 - t1)
         true_px = eligible_fiducials(truth, rig.world, camera)
         border = in_border(true_px, camera.width, camera.height)
-        errs.append(match_errors(blobs, true_px))
-        errs_centre.append(match_errors(blobs, true_px[~border]))
-        errs_border.append(match_errors(blobs, true_px[border]))
-        n_true += len(true_px)
-        unmatched += count_unmatched(blobs, all_fiducials(truth))
-    ms = np.array(times) * 1e3
-    base_ms = float(np.median(base)) * 1e3
-    e = np.vstack(errs)
-    r = np.linalg.norm(e, axis=1)
-    return {
-        "frames": frames,
-        "extract_ms_median": round(float(np.median(ms)), 3),
-        "extract_ms_p95": round(float(np.percentile(ms, 95)), 3),
-        "centroid_rms_px": _rms(e),
-        "centroid_max_px": round(float(r.max()), 4) if len(r) else None,
-        "detected_fraction": round(len(e) / n_true, 4) if n_true else None,
-        "fiducials": n_true,
-        "unmatched_blobs": unmatched,
-        "centroid": cfg.centroid,
-        "centroid_rms_px_centre": _rms(np.vstack(errs_centre)),
-        "centroid_rms_px_border": _rms(np.vstack(errs_border)),
-        "baseline_ms_median": round(base_ms, 3),
-        "extract_ratio": round(float(np.median(ms)) / base_ms, 3),
-        "baseline": "full-frame HSV threshold + connected components, same frames",
-        "undistort": undistort,
-    }
+        run.errs.append(match_errors(blobs, true_px))
+        run.centre.append(match_errors(blobs, true_px[~border]))
+        run.border.append(match_errors(blobs, true_px[border]))
+        run.n_true += len(true_px)
+        run.unmatched += count_unmatched(blobs, all_fiducials(truth))
+    return run

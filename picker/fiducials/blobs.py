@@ -129,14 +129,33 @@ def extract_blobs(
     if cx1 - cx0 < 3 or cy1 - cy0 < 3:
         return []
     crop = image_bgr[cy0:cy1, cx0:cx1]
-    mask = red_mask(crop, cfg)
+    labels, stats, kept = _components(red_mask(crop, cfg), cfg)
+    found = [_measure(crop, labels, stats[i], int(i), (cx0, cy0), cfg) for i in kept]
+    measured = [m for m in found if m is not None]
+    if not measured:
+        return []
+    P = np.array([m.centre for m in measured], float)
+    if camera is not None:
+        mu20, mu11, mu02, m00 = np.array([m.moments for m in measured]).T
+        cov = np.stack([mu20, mu11, mu11, mu02], axis=-1).reshape(-1, 2, 2) / m00[:, None, None]
+        P = undistort_centroids(P, cov, camera)
+    return [
+        Blob(centroid_px=p.copy(), area_px=m.area, axis_ratio=m.axis_ratio, solidity=m.solidity,
+             bbox=m.bbox)
+        for p, m in zip(P, measured, strict=True)
+    ]  # fmt: skip
+
+
+def _components(mask: np.ndarray, cfg: FiducialConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Connected components of ``mask``: (labels, stats, labels of those whose area fits
+    and that do not touch the mask's border)."""
     # GRANA with statistics: 0.43 ms against the default's 1.3 ms on a 640x480 mask (OpenCV
     # 5.1, one core); the labels are the same.
     n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
         mask, 8, cv2.CV_32S, cv2.CCL_GRANA
     )
     if n <= 1:
-        return []
+        return labels, stats, np.zeros(0, int)
     h_c, w_c = mask.shape
     x, y, w, h, area = (stats[1:, i] for i in range(5))
     keep = (
@@ -147,49 +166,63 @@ def extract_blobs(
         & (x + w < w_c)
         & (y + h < h_c)
     )
-    centres: list[tuple[float, float]] = []
-    moments: list[tuple[float, float, float, float]] = []  # mu20, mu11, mu02, m00
-    stats_kept: list[tuple[float, float, float, tuple[int, int, int, int]]] = []
+    return labels, stats, np.flatnonzero(keep) + 1
+
+
+@dataclass(frozen=True)
+class _Measured:
+    """One component that passed the shape filters (full-image pixels)."""
+
+    centre: tuple[float, float]
+    moments: tuple[float, float, float, float]  # mu20, mu11, mu02, m00
+    area: float
+    axis_ratio: float
+    solidity: float
+    bbox: tuple[int, int, int, int]
+
+
+def _measure(
+    crop: np.ndarray,
+    labels: np.ndarray,
+    stat: np.ndarray,
+    i: int,
+    offset: tuple[int, int],
+    cfg: FiducialConfig,
+) -> _Measured | None:
+    """Component ``i``'s shape and centroid, or None if its shape is not a fiducial's."""
+    h_c, w_c = labels.shape
+    cx0, cy0 = offset
+    bx, by, bw, bh, a = (int(v) for v in stat)
     pad = cfg.pad_px
-    for i in np.flatnonzero(keep) + 1:
-        bx, by, bw, bh, a = (int(v) for v in stats[i])
-        # The blob's box with a ring of pad px (for the weighted centroid's edge pixels).
-        px0, py0 = max(bx - pad, 0), max(by - pad, 0)
-        px1, py1 = min(bx + bw + pad, w_c), min(by + bh + pad, h_c)
-        lab = labels[py0:py1, px0:px1]
-        own = (lab == i).view(np.uint8)
-        m = cv2.moments(own, binaryImage=True)
-        mu20, mu02, mu11 = m["mu20"], m["mu02"], m["mu11"]
-        root = math.sqrt((mu20 - mu02) ** 2 + 4.0 * mu11 * mu11)
-        lam_max, lam_min = mu20 + mu02 + root, mu20 + mu02 - root
-        axis_ratio = math.sqrt(max(lam_min, 0.0) / lam_max) if lam_max > 0 else 0.0
-        if axis_ratio < cfg.axis_ratio_min:
-            continue
-        contours, _ = cv2.findContours(own, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        hull = cv2.convexHull(np.vstack(contours))
-        # Pixels inside a lattice polygon ~ area + perimeter / 2 + 1 (Pick), so the hull is
-        # counted in pixels like the blob (exact for axis-aligned rectangles).
-        hull_px = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0
-        solidity = min(a / hull_px, 1.0)
-        if solidity < cfg.solidity_min:
-            continue
-        if cfg.centroid == "weighted":
-            mw = weighted_moments(crop[py0:py1, px0:px1], lab, int(i), pad)
-            m = mw if mw is not None else m
-        c = (m["m10"] / m["m00"], m["m01"] / m["m00"])
-        centres.append((c[0] + px0 + cx0, c[1] + py0 + cy0))
-        moments.append((m["mu20"], m["mu11"], m["mu02"], m["m00"]))
-        stats_kept.append(
-            (float(a), axis_ratio, solidity, (bx + cx0, by + cy0, bx + bw + cx0, by + bh + cy0))
-        )
-    if not centres:
-        return []
-    P = np.array(centres, float)
-    if camera is not None:
-        mu20, mu11, mu02, m00 = np.array(moments).T
-        cov = np.stack([mu20, mu11, mu11, mu02], axis=-1).reshape(-1, 2, 2) / m00[:, None, None]
-        P = undistort_centroids(P, cov, camera)
-    return [
-        Blob(centroid_px=p.copy(), area_px=a, axis_ratio=r, solidity=sol, bbox=box)
-        for p, (a, r, sol, box) in zip(P, stats_kept, strict=True)
-    ]
+    # The blob's box with a ring of pad px (for the weighted centroid's edge pixels).
+    px0, py0 = max(bx - pad, 0), max(by - pad, 0)
+    px1, py1 = min(bx + bw + pad, w_c), min(by + bh + pad, h_c)
+    lab = labels[py0:py1, px0:px1]
+    own = (lab == i).view(np.uint8)
+    m = cv2.moments(own, binaryImage=True)
+    mu20, mu02, mu11 = m["mu20"], m["mu02"], m["mu11"]
+    root = math.sqrt((mu20 - mu02) ** 2 + 4.0 * mu11 * mu11)
+    lam_max, lam_min = mu20 + mu02 + root, mu20 + mu02 - root
+    axis_ratio = math.sqrt(max(lam_min, 0.0) / lam_max) if lam_max > 0 else 0.0
+    if axis_ratio < cfg.axis_ratio_min:
+        return None
+    contours, _ = cv2.findContours(own, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    hull = cv2.convexHull(np.vstack(contours))
+    # Pixels inside a lattice polygon ~ area + perimeter / 2 + 1 (Pick), so the hull is
+    # counted in pixels like the blob (exact for axis-aligned rectangles).
+    hull_px = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0
+    solidity = min(a / hull_px, 1.0)
+    if solidity < cfg.solidity_min:
+        return None
+    if cfg.centroid == "weighted":
+        mw = weighted_moments(crop[py0:py1, px0:px1], lab, i, pad)
+        m = mw if mw is not None else m
+    c = (m["m10"] / m["m00"], m["m01"] / m["m00"])
+    return _Measured(
+        (c[0] + px0 + cx0, c[1] + py0 + cy0),
+        (m["mu20"], m["mu11"], m["mu02"], m["m00"]),
+        float(a),
+        axis_ratio,
+        solidity,
+        (bx + cx0, by + cy0, bx + bw + cx0, by + bh + cy0),
+    )

@@ -133,37 +133,9 @@ def undistort_centroids(
     if n == 0 or not np.any(camera.dist):
         return u0.copy()
     h = 1.0 / camera.fx  # ~1 px: second differences accurate to ~1e-6 of the curvature
-    stencil = h * _STENCIL[None]
-    y = (u0[:, 1] - camera.cy) / camera.fy
-    x = np.stack([(u0[:, 0] - camera.cx - camera.skew * y) / camera.fx, y], axis=-1)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for step in range(_NEWTON_STEPS + 1):
-            d = camera.distort(x[:, None, :] + stencil)
-            r = d[:, 0] - u0
-            a = (d[:, 1, 0] - d[:, 2, 0]) / (2 * h)  # J = [[a, b], [c, e]]
-            b = (d[:, 3, 0] - d[:, 4, 0]) / (2 * h)
-            c = (d[:, 1, 1] - d[:, 2, 1]) / (2 * h)
-            e = (d[:, 3, 1] - d[:, 4, 1]) / (2 * h)
-            det = a * e - b * c
-            if step == _NEWTON_STEPS or not np.abs(r).max() > _NEWTON_TOL_PX:
-                break
-            x = (
-                x
-                - np.stack([e * r[:, 0] - b * r[:, 1], a * r[:, 1] - c * r[:, 0]], -1)
-                / det[:, None]
-            )
-        d0 = d[:, 0]
-        Hxx = (d[:, 1] - 2 * d0 + d[:, 2]) / h**2  # n x 2: d2 u / dx2
-        Hyy = (d[:, 3] - 2 * d0 + d[:, 4]) / h**2
-        Hxy = (d[:, 5] + d[:, 6] - d[:, 7] - d[:, 8]) / (4 * h * h)
-        Ji = np.stack([e, -b, -c, a], axis=-1).reshape(n, 2, 2) / det[:, None, None]
-        # trace(J^-1 M) for M = dJ/dx (columns Hxx, Hxy) and dJ/dy (columns Hxy, Hyy)
-        gx = (e * Hxx[:, 0] - b * Hxx[:, 1] - c * Hxy[:, 0] + a * Hxy[:, 1]) / det
-        gy = (e * Hxy[:, 0] - b * Hxy[:, 1] - c * Hyy[:, 0] + a * Hyy[:, 1]) / det
-        Sx = Ji @ S @ Ji.transpose(0, 2, 1)
-        curvature = 0.5 * (Hxx * Sx[:, :1, 0] + 2 * Hxy * Sx[:, :1, 1] + Hyy * Sx[:, 1:, 1])
-        grad_u = np.einsum("nki,nk->ni", Ji, np.stack([gx, gy], axis=-1))  # J^-T grad_x
-        out = u0 - curvature - np.einsum("nij,nj->ni", S, grad_u)
+        x, d, r, J = _preimage(u0, camera, h)
+        out, Sx = _second_order(u0, S, d, J, h)
         # The blob's extent on the normalized plane: 3 sigma along its major axis.
         reach = np.hypot(x[:, 0], x[:, 1]) + 3.0 * np.sqrt(np.linalg.eigvalsh(Sx)[:, 1])
         ok = (
@@ -173,3 +145,53 @@ def undistort_centroids(
         )
     out[~ok] = u0[~ok]
     return out
+
+
+_Jacobian = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _preimage(
+    u0: np.ndarray, camera: CameraModel, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Jacobian]:
+    """Newton's method for ``x0 = normalize(u0)`` on the stencil of step ``h``.
+
+    Returns:
+        x0 (N x 2), ``d`` on the stencil about it (N x 9 x 2), the residual ``d(x0) - u0``
+        (N x 2) and the Jacobian ``J = [[a, b], [c, e]]`` as (a, b, c, e, det J).
+    """
+    stencil = h * _STENCIL[None]
+    y = (u0[:, 1] - camera.cy) / camera.fy
+    x = np.stack([(u0[:, 0] - camera.cx - camera.skew * y) / camera.fx, y], axis=-1)
+    for step in range(_NEWTON_STEPS + 1):
+        d = camera.distort(x[:, None, :] + stencil)
+        r = d[:, 0] - u0
+        a = (d[:, 1, 0] - d[:, 2, 0]) / (2 * h)  # J = [[a, b], [c, e]]
+        b = (d[:, 3, 0] - d[:, 4, 0]) / (2 * h)
+        c = (d[:, 1, 1] - d[:, 2, 1]) / (2 * h)
+        e = (d[:, 3, 1] - d[:, 4, 1]) / (2 * h)
+        det = a * e - b * c
+        if step == _NEWTON_STEPS or not np.abs(r).max() > _NEWTON_TOL_PX:
+            break
+        x = x - np.stack([e * r[:, 0] - b * r[:, 1], a * r[:, 1] - c * r[:, 0]], -1) / det[:, None]
+    return x, d, r, (a, b, c, e, det)
+
+
+def _second_order(
+    u0: np.ndarray, S: np.ndarray, d: np.ndarray, J: _Jacobian, h: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``u0`` less the curvature and area terms (see :func:`undistort_centroids`), and the
+    blobs' normalized-plane covariances ``Sx`` (N x 2 x 2)."""
+    a, b, c, e, det = J
+    n = len(u0)
+    d0 = d[:, 0]
+    Hxx = (d[:, 1] - 2 * d0 + d[:, 2]) / h**2  # n x 2: d2 u / dx2
+    Hyy = (d[:, 3] - 2 * d0 + d[:, 4]) / h**2
+    Hxy = (d[:, 5] + d[:, 6] - d[:, 7] - d[:, 8]) / (4 * h * h)
+    Ji = np.stack([e, -b, -c, a], axis=-1).reshape(n, 2, 2) / det[:, None, None]
+    # trace(J^-1 M) for M = dJ/dx (columns Hxx, Hxy) and dJ/dy (columns Hxy, Hyy)
+    gx = (e * Hxx[:, 0] - b * Hxx[:, 1] - c * Hxy[:, 0] + a * Hxy[:, 1]) / det
+    gy = (e * Hxy[:, 0] - b * Hxy[:, 1] - c * Hyy[:, 0] + a * Hyy[:, 1]) / det
+    Sx = Ji @ S @ Ji.transpose(0, 2, 1)
+    curvature = 0.5 * (Hxx * Sx[:, :1, 0] + 2 * Hxy * Sx[:, :1, 1] + Hyy * Sx[:, 1:, 1])
+    grad_u = np.einsum("nki,nk->ni", Ji, np.stack([gx, gy], axis=-1))  # J^-T grad_x
+    return u0 - curvature - np.einsum("nij,nj->ni", S, grad_u), Sx

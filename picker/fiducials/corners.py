@@ -135,8 +135,42 @@ def group_squares(
     if len(idx) < 4:
         return []
     Pi, Ai = P[idx], A[idx]
+    quads = _quads(_near_pairs(Pi, Ai, cfg))
+    if not quads:
+        return []
+    m = _measure(Pi, Ai, np.array(quads))
+    ok = _qualifies(m, cfg)
+    if not ok.any():
+        return []
+    score = _score(m, cfg)
+    rank = score.copy()
+    if roi is not None:
+        centre = np.array([roi[0] + roi[2], roi[1] + roi[3]]) / 2
+        half_diag = max(math.hypot(roi[2] - roi[0], roi[3] - roi[1]) / 2, 1e-9)
+        offset = np.linalg.norm(m.pts.mean(axis=1) - centre, axis=1) / half_diag
+        rank *= 1.0 - 0.5 * np.minimum(offset, 1.0)
+    out: list[Corners] = []
+    used: set[int] = set()
+    for k in sorted(np.flatnonzero(ok), key=lambda k: -rank[k]):
+        members = idx[m.Q[k]]
+        if used.intersection(members.tolist()):
+            continue
+        used.update(members.tolist())
+        out.append(
+            Corners(
+                corners_px=P[members].copy(),
+                blob_indices=members,
+                score=float(score[k]),
+                side_px=float(m.s[k]),
+                area_px=float(m.areas[k].mean()),
+            )
+        )
+    return out
+
+
+def _near_pairs(Pi: np.ndarray, Ai: np.ndarray, cfg: FiducialConfig) -> np.ndarray:
+    """N x N: pairs of blobs that could be a side or a diagonal of one block's square."""
     dist = np.linalg.norm(Pi[:, None, :] - Pi[None, :, :], axis=-1)
-    # Pairs that could be a side or a diagonal of one block's square.
     lo = cfg.side_px[0] * (1 - cfg.side_tolerance)
     hi = cfg.side_px[1] * (1 + cfg.side_tolerance) * math.sqrt(2) * (1 + cfg.diagonal_tolerance)
     size = np.sqrt(Ai)
@@ -148,18 +182,38 @@ def group_squares(
     )
     with np.errstate(divide="ignore"):
         ratio = s_mean / dist
-    near = (dist >= lo) & (dist <= hi) & area_ok & (ratio >= r_lo) & (ratio <= r_hi)
+    return (dist >= lo) & (dist <= hi) & area_ok & (ratio >= r_lo) & (ratio <= r_hi)
+
+
+def _quads(near: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Index quadruples (a < b < c < d) whose six pairs are all ``near``."""
     quads = []
-    for a in range(len(idx)):
+    for a in range(len(near)):
         nb = np.flatnonzero(near[a, a + 1 :]) + a + 1
         if len(nb) < 3:
             continue
         for b, c, d in combinations(nb, 3):
             if near[b, c] and near[b, d] and near[c, d]:
                 quads.append((a, b, c, d))
-    if not quads:
-        return []
-    Q = np.array(quads)
+    return quads
+
+
+@dataclass(frozen=True)
+class _Quads:
+    """Candidate quadrilaterals (C of them) in :func:`order_corners` order, measured."""
+
+    Q: np.ndarray  # C x 4 indices into the blobs considered
+    pts: np.ndarray  # C x 4 x 2 corners
+    s: np.ndarray  # (C,) mean side [px]
+    side_dev: np.ndarray  # (C,) largest side deviation / mean side
+    diag_dev: np.ndarray  # (C,) largest diagonal deviation / (sqrt(2) x mean side)
+    convex: np.ndarray  # (C,) bool
+    areas: np.ndarray  # C x 4 blob areas
+    area_ratio: np.ndarray  # (C,) largest / smallest blob area
+    size_ratio: np.ndarray  # (C,) sqrt(mean blob area) / mean side
+
+
+def _measure(Pi: np.ndarray, Ai: np.ndarray, Q: np.ndarray) -> _Quads:
     pts = Pi[Q]  # C x 4 x 2
     order = _corner_order(pts)
     Q = np.take_along_axis(Q, order, axis=1)
@@ -179,48 +233,30 @@ def group_squares(
     areas = Ai[Q]
     area_ratio = areas.max(axis=1) / areas.min(axis=1)
     size_ratio = np.sqrt(areas.mean(axis=1)) / s
-    ok = (
-        convex
-        & (s >= cfg.side_px[0])
-        & (s <= cfg.side_px[1])
-        & (side_dev <= cfg.side_tolerance)
-        & (diag_dev <= cfg.diagonal_tolerance)
-        & (area_ratio <= cfg.group_area_ratio_max)
-        & (size_ratio >= cfg.size_ratio[0])
-        & (size_ratio <= cfg.size_ratio[1])
+    return _Quads(Q, pts, s, side_dev, diag_dev, convex, areas, area_ratio, size_ratio)
+
+
+def _qualifies(m: _Quads, cfg: FiducialConfig) -> np.ndarray:
+    return (
+        m.convex
+        & (m.s >= cfg.side_px[0])
+        & (m.s <= cfg.side_px[1])
+        & (m.side_dev <= cfg.side_tolerance)
+        & (m.diag_dev <= cfg.diagonal_tolerance)
+        & (m.area_ratio <= cfg.group_area_ratio_max)
+        & (m.size_ratio >= cfg.size_ratio[0])
+        & (m.size_ratio <= cfg.size_ratio[1])
     )
-    if not ok.any():
-        return []
-    # Each term is 0 for a perfect square of equal blobs and 1 at its config limit.
+
+
+def _score(m: _Quads, cfg: FiducialConfig) -> np.ndarray:
+    """In [0, 1]: each term is 0 for a perfect square of equal blobs, 1 at its limit."""
     cost = (
-        side_dev / max(cfg.side_tolerance, 1e-9)
-        + diag_dev / max(cfg.diagonal_tolerance, 1e-9)
-        + np.log(area_ratio) / max(math.log(cfg.group_area_ratio_max), 1e-9)
+        m.side_dev / max(cfg.side_tolerance, 1e-9)
+        + m.diag_dev / max(cfg.diagonal_tolerance, 1e-9)
+        + np.log(m.area_ratio) / max(math.log(cfg.group_area_ratio_max), 1e-9)
     ) / 3.0
-    score = np.clip(1.0 - cost, 0.0, 1.0)
-    rank = score.copy()
-    if roi is not None:
-        centre = np.array([roi[0] + roi[2], roi[1] + roi[3]]) / 2
-        half_diag = max(math.hypot(roi[2] - roi[0], roi[3] - roi[1]) / 2, 1e-9)
-        offset = np.linalg.norm(pts.mean(axis=1) - centre, axis=1) / half_diag
-        rank *= 1.0 - 0.5 * np.minimum(offset, 1.0)
-    out: list[Corners] = []
-    used: set[int] = set()
-    for k in sorted(np.flatnonzero(ok), key=lambda k: -rank[k]):
-        members = idx[Q[k]]
-        if used.intersection(members.tolist()):
-            continue
-        used.update(members.tolist())
-        out.append(
-            Corners(
-                corners_px=P[members].copy(),
-                blob_indices=members,
-                score=float(score[k]),
-                side_px=float(s[k]),
-                area_px=float(areas[k].mean()),
-            )
-        )
-    return out
+    return np.clip(1.0 - cost, 0.0, 1.0)
 
 
 def find_squares(
