@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from picker.dynamixel.servo_map import load_servo_map
 from picker.errors import PickerError
 from picker.hardware.arm import DynamixelArm
 from picker.hardware.ports import SDK_LATENCY_MS
+
+if TYPE_CHECKING:
+    from picker.sim.servo_bus import ServoBusEmulator
 
 #: Bits on the line per byte: start bit, 8 data bits, stop bit.
 _BITS_PER_BYTE = 10
@@ -67,33 +70,15 @@ def run_bus_bench(
         if not 0.0 <= p < 1.0:
             raise PickerError(f"--{name} must be in [0, 1), got {p}")
     servo_map = load_servo_map(servo_map_path)
-    clock = WallClock()
     lower, upper = servo_map.lower, servo_map.upper
     centre = np.clip(0.0, lower, upper)
     amp = np.minimum(amplitude_rad, np.minimum(upper - centre, centre - lower) * 0.9)
-    times: list[float] = []
-    errors = 0
-    error_kinds: dict[str, int] = {}
     with ServoBusEmulator(servo_map, drop=drop, corrupt=corrupt, seed=seed) as emu:
         arm = DynamixelArm(servo_map, port=emu.port, retries=retries, latency_ms=latency_ms)
         with arm:
-            arm.enable()
-            bytes_before = emu.stats["bytes_in"] + emu.stats["bytes_out"]
-            t_start = clock.now()
-            for k in range(cycles):
-                q = centre + amp * math.sin(2 * math.pi * k / 200.0)
-                t0 = clock.now()
-                try:
-                    arm.command_positions(q)
-                except PickerError as e:
-                    errors += 1
-                    error_kinds[type(e).__name__] = error_kinds.get(type(e).__name__, 0) + 1
-                    _re_enable(arm)
-                times.append(clock.now() - t0)
-            wall = clock.now() - t_start
-            wire_bytes = emu.stats["bytes_in"] + emu.stats["bytes_out"] - bytes_before
-            stats = arm.stats.as_dict()
+            run = _run_cycles(arm, emu, cycles, centre, amp)
         emu_stats = _stats_dict(emu.stats)
+    times, errors, error_kinds, wall, wire_bytes, stats = run
     ms = np.array(times) * 1e3
     baud = servo_map.servos[0].baud
     wire_ms = wire_bytes / cycles * _BITS_PER_BYTE / baud * 1e3
@@ -122,6 +107,37 @@ def run_bus_bench(
         "retries_allowed": retries,
         "latency_ms": latency_ms,
     }
+
+
+def _run_cycles(
+    arm: DynamixelArm, emu: ServoBusEmulator, cycles: int, centre: np.ndarray, amp: np.ndarray
+) -> tuple[list[float], int, dict[str, int], float, int, dict[str, int]]:
+    """Enable, then time ``cycles`` control cycles along a slow sine around ``centre``.
+
+    Returns:
+        (cycle times [s], failed cycles, failures by error type, wall time [s], bytes on
+        the line during the cycles, the driver's fault counts).
+    """
+    clock = WallClock()
+    times: list[float] = []
+    errors = 0
+    error_kinds: dict[str, int] = {}
+    arm.enable()
+    bytes_before = emu.stats["bytes_in"] + emu.stats["bytes_out"]
+    t_start = clock.now()
+    for k in range(cycles):
+        q = centre + amp * math.sin(2 * math.pi * k / 200.0)
+        t0 = clock.now()
+        try:
+            arm.command_positions(q)
+        except PickerError as e:
+            errors += 1
+            error_kinds[type(e).__name__] = error_kinds.get(type(e).__name__, 0) + 1
+            _re_enable(arm)
+        times.append(clock.now() - t0)
+    wall = clock.now() - t_start
+    wire_bytes = emu.stats["bytes_in"] + emu.stats["bytes_out"] - bytes_before
+    return times, errors, error_kinds, wall, wire_bytes, arm.stats.as_dict()
 
 
 def _re_enable(arm: DynamixelArm, attempts: int = 5) -> None:

@@ -29,6 +29,23 @@ if TYPE_CHECKING:
     from picker.sim.servo_bus.link import PtyLink
     from picker.sim.servo_bus.local import LocalLink
 
+#: The emulator's counters (see :class:`ServoBusEmulator`'s ``stats``).
+STAT_KEYS = (
+    "packets_in",
+    "answered",
+    "dropped",
+    "corrupted",
+    "bad_checksum",
+    "garbage_bytes",
+    "ignored",
+    "errors",
+    "tx_overflow",
+    "internal_errors",
+    "bytes_in",
+    "bytes_out",
+    "delayed",
+)
+
 #: Steps taken one by one when the emulator catches up with its clock; a longer gap is
 #: first crossed in one step (the motion model is exact for constant-speed motion).
 _MAX_SUBSTEPS = 400
@@ -79,37 +96,10 @@ class ServoBusEmulator:
         registers: dict[str, int] | None = None,
         transport: Literal["pty", "local"] = "pty",
     ) -> None:
-        if isinstance(servos, ServoMap):
-            ticks = dict(initial_ticks or {})
-            servos = [
-                EmulatedServo(
-                    s.id,
-                    s.model,
-                    present_ticks=ticks.get(s.id, s.zero_offset_ticks),
-                    registers=registers,
-                )
-                for s in servos.servos
-            ]
-        elif initial_ticks:
-            for s in servos:
-                if s.id in initial_ticks:
-                    s.write("present_position", initial_ticks[s.id])
-                    s.write("goal_position", initial_ticks[s.id])
-        servos = list(servos)
-        if not servos:
-            raise ServoBusEmulatorError("no servos to emulate")
-        protocols = {s.protocol for s in servos}
-        if len(protocols) != 1:
-            raise ServoBusEmulatorError(
-                f"one bus speaks one protocol; servos use {sorted(protocols)}: "
-                + ", ".join(f"ID {s.id} {s.model}" for s in servos)
-            )
-        ids = [s.id for s in servos]
-        if len(set(ids)) != len(ids):
-            raise ServoBusEmulatorError(f"duplicate servo IDs in {ids}")
+        servos, protocol = _bus_servos(servos, initial_ticks, registers)
         if transport not in ("pty", "local"):
             raise ServoBusEmulatorError(f"transport must be 'pty' or 'local', got {transport!r}")
-        self.protocol: float = protocols.pop()
+        self.protocol: float = protocol
         self._servos = servos
         self.lock = threading.RLock()
         for s in servos:
@@ -119,24 +109,7 @@ class ServoBusEmulator:
         self.clock: Clock = clock or WallClock()
         self._t_model = self.clock.now()
         self.on_step: Callable[[dict[int, int]], None] | None = None
-        self.stats: dict[str, int] = dict.fromkeys(
-            (
-                "packets_in",
-                "answered",
-                "dropped",
-                "corrupted",
-                "bad_checksum",
-                "garbage_bytes",
-                "ignored",
-                "errors",
-                "tx_overflow",
-                "internal_errors",
-                "bytes_in",
-                "bytes_out",
-                "delayed",
-            ),
-            0,
-        )
+        self.stats: dict[str, int] = dict.fromkeys(STAT_KEYS, 0)
         #: The last exception the serving thread survived (a bug; counted in stats too).
         self.last_error: BaseException | None = None
         self._parser = pk.PacketParser(self.protocol)
@@ -312,6 +285,47 @@ class ServoBusEmulator:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _bus_servos(
+    servos: ServoMap | Sequence[EmulatedServo],
+    initial_ticks: dict[int, int] | None,
+    registers: dict[str, int] | None,
+) -> tuple[list[EmulatedServo], float]:
+    """The servos of one bus, at their initial positions, and the protocol they share.
+
+    Raises:
+        ServoBusEmulatorError: no servos, two protocols, or an ID twice.
+    """
+    ticks = dict(initial_ticks or {})
+    if isinstance(servos, ServoMap):
+        servos = [
+            EmulatedServo(
+                s.id,
+                s.model,
+                present_ticks=ticks.get(s.id, s.zero_offset_ticks),
+                registers=registers,
+            )
+            for s in servos.servos
+        ]
+    else:
+        for s in servos:
+            if s.id in ticks:
+                s.write("present_position", ticks[s.id])
+                s.write("goal_position", ticks[s.id])
+    servos = list(servos)
+    if not servos:
+        raise ServoBusEmulatorError("no servos to emulate")
+    protocols = {s.protocol for s in servos}
+    if len(protocols) != 1:
+        raise ServoBusEmulatorError(
+            f"one bus speaks one protocol; servos use {sorted(protocols)}: "
+            + ", ".join(f"ID {s.id} {s.model}" for s in servos)
+        )
+    ids = [s.id for s in servos]
+    if len(set(ids)) != len(ids):
+        raise ServoBusEmulatorError(f"duplicate servo IDs in {ids}")
+    return servos, protocols.pop()
 
 
 def emulator_from_servo_map(path: str | Path, **kwargs: object) -> ServoBusEmulator:
