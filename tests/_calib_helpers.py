@@ -22,6 +22,7 @@ _cache: dict[tuple, SimSession] = {}
 
 
 def cached_sim_capture(board: Board, *, wanted: int, seed: int = 1, **kw: object) -> SimSession:
+    save_to = kw.pop("save_to", None)  # not part of the capture: its frames are written below
     key = (
         board.describe(),
         wanted,
@@ -30,6 +31,9 @@ def cached_sim_capture(board: Board, *, wanted: int, seed: int = 1, **kw: object
     )
     if key not in _cache:
         _cache[key] = _real_sim_capture(board, wanted=wanted, seed=seed, **kw)
+    save = sources.frame_saver(save_to)  # type: ignore[arg-type]
+    for v in _cache[key].views if save is not None else ():
+        save(v)
     return _cache[key]
 
 

@@ -79,6 +79,8 @@ class ViewSelector:
         min_distance: L1 distance in (x, y, size, skew) a new view must keep from every kept one.
         max_edge_width_px: blurrier views are refused.
         min_corners: ChArUco views with fewer corners are refused.
+        on_keep: called with each view as it is kept (e.g. to write it to disk at once, so
+            an interrupted capture keeps what it had).
     """
 
     board: Board
@@ -86,6 +88,7 @@ class ViewSelector:
     min_distance: float = 0.2
     max_edge_width_px: float = 4.0
     min_corners: int = 12
+    on_keep: Callable[[KeptView], None] | None = None
     kept: list[KeptView] = field(default_factory=list)
     offered: int = 0
 
@@ -107,7 +110,10 @@ class ViewSelector:
             if d <= self.min_distance:
                 return False, f"too like a kept view (distance {d:.2f} <= {self.min_distance})"
         rec = ViewRecord(name, detection=det, edge_width_px=width)
-        self.kept.append(KeptView(rec, image.copy(), params, dict(extra)))
+        view = KeptView(rec, image.copy(), params, dict(extra))
+        self.kept.append(view)
+        if self.on_keep is not None:
+            self.on_keep(view)
         return True, "kept"
 
     def progress(self) -> dict[str, float]:

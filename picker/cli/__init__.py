@@ -19,6 +19,8 @@ import sys
 import traceback
 from collections.abc import Sequence
 
+# imported first of the package's modules: from here Ctrl-C exits 130 with no traceback
+from picker.cli._startup import command_starts, guard_startup
 from picker.errors import PickerError
 
 #: Preferred --help order of the command-group modules; others follow alphabetically.
@@ -102,8 +104,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     # --debug may follow the subcommand too ("picker sim render --debug"): take it out first.
     debug = "--debug" in args_in
     args_in = [a for a in args_in if a != "--debug"]
-    parser = build_parser()
-    args = parser.parse_args(args_in)
+    guard_startup()
+    try:
+        parser = build_parser()
+        args = parser.parse_args(args_in)
+    finally:
+        command_starts()
     try:
         return int(args.func(args) or 0)
     except PickerError as e:

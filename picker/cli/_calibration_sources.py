@@ -58,12 +58,14 @@ def sim_capture(
     min_distance: float = 0.15,
     spread: tuple[float, ...] | float = (0.5, 0.3, 0.3, 0.5),
     log: Callable[[str], None] | None = None,
+    save_to: Path | None = None,
 ) -> SimSession:
     """Move the simulated arm's wrist camera over a board on the table and keep good views.
 
     The arm visits configurations from :func:`plan_views` (chosen for varied views of the
     whole board); each frame goes through the same :class:`ViewSelector` as a live camera.
-    Joint readings (encoder-quantised) come with each kept view as ``extra["q"]``.
+    Joint readings (encoder-quantised) come with each kept view as ``extra["q"]``;
+    ``save_to``: each kept frame is written there as it is kept (:func:`frame_saver`).
     """
     from picker.geometry import inv_T
     from picker.poses import camera_down, reach_camera_pose
@@ -94,7 +96,9 @@ def sim_capture(
         rig.clock.sleep(0.3)  # let the shafts' lag settle below the encoder's resolution
         return rig.arm.read_positions()
 
-    selector = ViewSelector(board, wanted=wanted, min_distance=min_distance)
+    selector = ViewSelector(
+        board, wanted=wanted, min_distance=min_distance, on_keep=frame_saver(save_to)
+    )
 
     def progress(i: int, kept: bool, why: str) -> None:
         if log is not None:
@@ -108,19 +112,26 @@ def sim_capture(
 
 
 def live_capture(
-    board: Board, device: str, *, wanted: int, log: Callable[[str], None], timeout_s: float = 600
+    board: Board,
+    device: str,
+    *,
+    wanted: int,
+    log: Callable[[str], None],
+    timeout_s: float = 600,
+    save_to: Path | None = None,
 ) -> list[KeptView]:
     """Read a live camera until the selector has ``wanted`` views (move the board around).
 
     Progress goes to ``log`` as ROS's camera_calibration shows it (X, Y, Size, Skew bars and
     views kept / wanted), once per second. A video file or image folder (a recorded session)
-    is read frame by frame to its end.
+    is read frame by frame to its end. ``save_to``: each kept frame is written there as it
+    is kept, so Ctrl-C during the capture loses none of them.
     """
     import time
 
     from picker.hardware.opencv_camera import CameraEndOfStream, OpenCVCamera
 
-    selector = ViewSelector(board, wanted=wanted)
+    selector = ViewSelector(board, wanted=wanted, on_keep=frame_saver(save_to))
     # A recorded session (video file, image folder) is read frame by frame, not in real time.
     with OpenCVCamera(device, realtime=False) as cam:
         t0 = last = time.monotonic()
@@ -174,11 +185,23 @@ def live_arm_views(
     return selector.kept, (lambda q: model.fk(q, parent)), parent
 
 
-def save_views(views: list[KeptView], folder: Path) -> None:
-    """Write kept frames as PNGs (``view000.png``...), so a run can be checked or redone."""
+def frame_saver(folder: Path | None) -> Callable[[KeptView], None] | None:
+    """A :class:`ViewSelector` ``on_keep`` that writes each kept frame to ``folder`` as
+    ``<name>.png`` (atomically) the moment it is kept; None for no folder."""
+    if folder is None:
+        return None
+    from picker.fileio import atomic_write_bytes
+
+    folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    for v in views:
-        cv2.imwrite(str(folder / f"{v.record.name}.png"), v.image)
+
+    def save(view: KeptView) -> None:
+        ok, buf = cv2.imencode(".png", view.image)
+        if not ok:
+            raise PickerError(f"{folder}: cannot encode {view.record.name} as PNG")
+        atomic_write_bytes(folder / f"{view.record.name}.png", buf.tobytes())
+
+    return save
 
 
 def stderr(msg: str) -> None:

@@ -84,13 +84,17 @@ def cmd_camera(args: argparse.Namespace) -> int:
     log = _log(args)
     truth = None
     if args.sim or args.live:
+        # kept frames go to --save-images as they are kept: Ctrl-C loses none of them
+        save_to = Path(args.save_images) if args.save_images else None
         if args.sim:
-            sess = src.sim_capture(board, wanted=args.views, seed=args.seed, log=log)
+            sess = src.sim_capture(
+                board, wanted=args.views, seed=args.seed, log=log, save_to=save_to
+            )
             views, truth = sess.views, sess.true_camera
         else:
-            views = src.live_capture(board, args.device, wanted=args.views, log=log)
-        if args.save_images:
-            src.save_views(views, Path(args.save_images))
+            views = src.live_capture(
+                board, args.device, wanted=args.views, log=log, save_to=save_to
+            )
         records = [v.record for v in views]
         size = (views[0].image.shape[1], views[0].image.shape[0]) if views else (0, 0)
     else:
