@@ -107,32 +107,17 @@ def desired_features(
             "the base frame, not up: its corners are not in counter-clockwise order"
         )
     flat = make_T(rot_z(yaw), T_base_square[:3, 3])
-    # The full pose at the highest height the arm reaches it; else (no wrist roll, or the
-    # wrist on its limit over a block near the base) the pose with the rotation about the
-    # optical axis left free, again as high as possible.
-    yaw_free_height = height if yaw_free_height is None else yaw_free_height
-    q_star = None
-    for full in (True, False) if try_full else (False,):
-        top = height if full else yaw_free_height
-        for h in np.arange(top, min(min_height, top) - 1e-9, -0.01):
-            T_target = desired_camera_pose(flat, float(h), T_base_camera_now)
-            try:
-                q = reach_camera_pose(arm, T_target, q0=q_now, best_effort=not full, full=full)
-            except UnreachableError:
-                continue
-            # The real arm's solution differs from the model's by its calibration errors; a
-            # plan that leaves no room at a joint limit can be unreachable in reality.
-            if np.all(q >= arm.lower + limit_margin) and np.all(q <= arm.upper - limit_margin):
-                q_star = q
-                break
-        if q_star is not None:
-            break
-    if q_star is None:
+    found = _highest_reachable(
+        arm, flat, T_base_camera_now, q_now, height, min_height,
+        height if yaw_free_height is None else yaw_free_height, try_full, limit_margin,
+    )  # fmt: skip
+    if found is None:
         raise UnreachableError(
             f"no pose {min_height:.2f}-{height:.2f} m above the block is reachable",
             residual=float("nan"),
             q=q_now,
         )
+    q_star, full = found
     T_base_cam_star = arm.fk(q_star, "camera")
     T_cstar_square = inv_T(T_base_cam_star) @ flat
     P = transform_points(T_cstar_square, square_object_points(square_side))
@@ -144,6 +129,38 @@ def desired_features(
         T_base_camera=T_base_cam_star,
         yaw_free=not full,
     )
+
+
+def _highest_reachable(
+    arm: ArmModel,
+    flat: np.ndarray,
+    T_base_camera_now: np.ndarray,
+    q_now: np.ndarray,
+    height: float,
+    min_height: float,
+    yaw_free_height: float,
+    try_full: bool,
+    limit_margin: float,
+) -> tuple[np.ndarray, bool] | None:
+    """(q*, whether it is the full pose) above the block lying at ``flat``, or None.
+
+    The full pose at the highest height the arm reaches it; else (no wrist roll, or the
+    wrist on its limit over a block near the base) the pose with the rotation about the
+    optical axis left free, again as high as possible. Heights go down in 1 cm steps.
+    """
+    for full in (True, False) if try_full else (False,):
+        top = height if full else yaw_free_height
+        for h in np.arange(top, min(min_height, top) - 1e-9, -0.01):
+            T_target = desired_camera_pose(flat, float(h), T_base_camera_now)
+            try:
+                q = reach_camera_pose(arm, T_target, q0=q_now, best_effort=not full, full=full)
+            except UnreachableError:
+                continue
+            # The real arm's solution differs from the model's by its calibration errors; a
+            # plan that leaves no room at a joint limit can be unreachable in reality.
+            if np.all(q >= arm.lower + limit_margin) and np.all(q <= arm.upper - limit_margin):
+                return q, full
+    return None
 
 
 def with_rotation_of(

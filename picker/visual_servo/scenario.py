@@ -167,41 +167,76 @@ def load_scenario(path: str | Path) -> Scenario:
     T_start = _pose(path, "start.T_world_camera", doc["start"]["T_world_camera"])
     _check_visible(path, camera, pts, T_start, "start.T_world_camera")
 
-    desired = doc["desired"]
+    desired_px, T_desired, Z_star = _desired(path, doc["desired"], camera, pts)
+    law = doc["law"]
+    interaction, depth, Z_fixed = law["interaction"], law["depth"], law["Z"]
+    Z_star = _law_depths(path, interaction, depth, Z_fixed, Z_star, n)
+    g = law["gain"]
+    gain: Gain = (
+        AdaptiveGain(g["lambda0"], g["lambda_inf"], g["slope0"])
+        if isinstance(g, dict)
+        else ConstantGain(g)
+    )
+    sim = doc["sim"]
+    return Scenario(
+        path=path,
+        camera=camera,
+        points_world=pts,
+        T_world_camera_start=T_start,
+        desired_px=desired_px,
+        T_world_camera_desired=T_desired,
+        Z_desired=Z_star,
+        interaction=interaction,
+        depth=depth,
+        Z_fixed=Z_fixed,
+        gain=gain,
+        dt=sim["dt"],
+        max_steps=sim["max_steps"],
+        max_linear=sim["max_linear"],
+        max_angular=sim["max_angular"],
+        stop_error_norm=doc["stop"]["error_norm"],
+    )
+
+
+def _desired(
+    path: Path, desired: dict[str, Any], camera: CameraModel, pts: F64
+) -> tuple[F64, F64 | None, F64 | None]:
+    """The ``[desired]`` table: (s* pixels, the desired pose or None, Z* or None)."""
+    n = pts.shape[0]
     has_px, has_T = desired["pixels"] is not None, desired["T_world_camera"] is not None
     if has_px == has_T:
         raise config_error(
             path, "desired", "give exactly one of pixels (N x 2) or T_world_camera (4x4)"
         )
     Z_star: F64 | None = None
-    T_desired: F64 | None = None
     if has_T:
         T_desired = _pose(path, "desired.T_world_camera", desired["T_world_camera"])
         P_c = _check_visible(path, camera, pts, T_desired, "desired.T_world_camera")
-        desired_px = camera.project(P_c)
-        Z_star = P_c[:, 2].copy()
         if desired["Z"] is not None:
             raise config_error(
                 path, "desired.Z", "not allowed with desired.T_world_camera (it gives Z*)"
             )
-    else:
-        desired_px = np.array(desired["pixels"])
-        if desired_px.shape[0] != n:
-            raise config_error(
-                path,
-                "desired.pixels",
-                f"expected {n} pixels (one per scene point), got {desired_px.shape[0]}",
-            )
-        if not np.all(np.isfinite(camera.normalize(desired_px))):
-            raise config_error(
-                path, "desired.pixels", "some pixels have no preimage in the camera model"
-            )
-        if desired["Z"] is not None:
-            Z_star = _depths(path, desired["Z"], n)
+        return camera.project(P_c), T_desired, P_c[:, 2].copy()
+    desired_px = np.array(desired["pixels"])
+    if desired_px.shape[0] != n:
+        raise config_error(
+            path,
+            "desired.pixels",
+            f"expected {n} pixels (one per scene point), got {desired_px.shape[0]}",
+        )
+    if not np.all(np.isfinite(camera.normalize(desired_px))):
+        raise config_error(
+            path, "desired.pixels", "some pixels have no preimage in the camera model"
+        )
+    if desired["Z"] is not None:
+        Z_star = _depths(path, desired["Z"], n)
+    return desired_px, None, Z_star
 
-    law = doc["law"]
-    interaction, depth = law["interaction"], law["depth"]
-    Z_fixed = law["Z"]
+
+def _law_depths(
+    path: Path, interaction: str, depth: str, Z_fixed: float | None, Z_star: F64 | None, n: int
+) -> F64 | None:
+    """Check the ``[law]`` depth settings; Z* (filled from ``law.Z`` where the law needs it)."""
     if depth == "fixed" and Z_fixed is None:
         raise config_error(path, "law.Z", 'missing (depth = "fixed" needs it)')
     if depth != "fixed" and Z_fixed is not None:
@@ -216,35 +251,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 "depths Z*; give desired.Z (a number or one per point) or a desired pose",
             )
         Z_star = np.full(n, Z_fixed)
-    g = law["gain"]
-    gain: Gain = (
-        AdaptiveGain(g["lambda0"], g["lambda_inf"], g["slope0"])
-        if isinstance(g, dict)
-        else ConstantGain(g)
-    )
-    sim = doc["sim"]
-    dt, steps = sim["dt"], sim["max_steps"]
-    max_lin, max_ang = sim["max_linear"], sim["max_angular"]
-    stop = doc["stop"]["error_norm"]
-
-    return Scenario(
-        path=path,
-        camera=camera,
-        points_world=pts,
-        T_world_camera_start=T_start,
-        desired_px=desired_px,
-        T_world_camera_desired=T_desired,
-        Z_desired=Z_star,
-        interaction=interaction,
-        depth=depth,
-        Z_fixed=Z_fixed,
-        gain=gain,
-        dt=dt,
-        max_steps=steps,
-        max_linear=max_lin,
-        max_angular=max_ang,
-        stop_error_norm=stop,
-    )
+    return Z_star
 
 
 def _camera(path: Path, t: dict[str, Any]) -> CameraModel:
