@@ -176,9 +176,13 @@ class TestTeach:
         assert str(p) in str(e.value)
 
 
-def test_align_needs_sim_for_now(capsys) -> None:
+def test_align_needs_sim(capsys) -> None:
+    """The message says where the real arm aligns (it said a camera driver was missing,
+    though picker run --port drives the real camera)."""
     assert main(["servo", "align"]) == 2
-    assert "--sim" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--sim" in err and "picker run --port" in err
+    assert "not built" not in err
 
 
 def test_bench_loop_json(capsys) -> None:

@@ -17,6 +17,12 @@ from picker.fileio import check_destination
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     servo = group(commands, "servo")
+    _register_align(servo)
+    _register_teach(servo)
+    _register_benches(bench)
+
+
+def _register_align(servo: argparse._SubParsersAction) -> None:
     p = servo.add_parser(
         "align",
         help="servo the wrist camera onto a block's fiducials (closed loop, joint-space IBVS)",
@@ -27,7 +33,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         ),
     )
     p.add_argument(
-        "--sim", action="store_true", help="on the simulated arm and camera (required for now)"
+        "--sim",
+        action="store_true",
+        help="simulated arm and camera (required; the real arm aligns in `picker run`)",
     )
     p.add_argument(
         "--seed", type=seed, default=0, help="world and lighting seed (default: %(default)s)"
@@ -66,6 +74,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     add_rerun_args(p)
     p.set_defaults(func=cmd_align)
 
+
+def _register_teach(servo: argparse._SubParsersAction) -> None:
     t = servo.add_parser(
         "teach",
         help="record s* from the current image (teach by showing)",
@@ -76,13 +86,17 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         ),
     )
     t.add_argument(
-        "--sim", action="store_true", help="on the simulated arm and camera (required for now)"
+        "--sim",
+        action="store_true",
+        help="simulated arm and camera (required; the real arm aligns in `picker run`)",
     )
     t.add_argument("--seed", type=seed, default=0)
     t.add_argument("--arm", help="arm description in hardware/")
     t.add_argument("--out", default="s_star.json", help="file to write (previous kept as .bak)")
     t.set_defaults(func=cmd_teach)
 
+
+def _register_benches(bench: argparse._SubParsersAction) -> None:
     b = bench.add_parser(
         "align",
         help="alignment accuracy over random trials (JSON: success_rate, final_rms_px_*)",
@@ -111,8 +125,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 def _need_sim(args: argparse.Namespace, what: str) -> None:
     if not args.sim:
         raise PickerError(
-            f"{what} on the real arm needs the USB camera driver, which is not built yet; "
-            "use --sim (simulated arm and camera)"
+            f"{what} runs on the simulated arm and camera only: use --sim (on the real arm "
+            "the alignment runs inside `picker run --port PORT`)"
         )
 
 
