@@ -20,10 +20,14 @@ from picker.arrays import ImageBGR, JointVector
 from picker.errors import MotionTimeoutError
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from picker.camera import CameraModel
     from picker.dynamixel.servo_map import ServoMap
     from picker.errors import PickerError
     from picker.kinematics import ArmModel
+    from picker.sim.render import FrameTruth
+    from picker.sim.world import World
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,33 @@ class Clock(Protocol):
 
     def now(self) -> float: ...
     def sleep(self, dt: float) -> None: ...
+
+
+@runtime_checkable
+class SteppedClock(Clock, Protocol):
+    """Simulated time, which passes only in ``sleep``: devices ``subscribe`` to each step
+    (a :class:`picker.clock.SimClock`; a wall clock is not one). Its seconds are
+    simulated seconds."""
+
+    def subscribe(self, advance: Callable[[], None]) -> None: ...
+
+
+@runtime_checkable
+class TruthSource(Protocol):
+    """A simulated camera that knows what it rendered: ``last_truth``, the ground truth of
+    its last frame (None before the first). For ``--detector truth`` and scoring."""
+
+    @property
+    def last_truth(self) -> FrameTruth | None: ...
+
+
+@runtime_checkable
+class WorldSource(Protocol):
+    """A simulated rig (in-process or HIL): ``world``, the table it simulates (blocks,
+    bins), for recordings and scoring against the truth."""
+
+    @property
+    def world(self) -> World: ...
 
 
 @runtime_checkable

@@ -26,7 +26,7 @@ from picker.poses import survey_configuration
 
 @dataclass
 class RealRig:
-    """A :class:`picker.interfaces.Rig` on hardware (also the HIL rig's driver half)."""
+    """A :class:`picker.interfaces.Rig` on hardware: the arm on a serial port, a camera."""
 
     arm: DynamixelArm
     camera: Camera
@@ -78,7 +78,8 @@ def make_real_rig(
     port: str | None = None,
     models: tuple[ServoMap, ArmModel, CameraModel] | None = None,
 ) -> RealRig:
-    """Open the arm and check the camera against its calibration; nothing moves yet.
+    """Check the camera against its calibration, then open the arm and enable it (the
+    driver's safe start: torque on, holding where it is); nothing has moved.
 
     Args:
         servo_map: the arm's servo map (``hardware/arm4.toml``).
@@ -102,8 +103,6 @@ def make_real_rig(
             intrinsics,
             f"calibrated for {cam_model.width}x{cam_model.height} images, the camera gives {w}x{h}",
         )
-    if not hasattr(camera, "paced"):
-        camera.paced = True  # type: ignore[misc]  # a real camera's read() waits for frames
     arm = DynamixelArm(sm, port=port)
     try:
         arm.open()

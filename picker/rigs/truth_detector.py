@@ -8,21 +8,20 @@ it is the upper bound the trained detector is measured against.
 from __future__ import annotations
 
 from picker.detection.detector import Detection
-from picker.interfaces import Frame
-from picker.sim.camera import SimCamera
+from picker.interfaces import Frame, TruthSource
 
 
 class TruthDetector:
     """Boxes and labels of the blocks in the last frame the simulated camera rendered.
 
     Args:
-        camera: the simulated camera whose frames are detected.
+        camera: the simulated camera whose frames are detected (its ``last_truth``).
         min_visible: fiducials that must be visible for a block to count as seen.
     """
 
     classes: tuple[str, ...] = ()
 
-    def __init__(self, camera: SimCamera, min_visible: int = 0) -> None:
+    def __init__(self, camera: TruthSource, min_visible: int = 0) -> None:
         self.camera = camera
         self.min_visible = min_visible
 

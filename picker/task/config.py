@@ -5,8 +5,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from picker.errors import ConfigError, PickerError
+
+if TYPE_CHECKING:
+    from picker.task.survey import SurveyCover
 
 
 @dataclass(frozen=True)
@@ -14,7 +18,8 @@ class TaskConfig:
     """How the task moves, checks and retries.
 
     Heights are of the tool frame (between the fingertips) above the table, except
-    ``align_height``, the camera's height above the block's top face at s*.
+    ``approach_height`` and ``look_height``, the camera's above the block's top face (the
+    height of the alignment itself is s*'s, taught with the desired features).
     """
 
     survey_yaws: tuple[float, ...] = (0.0, 0.45, -0.45)  # waist turns of the survey pose [rad]
@@ -37,7 +42,6 @@ class TaskConfig:
     frame_timeout_s: float = 0.2  # no fresh camera frame for this long: stop
     move_timeout_s: float = 8.0
     move_tol: float = 0.01  # rad
-    max_blocks: int = 12
 
 
 def parse_sort(text: str | None, classes: Sequence[str], bins: Mapping[str, str]) -> dict[str, str]:
@@ -110,6 +114,7 @@ class Table:
     square_side: float
     classes: tuple[str, ...]
     bins: tuple[BinPlace, ...]
+    survey_cover: SurveyCover | None = None  # views that cover the blocks (picker.task.survey)
 
     @staticmethod
     def from_scene(scene: object) -> Table:
@@ -119,6 +124,7 @@ class Table:
             ConfigError: two bins share a name, or a class has no bin (its blocks would be
                 left out of the task), naming them and the scene file.
         """
+        from picker.task.survey import cover_from_scene
         from picker.visual_servo.align_result import fiducial_square_side
 
         s = scene
@@ -135,6 +141,7 @@ class Table:
                 BinPlace(b.name, b.label, tuple(b.center), tuple(b.size), b.capacity)
                 for b in s.bins  # type: ignore[attr-defined]
             ),
+            survey_cover=cover_from_scene(s),
         )
 
     def bin(self, name: str) -> BinPlace:

@@ -1,9 +1,9 @@
-"""Build what one ``picker run`` needs (rig, detector, request) and run the task.
+"""What one ``picker run`` needs besides its rig (the request, the detector) and running
+the task on a rig, with the run's exit code.
 
-Three backends, one code path: ``sim`` (in-process, sim clock), ``hil`` (the real driver
-over a pseudo-terminal to the emulated servo bus, the simulated camera following the
-emulated joints; the emulator is started and stopped here) and ``real`` (the arm on a
-serial port and a USB camera, every calibration file checked before anything moves).
+The rig is built by the caller (``picker.rigs``: sim, HIL or the real arm; one code path
+for all three) after everything here has been checked, so that a bad request or detector
+is found before a port opens; :func:`run_task` holds it in a ``with`` until the task ends.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from picker.errors import PickerError
-from picker.interfaces import Rig
+from picker.interfaces import Rig, TruthSource
 from picker.task.config import Request, Table, TaskConfig, parse_sort
 from picker.task.interrupts import EXIT_TERMINATED
 from picker.task.machine import PickAndPlace, TaskListener
@@ -45,9 +45,9 @@ def load_detector(spec: str, rig: Rig | None = None) -> BlockDetector:
     if spec == "truth":
         from picker.rigs.truth_detector import TruthDetector
 
-        if rig is None or not hasattr(rig.camera, "last_truth"):
+        if rig is None or not isinstance(rig.camera, TruthSource):
             raise PickerError("--detector truth needs a simulated camera (--sim or --hil)")
-        return TruthDetector(rig.camera)  # type: ignore[arg-type]
+        return TruthDetector(rig.camera)
     from picker.detection.detector import Detector
 
     return Detector.load(spec)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from picker.interfaces import Frame, Rig
+from picker.interfaces import Frame, Rig, WorldSource
 from picker.visual_servo.align_result import AlignResult
 
 
@@ -69,8 +69,8 @@ class TaskRecorder:
             self.rec.log(
                 f"world/arm/{name}", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3])
             )
-        world = getattr(rig, "world", None)
-        if world is not None:
+        if isinstance(rig, WorldSource):  # a simulated table: its blocks as they are
+            world = rig.world
             side = world.blocks[0].side if world.blocks else 0.03
             centres = [b.T_world_block[:3, 3] - [0, 0, side / 2] for b in world.blocks]
             self.rec.log(
