@@ -66,3 +66,11 @@ def test_reach_bound_holds_the_reachable_and_refuses_the_rest() -> None:
 def test_default_scene_still_loads() -> None:
     s = load_scene(DEFAULT)
     assert [b.capacity for b in s.bins] == [None] * 4
+
+
+def test_bin_capacity_beyond_its_floor_is_refused(tmp_path: Path) -> None:
+    p = _scene(tmp_path, ("size = [0.08, 0.08]", "size = [0.08, 0.08]\ncapacity = 5"))
+    with pytest.raises(ConfigError, match=r"bin\[0\].capacity: 5 blocks of 0.03 m .*at most 4"):
+        load_scene(p)
+    ok = _scene(tmp_path, ("size = [0.08, 0.08]", "size = [0.08, 0.08]\ncapacity = 2"))
+    assert load_scene(ok).bins[0].capacity == 2

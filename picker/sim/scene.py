@@ -210,7 +210,7 @@ def load_scene(path: str | Path) -> Scene:
         region_y=blocks["region_y"],
         min_gap=blocks["min_gap"],
         yaw_deg=blocks["yaw_deg"],
-        bins=_bins(path, doc["bin"], classes),
+        bins=_bins(path, doc["bin"], classes, side),
         lighting=LightingSpec(**doc["lighting"]),
         region_r=blocks["region_r"],
         region_bearing=None
@@ -223,10 +223,21 @@ def load_scene(path: str | Path) -> Scene:
     return scene
 
 
-def _bins(path: Path, docs: list[dict], classes: tuple[str, ...]) -> tuple[BinSpec, ...]:
-    """The bins, each labelled with a class of the scene; one name each."""
+def _bins(
+    path: Path, docs: list[dict], classes: tuple[str, ...], side: float
+) -> tuple[BinSpec, ...]:
+    """The bins, each labelled with a class of the scene; one name each; a ``capacity`` no
+    more than its floor holds side by side (the task plans fewer slots if blocks turn)."""
     bins = []
     for i, b in enumerate(docs):
+        most = math.floor(b["size"][0] / side) * math.floor(b["size"][1] / side)
+        if b["capacity"] is not None and b["capacity"] > most:
+            raise config_error(
+                path,
+                f"bin[{i}].capacity",
+                f"{b['capacity']} blocks of {side} m do not fit a {b['size'][0]} x "
+                f"{b['size'][1]} m bin side by side (at most {most})",
+            )
         if b["label"] not in classes:
             raise config_error(
                 path,

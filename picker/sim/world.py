@@ -131,24 +131,83 @@ def block_pose(x: float, y: float, yaw: float, side: float) -> np.ndarray:
     return make_T(rot_z(yaw), [x, y, side])
 
 
+def _in_region(scene: Scene, x: float, y: float) -> bool:
+    """Inside the scene's polar limits (distance and bearing from the base), if it has any."""
+    if (
+        scene.region_r is not None
+        and not scene.region_r[0] <= math.hypot(x, y) <= scene.region_r[1]
+    ):
+        return False
+    b = scene.region_bearing
+    return b is None or b[0] <= math.atan2(y, x) <= b[1]
+
+
+def _square(x: float, y: float, yaw: float, h: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[x, y]]) + np.array([[h, h], [-h, h], [-h, -h], [h, -h]]) @ [[c, s], [-s, c]]
+
+
+def block_outline(block: Block) -> np.ndarray:
+    """The block's footprint on the table (x, y), 4 x 2 [m]."""
+    T = block.T_world_block
+    return _square(float(T[0, 3]), float(T[1, 3]), block.yaw, block.side / 2)
+
+
+def squares_apart(a: np.ndarray, b: np.ndarray, gap: float) -> bool:
+    """Whether two convex outlines (N x 2) are at least ``gap`` apart along some axis of
+    their edges (separating axis test; ``gap`` 0: they may touch, never overlap)."""
+    for poly in (a, b):
+        for i in range(len(poly)):
+            e = poly[(i + 1) % len(poly)] - poly[i]
+            n = np.array([-e[1], e[0]]) / max(float(np.hypot(*e)), 1e-12)
+            pa, pb = a @ n, b @ n
+            if pa.min() >= pb.max() + gap or pb.min() >= pa.max() + gap:
+                return True
+    return False
+
+
+def _draw_poses(scene: Scene, rng: np.random.Generator, n: int) -> list[tuple[float, float, float]]:
+    """One try at ``n`` block poses (x, y, yaw) by rejection sampling; fewer if it fails."""
+    r = scene.block_side * math.sqrt(2) / 2
+    placed: list[tuple[float, float, float]] = []
+    outlines: list[np.ndarray] = []
+    for _ in range(100 * n):
+        x, y = rng.uniform(*scene.region_x), rng.uniform(*scene.region_y)
+        if not _in_region(scene, x, y):
+            continue
+        yaw = math.nan  # circles: drawn with the block's other draws (the seeds' old worlds)
+        if scene.packing == "squares":
+            yaw = math.atan2(y, x) + math.radians(rng.uniform(*scene.yaw_deg))
+            sq = _square(x, y, yaw, scene.block_side / 2)
+            ok = all(
+                math.hypot(x - px, y - py) >= 2 * r + scene.min_gap
+                or squares_apart(sq, o, scene.min_gap)
+                for (px, py, _), o in zip(placed, outlines, strict=True)
+            )
+        else:
+            sq = np.zeros((0, 2))
+            ok = all(math.hypot(x - px, y - py) >= 2 * r + scene.min_gap for px, py, _ in placed)
+        if ok:
+            placed.append((x, y, yaw))
+            outlines.append(sq)
+            if len(placed) == n:
+                break
+    return placed
+
+
 def make_world(scene: Scene, seed: int, *, max_tries: int = 2000) -> World:
     """Draw a world from a scene: block count, classes, non-overlapping poses, paints.
 
-    Placement is rejection sampling on the circumscribed circles, so blocks never touch
-    whatever their yaw. Deterministic for a given seed.
+    Placement is rejection sampling in the region (box, and the polar limits when given):
+    with ``packing = "circles"`` on the circumscribed circles, so blocks never touch
+    whatever their yaw; with ``"squares"`` on the blocks' outlines, ``min_gap`` apart (0:
+    they may touch). Deterministic for a given seed.
     """
     rng = np.random.default_rng(seed)
     n = int(rng.integers(scene.block_count[0], scene.block_count[1] + 1))
-    r = scene.block_side * math.sqrt(2) / 2
-    placed: list[tuple[float, float]] = []
+    placed: list[tuple[float, float, float]] = []
     for _attempt in range(max_tries // 100):
-        placed = []
-        for _ in range(100 * n):
-            x, y = rng.uniform(*scene.region_x), rng.uniform(*scene.region_y)
-            if all(math.hypot(x - px, y - py) >= 2 * r + scene.min_gap for px, py in placed):
-                placed.append((x, y))
-                if len(placed) == n:
-                    break
+        placed = _draw_poses(scene, rng, n)
         if len(placed) == n:
             break
     else:
@@ -159,9 +218,10 @@ def make_world(scene: Scene, seed: int, *, max_tries: int = 2000) -> World:
     blocks = []
     # Cycle through the classes before repeating, so small worlds still show variety.
     labels = list(rng.permutation(scene.classes))
-    for i, (x, y) in enumerate(placed):
+    for i, (x, y, yaw) in enumerate(placed):
         label = labels[i % len(labels)]
-        yaw = math.atan2(y, x) + math.radians(rng.uniform(*scene.yaw_deg))
+        if math.isnan(yaw):
+            yaw = math.atan2(y, x) + math.radians(rng.uniform(*scene.yaw_deg))
         blocks.append(
             Block(
                 id=i,

@@ -35,6 +35,7 @@ from picker.task.plan import new_name, plan_blocks
 from picker.task.report import BlockReport, RunReport
 from picker.task.runner import BlockDetector, StateMachine, TaskListener
 from picker.task.states import Event, State
+from picker.task.survey import survey_poses
 from picker.task.targeting import bin_slot, choose_near, grasp_pose, label_at
 from picker.task.watchdog import FreshFrames
 from picker.visual_servo.align import (
@@ -97,6 +98,7 @@ class PickAndPlace(StateMachine):
             State.FAULT: self._fault,
         }  # fmt: skip
         self._pose_i = 0
+        self._survey_qs: list[np.ndarray] | None = None
         self._sightings: list[Sighting] = []
         self._queue: list[BlockReport] = []
         self._aligned: AlignResult | None = None
@@ -131,9 +133,12 @@ class PickAndPlace(StateMachine):
         return E.OK
 
     def _survey_pose(self, i: int) -> np.ndarray:
-        q = self.rig.q_home.copy()
-        q[0] += self.cfg.survey_yaws[i]
-        return np.clip(q, self.rig.model.lower, self.rig.model.upper)
+        if self._survey_qs is None:  # the waist turns, or views that cover the table
+            self._survey_qs = survey_poses(
+                self.rig.model, self.rig.camera_model, self.rig.q_home, self.cfg.survey_yaws,
+                self.table.survey_cover, self.table.block_side,
+            )  # fmt: skip
+        return self._survey_qs[i]
 
     def _survey(self) -> Event:
         self.mover.move(self._survey_pose(self._pose_i), f"survey pose {self._pose_i + 1}")
@@ -150,14 +155,14 @@ class PickAndPlace(StateMachine):
             self.fiducials, t.square_side, t.block_side,
         )  # fmt: skip
         self._pose_i += 1
-        if self._pose_i < len(self.cfg.survey_yaws):
+        if self._pose_i < len(self._survey_qs or ()):
             return E.MORE
         self._plan()
         return E.SURVEYED
 
     def _plan(self) -> None:
         q0 = self._q()
-        n = len(self.cfg.survey_yaws)
+        n = len(self._survey_qs or ())
         self._queue = plan_blocks(
             self.report, self._sightings, self.table, self.request, self.mover, q0,
             self.rig.model.fk(q0, "tool")[:2, 3], f"after {n} survey poses",

@@ -1,0 +1,107 @@
+"""The crowded table (sim/crowded.toml): 12-20 blocks over the reachable table, blocks that
+may touch, survey views that cover it all, bins with a slot for every block, and the
+bench's check that no block was set down on another."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from picker.bench.pick import stacked_blocks
+from picker.camera import load_camera
+from picker.paths import data_path
+from picker.poses import camera_down
+from picker.sim.scene import load_scene, reach_radius
+from picker.sim.world import block_outline, block_pose, make_world, squares_apart
+from picker.task.bins import capacity
+from picker.task.config import Table
+from picker.task.survey import cover_eyes, cover_poses, survey_poses
+
+CROWDED = data_path("sim", "crowded.toml")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene(CROWDED)
+
+
+def test_worlds_fill_the_reachable_table(scene) -> None:
+    touching = 0
+    reach = reach_radius(scene.arm, scene.block_side / 2)
+    for seed in range(6):
+        w = make_world(scene, seed)
+        assert 12 <= len(w.blocks) <= 20
+        xy = np.array([b.T_world_block[:2, 3] for b in w.blocks])
+        r, bearing = np.hypot(xy[:, 0], xy[:, 1]), np.degrees(np.arctan2(xy[:, 1], xy[:, 0]))
+        assert np.all((r >= 0.12) & (r <= 0.29) & (r < reach)) and np.all(np.abs(bearing) <= 75)
+        assert all(w.bin_at(p) is None for p in xy)  # no block starts in a bin
+        for a, b in itertools.combinations(w.blocks, 2):
+            assert squares_apart(block_outline(a), block_outline(b), 0.0)  # never overlap
+            d = np.linalg.norm(a.T_world_block[:2, 3] - b.T_world_block[:2, 3])
+            touching += d < a.side * math.sqrt(2)  # closer than circles allow
+        per_class = {c: sum(b.label == c for b in w.blocks) for c in scene.classes}
+        table = Table.from_scene(scene)
+        for bin_ in table.bins:
+            assert per_class[bin_.label] <= capacity(bin_, scene.block_side)
+    assert touching > 0  # packed on outlines, not on circumscribed circles
+
+
+def test_survey_views_cover_the_block_region(scene) -> None:
+    """Every point of the region is inside some view's image (projected through the camera
+    at the view's eye), with a block side to spare, and the arm reaches every view."""
+    from picker.poses import survey_configuration
+    from picker.rigs.sim import load_rig_parts
+
+    table = Table.from_scene(scene)
+    cover = table.survey_cover
+    assert cover is not None
+    camera = load_camera(data_path("calibration", "sim_camera.yaml"))
+    eyes = cover_eyes(cover, camera, scene.block_side)
+    assert len(eyes) > 3
+    rng = np.random.default_rng(0)
+    r = rng.uniform(0.12, 0.29, 400)
+    b = rng.uniform(*cover.bearing, 400)
+    pts = np.column_stack([r * np.cos(b), r * np.sin(b), np.full(400, scene.block_side)])
+    seen = np.zeros(400, bool)
+    margin = camera.fx * scene.block_side / 2 / (cover.height - scene.block_side)
+    for x, y, yaw in eyes:
+        T_cw = np.linalg.inv(camera_down(x, y, cover.height, yaw))
+        pc = pts @ T_cw[:3, :3].T + T_cw[:3, 3]
+        uv = pc[:, :2] / pc[:, 2:3] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
+        inside = (uv[:, 0] > margin) & (uv[:, 0] < camera.width - margin)
+        seen |= inside & (uv[:, 1] > margin) & (uv[:, 1] < camera.height - margin)
+    assert seen.all(), pts[~seen][:5]
+    _, _, model, _ = load_rig_parts(scene, None, None)
+    q0 = survey_configuration(model)
+    qs = cover_poses(model, camera, cover, scene.block_side, q0)
+    assert len(qs) == len(eyes)
+    for q, (x, y, _) in zip(qs, eyes, strict=True):
+        assert model.within_limits(q)
+        p = model.fk(q, "camera")[:3, 3]
+        assert abs(p[2] - cover.height) < 0.01 and math.hypot(p[0] - x, p[1] - y) < 0.03
+
+
+def test_default_table_keeps_its_three_waist_turns() -> None:
+    from picker.poses import survey_configuration
+    from picker.rigs.sim import load_rig_parts
+
+    s = load_scene(data_path("sim", "default.toml"))
+    assert Table.from_scene(s).survey_cover is None
+    _, _, model, camera = load_rig_parts(s, None, None)
+    q0 = survey_configuration(model)
+    qs = survey_poses(model, camera, q0, (0.0, 0.45, -0.45), None, s.block_side)
+    assert [round(float(q[0] - q0[0]), 6) for q in qs] == [0.0, 0.45, -0.45]
+
+
+def test_bench_finds_a_block_set_down_on_another(scene) -> None:
+    w = make_world(scene, 1)
+    a, b, c = w.blocks[:3]
+    for blk, dx in ((a, 0.0), (b, 0.02), (c, -0.04)):  # a and b overlap, c clear of both
+        blk.T_world_block = block_pose(dx, 0.17, 0.3, scene.block_side)
+        blk.in_bin = "cat bin"
+    assert stacked_blocks(w) == {a.id, b.id}
+    b.in_bin = "bird bin"  # overlapping outlines in two bins: not the same floor
+    assert stacked_blocks(w) == set()
