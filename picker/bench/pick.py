@@ -1,10 +1,13 @@
 """``picker bench pick``: whole sorting tasks on randomised tables, scored on the truth.
 
-Each trial: a table with 3 of the scene's classes, 2 blocks each, drawn from seed
-``seed + i``; the controller's camera intrinsics and mount perturbed and 0.3 px centroid
-noise, as in ``bench align``; the shipped detector. A block counts as placed when the
-simulator finds it in the bin of its *true* class (a mislabelled block put in the wrong bin
-is a failure). Feasible blocks are those the task did not report infeasible.
+Each trial draws a table from seed ``seed + i``: by default one with 3 of the default
+scene's classes, 2 blocks each; with ``scene`` that scene's own tables (``sim/crowded.toml``:
+12-20 blocks). The controller's camera intrinsics and mount are perturbed and 0.3 px
+centroid noise added, as in ``bench align``; the rig is built with those beliefs. A block
+counts as placed when the simulator finds it in the bin of its *true* class resting on the
+bin's floor (a mislabelled block in the wrong bin, or one set down on another block, is a
+failure; ``stacked`` counts the latter). Feasible blocks are those the task did not report
+infeasible or bound for a full bin (``bin_full``).
 """
 
 from __future__ import annotations
@@ -13,53 +16,90 @@ import sys
 import time
 import traceback
 from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from picker.bench.align import BENCH_NOISE_PX
 from picker.bench.trials import BENCH_PERTURBATION, perturbed_models, pixel_noise
+from picker.interfaces import Rig, WorldSource
 from picker.paths import data_path
-from picker.sim.scene import load_scene
+from picker.sim.scene import Scene, load_scene
+from picker.sim.world import World
 from picker.task.config import Table
 from picker.task.launch import load_detector, make_request
 from picker.task.machine import PickAndPlace
 
 
-def _rig(scene, seed: int, arm: str | None, hil: bool):
+class TruthRig(Rig, WorldSource, Protocol):
+    """A rig on the simulator (in-process or HIL): the world it simulates is the truth."""
+
+
+def _rig(scene: Scene, seed: int, arm: str | None, hil: bool, rng: np.random.Generator) -> TruthRig:
+    """The rig, its controller believing the perturbed arm and camera models."""
+    from picker.rigs.sim import load_rig_parts
+
+    _, _, true_model, true_camera = load_rig_parts(scene, arm, None)
+    model, camera = perturbed_models(true_model, true_camera, BENCH_PERTURBATION, rng)
     if hil:
         from picker.rigs.hil import make_hil_rig
 
-        return make_hil_rig(scene, seed, arm=arm)
+        rig = make_hil_rig(scene, seed, arm=arm)
+        rig.model, rig.camera_model = model, camera  # make_hil_rig takes no beliefs yet
+        return rig
     from picker.rigs.sim import make_rig
 
-    return make_rig(scene, seed, arm=arm)
+    return make_rig(scene, seed, arm=arm, belief_model=model, belief_camera=camera)
 
 
-def run_pick_trial(seed: int, arm: str | None, hil: bool, detector, detector_spec: str) -> dict:
-    """One sorting task; returns its scores (see the module docstring)."""
-    base = load_scene(data_path("sim", "default.toml"))
-    rng = np.random.default_rng(seed + 7_000_001)
+def stacked_blocks(world: World) -> set[int]:
+    """Ids of the blocks in a bin whose outline overlaps another's there (one rests on the
+    other: the simulator drops a released block flat, so an overlap is a stack)."""
+    from picker.sim.world import block_outline, squares_apart
+
+    inside = [b for b in world.blocks if b.in_bin is not None]
+    out: set[int] = set()
+    for i, a in enumerate(inside):
+        for b in inside[i + 1 :]:
+            if a.in_bin == b.in_bin and not squares_apart(block_outline(a), block_outline(b), 0):
+                out |= {a.id, b.id}
+    return out
+
+
+def _trial_scene(base: Scene, rng: np.random.Generator, default: bool) -> Scene:
+    """The default scene cut to 3 random classes x 2 blocks, or the given scene as it is."""
+    if not default:
+        return base
     classes = tuple(str(c) for c in rng.choice(base.classes, 3, replace=False))
-    scene = replace(base, block_count=(6, 6), classes=classes)
+    return replace(base, block_count=(6, 6), classes=classes)
+
+
+def run_pick_trial(
+    seed: int, arm: str | None, hil: bool, detector, detector_spec: str, scene: Path | None = None
+) -> dict:
+    """One sorting task; returns its scores (see the module docstring)."""
+    base = load_scene(scene or data_path("sim", "default.toml"))
+    rng = np.random.default_rng(seed + 7_000_001)
+    scene_ = _trial_scene(base, rng, scene is None)
     t_wall = time.perf_counter()
-    rig = _rig(scene, seed, arm, hil)
+    rig = _rig(scene_, seed, arm, hil, rng)
     with rig:
-        true_model = getattr(rig, "true_model", rig.model)
-        rig.model, rig.camera_model = perturbed_models(
-            true_model, rig.camera.model, BENCH_PERTURBATION, rng
-        )
-        table = Table.from_scene(scene)
+        table = Table.from_scene(scene_)
         det = detector if detector is not None else load_detector(detector_spec, rig)
         task = PickAndPlace(
             rig, det, table, make_request(table, None, None, None),
             measure=pixel_noise(BENCH_NOISE_PX, rng),
         )  # fmt: skip
         report = task.run()
-        truth_bins = {b.label: b.name for b in scene.bins}
-        infeasible = [b for b in report.blocks if b.outcome == "infeasible"]
-        placed = sum(b.in_bin == truth_bins[b.label] for b in rig.world.blocks)
+        truth_bins = {b.label: b.name for b in scene_.bins}
+        stacked = stacked_blocks(rig.world)
+        placed = sum(
+            b.in_bin == truth_bins[b.label] and b.id not in stacked for b in rig.world.blocks
+        )
         n = len(rig.world.blocks)
-    feasible = n - len(infeasible)
+    infeasible = sum(b.outcome == "infeasible" for b in report.blocks)
+    full = sum(b.outcome == "failed" and "is full" in b.reason for b in report.blocks)
     fails = [
         {"seed": seed, "block": b.name, "state": b.failed_in, "reason": b.reason}
         for b in report.blocks
@@ -71,10 +111,14 @@ def run_pick_trial(seed: int, arm: str | None, hil: bool, detector, detector_spe
     survey = report.sim_s - sum(sum(b.phase_s.values()) for b in report.blocks)
     return {
         "placed": placed,
-        "feasible": feasible,
-        "infeasible": len(infeasible),
-        "completed": report.state == "DONE" and placed == feasible,
+        "feasible": n - infeasible - full,
+        "infeasible": infeasible,
+        "bin_full": full,
+        "stacked": len(stacked),
+        "blocks": n,
+        "completed": report.state == "DONE" and placed == n - infeasible - full,
         "block_s": [t + survey / max(len(per_block), 1) for t in per_block],
+        "task_sim_s": report.sim_s,
         "failures": fails,
         "wall_s": time.perf_counter() - t_wall,
     }
@@ -87,17 +131,21 @@ def bench_pick(
     hil: bool = False,
     detector: str = "blocks",
     progress: bool = True,
+    scene: Path | None = None,
 ) -> dict:
     """Sorting tasks on randomised tables (see the module docstring); one JSON-ready dict."""
+    if scene is not None:
+        load_scene(scene)  # a bad file is one error before any trial, not one per trial
     det = None if detector == "truth" else load_detector(detector, None)  # type: ignore[arg-type]
-    placed = feasible = infeasible = completed = 0
+    tot = dict.fromkeys(("placed", "feasible", "infeasible", "bin_full", "stacked", "blocks"), 0)
+    completed = unhandled = 0
     block_s: list[float] = []
+    task_s: list[float] = []
     failures: list[dict] = []
     walls: list[float] = []
-    unhandled = 0
     for i in range(trials):
         try:
-            r = run_pick_trial(seed + i, arm, hil, det, detector)
+            r = run_pick_trial(seed + i, arm, hil, det, detector, scene)
         except Exception as e:  # the target is none: count it, keep going
             unhandled += 1
             failures.append(
@@ -105,16 +153,16 @@ def bench_pick(
                  "reason": "".join(traceback.format_exception_only(e)).strip()}
             )  # fmt: skip
             continue
-        placed += r["placed"]
-        feasible += r["feasible"]
-        infeasible += r["infeasible"]
+        for k in tot:
+            tot[k] += r[k]
         completed += r["completed"]
         block_s += r["block_s"]
+        task_s.append(r["task_sim_s"])
         failures += r["failures"]
         walls.append(r["wall_s"])
         if progress:
             print(
-                f"\rbench pick: task {i + 1}/{trials}, placed {placed}/{feasible}",
+                f"\rbench pick: task {i + 1}/{trials}, placed {tot['placed']}/{tot['feasible']}",
                 end="", file=sys.stderr,
             )  # fmt: skip
     if progress:
@@ -122,13 +170,15 @@ def bench_pick(
     return {
         "arm": arm or "arm4",
         "hil": hil,
+        "scene": str(scene) if scene is not None else None,
         "trials": trials,
-        "blocks_placed_rate": round(placed / feasible, 4) if feasible else None,
+        "blocks_placed_rate": round(tot["placed"] / tot["feasible"], 4)
+        if tot["feasible"]
+        else None,
         "tasks_completed_rate": round(completed / trials, 4) if trials else None,
         "block_s_median": round(float(np.median(block_s)), 3) if block_s else None,
-        "infeasible": infeasible,
-        "placed": placed,
-        "feasible": feasible,
+        "task_sim_s_max": round(max(task_s), 1) if task_s else None,
+        **tot,
         "unhandled_exceptions": unhandled,
         "failures": failures,
         "wall_s_per_task": round(float(np.mean(walls)), 2) if walls else None,

@@ -78,13 +78,18 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
     b.add_argument("--hil", action="store_true", help="through the real driver and emulated bus")
     b.add_argument("--detector", default="blocks", help="model folder, or 'truth'")
+    b.add_argument(
+        "--scene", metavar="FILE", help="that scene's tables as drawn (e.g. sim/crowded.toml)"
+    )
     b.set_defaults(func=cmd_bench_pick)
 
 
 def cmd_bench_pick(args: argparse.Namespace) -> int:
     from picker.bench.pick import bench_pick
 
-    print(json.dumps(bench_pick(args.trials, args.seed, args.arm, args.hil, args.detector)))
+    scene = None if args.scene is None else Path(args.scene)
+    r = bench_pick(args.trials, args.seed, args.arm, args.hil, args.detector, scene=scene)
+    print(json.dumps(r))
     return 0
 
 
