@@ -108,9 +108,11 @@ class BusPort:
     # -- port --------------------------------------------------------------------------------
 
     def open(self) -> None:
-        """Open the port (see :func:`picker.hardware.ports.open_port` for the errors)."""
+        """Open the port (see :func:`picker.hardware.ports.open_port` for the errors); after
+        :meth:`close`, a lost port is opened afresh."""
         if self.port is None:
             self.port = open_port(self.port_name, self.baud, latency_ms=self.latency_ms)
+            self.lost = None  # a port that came back (re-plugged, emulator restarted)
 
     @property
     def is_open(self) -> bool:

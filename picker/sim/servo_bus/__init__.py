@@ -17,10 +17,23 @@ and temperature), :mod:`~picker.sim.servo_bus.dispatch` (the instruction table),
 :mod:`~picker.sim.servo_bus.link` (the pty and its thread) and
 :mod:`~picker.sim.servo_bus.local` (an in-process ``emu://`` port for deterministic tests).
 
-Faults (:mod:`~picker.sim.servo_bus.faults`): ``drop`` / ``corrupt`` probabilities per
-status packet, :meth:`ServoBusEmulator.delay_status` (answers late, as from a loaded host),
-:attr:`EmulatedServo.silent` (a disconnected servo), :meth:`EmulatedServo.inject_alarm` and
-:meth:`ServoBusEmulator.schedule_alarm` (an alarm after N seconds on the emulator's clock).
+Faults (:mod:`~picker.sim.servo_bus.faults`), for tests and the fault-soak bench:
+
+- ``drop`` / ``corrupt``: probabilities per status packet (a noisy line);
+- :meth:`ServoBusEmulator.delay_status` ``(seconds, count=1, servo_id=None)``: the next
+  instructions answered late, as from a loaded host;
+- :meth:`ServoBusEmulator.inject_alarm` ``(servo_id, name_or_bits)``: an alarm now, e.g.
+  ``0x20`` overload mid-move (torque off where the Shutdown register says, as an MX-28
+  does); :meth:`ServoBusEmulator.schedule_alarm` after N seconds on the emulator's clock;
+  :meth:`ServoBusEmulator.clear_alarm` (cause gone, servo restarted);
+- :meth:`ServoBusEmulator.drop_port` ``(seconds=None)``: the port vanishes (an unplugged
+  adapter: the driver's ``PortLostError``, then ``PortNotFoundError`` for new sessions)
+  and comes back after ``seconds`` or at :meth:`ServoBusEmulator.restore_port`, which
+  returns the port to open again (the same ``emu://`` URL or ``link`` symlink; a bare pty
+  its old number where the kernel has it free). ``stop()`` then ``start()`` is a
+  restarted emulator: the same servos, on a new pty;
+- :attr:`EmulatedServo.silent`: a disconnected servo.
+
 Obstacles: :meth:`ServoBusEmulator.set_obstacle` stalls a servo where something blocks it
 (fingers on a block), its present load rising towards its torque limit.
 

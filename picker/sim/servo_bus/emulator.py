@@ -21,7 +21,7 @@ from picker.dynamixel import packets as pk
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
 from picker.interfaces import Clock
 from picker.sim.servo_bus.dispatch import dispatch
-from picker.sim.servo_bus.faults import StatusFaults
+from picker.sim.servo_bus.faults import StatusFaults, alarm_names
 from picker.sim.servo_bus.motion import STEP_PERIOD_S, Obstacle
 from picker.sim.servo_bus.servo import EmulatedServo, ServoBusEmulatorError
 
@@ -123,12 +123,18 @@ class ServoBusEmulator:
             from picker.sim.servo_bus.local import LocalLink
 
             self._link = LocalLink(self)
-        self.port: str = self._link.port
+        self._restore_timer: threading.Timer | None = None
         subscribe = getattr(self.clock, "subscribe", None)
         if subscribe is not None:
             subscribe(self.advance)  # a stepped clock: move as its time passes
 
     # ----------------------------------------------------------------- servos
+
+    @property
+    def port(self) -> str:
+        """What to open: the pty's slave device path, or the ``emu://`` URL (after
+        :meth:`restore_port`, the path of the new pty; see there)."""
+        return self._link.port
 
     @property
     def servos(self) -> dict[int, EmulatedServo]:
@@ -147,6 +153,65 @@ class ServoBusEmulator:
             raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
         with self.lock:
             self.servos[servo_id].obstacle = obstacle
+
+    # ----------------------------------------------------------------- faults (API)
+
+    def inject_alarm(self, servo_id: int, alarm: str | int) -> None:
+        """Raise an alarm on a servo now, as its own protection does mid-move.
+
+        Args:
+            alarm: a name (``"overload"``, ``"overheating"``, ``"input_voltage"``, ...) or
+                the bits as the servo reports them (Protocol 1.0: the status error byte's
+                alarm bits; 2.0: Hardware Error Status), e.g. ``0x20``: overload on both.
+
+        Torque goes off where the servo's Shutdown register selects the alarm (an MX-28's
+        default: overload and overheating), and every status packet carries it from now.
+        """
+        servo = self._servo(servo_id)
+        with self.lock:
+            for name in alarm_names(alarm, servo.alarm_names, self.protocol):
+                servo.inject_alarm(name)
+
+    def clear_alarm(self, servo_id: int) -> None:
+        """The alarm's cause is gone and the servo was restarted (P2's Hardware Error
+        Status is latched until then): torque off, goal = present, no alarm."""
+        servo = self._servo(servo_id)
+        with self.lock:
+            servo.clear_alarm()
+            servo.reboot()
+
+    def drop_port(self, seconds: float | None = None) -> None:
+        """The port vanishes now, as an unplugged USB adapter's does: every read and write
+        of a session that has it open fails (the driver's ``PortLostError``), and the path
+        is gone (``PortNotFoundError``) until it comes back, after ``seconds`` of wall
+        time or at :meth:`restore_port` (None: only then). The servos keep their state."""
+        if seconds is not None and not (math.isfinite(seconds) and 0 <= seconds <= 3600):
+            raise ServoBusEmulatorError(f"drop_port: seconds must be in [0, 3600], got {seconds}")
+        self._cancel_restore()
+        self._link.drop()
+        if seconds is not None:
+            self._restore_timer = threading.Timer(seconds, self._link.restore)
+            self._restore_timer.daemon = True
+            self._restore_timer.start()
+
+    def restore_port(self) -> str:
+        """The port is back (no-op if it is up); returns :attr:`port`, to open again in a
+        new session. The ``emu://`` URL and a ``link`` symlink stay the same; a pty gets its
+        old number back where the kernel has it free (it hands out the lowest free number,
+        and a session still holding the old pty open keeps that one taken)."""
+        self._cancel_restore()
+        self._link.restore()
+        return self.port
+
+    def _cancel_restore(self) -> None:
+        if self._restore_timer is not None:
+            self._restore_timer.cancel()
+            self._restore_timer = None
+
+    def _servo(self, servo_id: int) -> EmulatedServo:
+        if servo_id not in self.servos:
+            raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
+        return self.servos[servo_id]
 
     def schedule_alarm(self, servo_id: int, name: str, after_s: float) -> None:
         """Raise alarm ``name`` on servo ``servo_id`` once ``after_s`` seconds have passed
@@ -267,12 +332,14 @@ class ServoBusEmulator:
     # ----------------------------------------------------------------- lifecycle
 
     def start(self) -> ServoBusEmulator:
-        """Start serving the link (the pty's thread); returns self."""
+        """Start serving the link (the pty's thread); returns self. After :meth:`stop`, the
+        servos answer again as they were (a restarted emulator), on a new pty."""
         self._link.start()
         return self
 
     def stop(self) -> None:
         """Stop serving, close the link and remove the symlink. Idempotent."""
+        self._cancel_restore()
         self._link.stop()
 
     @property

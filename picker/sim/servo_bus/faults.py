@@ -13,6 +13,7 @@ import math
 import random
 from dataclasses import dataclass
 
+from picker.dynamixel.control_table import ALARM_BITS_P1, HARDWARE_ERROR_BITS_P2
 from picker.sim.servo_bus.servo import ServoBusEmulatorError
 
 
@@ -76,3 +77,29 @@ class StatusFaults:
             raw = bytes(flipped)
             stats["corrupted"] += 1
         return raw
+
+
+def alarm_names(alarm: str | int, known: tuple[str, ...], protocol: float) -> list[str]:
+    """The alarm names of ``alarm``: a name, or bits as the servo reports them (P1: the
+    status error byte, P2: Hardware Error Status).
+
+    Raises:
+        ServoBusEmulatorError: an unknown name, no bit set, or a bit that is no alarm of
+            this protocol (P1's range, checksum and instruction bits are results).
+    """
+    if isinstance(alarm, str):
+        if alarm not in known:
+            raise ServoBusEmulatorError(
+                f"no alarm {alarm!r} on protocol {protocol}; known: {', '.join(known)}"
+            )
+        return [alarm]
+    bits = ALARM_BITS_P1 if protocol < 2 else HARDWARE_ERROR_BITS_P2
+    if not 0 < alarm <= 0xFF:
+        raise ServoBusEmulatorError(f"alarm bits must be in 0x01..0xFF, got {alarm:#x}")
+    names = [bits.get(b, "") for b in range(8) if alarm >> b & 1]
+    if not all(n in known for n in names):
+        raise ServoBusEmulatorError(
+            f"alarm bits {alarm:#04x}: not all alarms on protocol {protocol} "
+            f"({', '.join(f'{1 << b:#04x} {n}' for b, n in sorted(bits.items()) if n in known)})"
+        )
+    return names

@@ -52,6 +52,37 @@ def _holders(device: str) -> list[int]:
     return sorted(pids)
 
 
+def _open_pty(want: str | None = None) -> tuple[int, int]:
+    """A new pseudo-terminal (master, slave), its slave in raw mode.
+
+    With ``want`` (``/dev/pts/N``), ptys with lower numbers that come first are held and
+    let go again, so the new one gets number N if it is free.
+    """
+    held: list[tuple[int, int]] = []
+    try:
+        while True:
+            master, slave = os.openpty()
+            name = os.ttyname(slave)
+            lower = want is not None and name != want and _pts_number(name) < _pts_number(want)
+            if not lower or len(held) >= 64:
+                break
+            held.append((master, slave))
+    finally:
+        for fds in held:
+            for fd in fds:
+                os.close(fd)
+    # Raw mode on the slave: no echo, no CR/LF mapping, no ^C or ^S handling, so every
+    # byte (0x03, 0x0D, 0x11, ...) passes unchanged even before a client sets the port up.
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    return master, slave
+
+
+def _pts_number(name: str) -> int:
+    tail = Path(name).name
+    return int(tail) if tail.isdigit() else -1
+
+
 class PtyLink:
     """Serve an emulator on a new pseudo-terminal.
 
@@ -71,11 +102,7 @@ class PtyLink:
         self._symlink = Path(symlink) if symlink is not None else None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._master, self._slave = os.openpty()
-        # Raw mode on the slave: no echo, no CR/LF mapping, no ^C or ^S handling, so every
-        # byte (0x03, 0x0D, 0x11, ...) passes unchanged even before a client sets the port up.
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
+        self._master, self._slave = _open_pty()
         self.port: str = os.ttyname(self._slave)
 
     @property
@@ -83,9 +110,17 @@ class PtyLink:
         return self._thread is not None and self._thread.is_alive()
 
     def start(self) -> None:
-        """Make the symlink and start the serving thread (idempotent)."""
+        """Make the symlink and start the serving thread (idempotent).
+
+        After :meth:`stop`, on a new pty: at the same device path where the kernel has
+        that number free (it hands out the lowest free one; a client still holding the old
+        pty open keeps its number taken), and the symlink points to it.
+        """
         if self._thread is not None:
             return
+        if self._master < 0:
+            self._master, self._slave = _open_pty(want=self.port)
+            self.port = os.ttyname(self._slave)
         if self._symlink is not None:
             if self._symlink.is_symlink() or self._symlink.exists():
                 if not self._symlink.is_symlink():
@@ -106,6 +141,15 @@ class PtyLink:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="servo-bus-emulator", daemon=True)
         self._thread.start()
+
+    def drop(self) -> None:
+        """The port vanishes, as an unplugged adapter's does: serving stops, the pty closes
+        (its clients' reads and writes fail), the symlink goes."""
+        self.stop()
+
+    def restore(self) -> None:
+        """The port comes back (:meth:`start` after :meth:`stop`)."""
+        self.start()
 
     def stop(self) -> None:
         """Stop serving, close the pty and remove the symlink. Idempotent."""

@@ -31,7 +31,7 @@ _PACKAGE = "picker.sim.servo_bus"
 if _PACKAGE not in serial.protocol_handler_packages:
     serial.protocol_handler_packages.append(_PACKAGE)
 
-_registry: dict[str, ServoBusEmulator] = {}
+_registry: dict[str, LocalLink] = {}
 _numbers = itertools.count(1)
 _registry_lock = threading.Lock()
 
@@ -42,6 +42,9 @@ class LocalLink:
     def __init__(self, emulator: ServoBusEmulator) -> None:
         self.emulator = emulator
         self.port = f"{SCHEME}://{next(_numbers)}"
+        #: Counts the starts: a port opened before a stop stays dead after a restart, as a
+        #: file descriptor of an unplugged adapter does.
+        self.generation = 0
         self._serving = False
 
     @property
@@ -50,13 +53,24 @@ class LocalLink:
 
     def start(self) -> None:
         with _registry_lock:
-            _registry[self.port] = self.emulator
+            if self._serving:
+                return
+            self.generation += 1
+            _registry[self.port] = self
         self._serving = True
 
     def stop(self) -> None:
         with _registry_lock:
             _registry.pop(self.port, None)
         self._serving = False
+
+    def drop(self) -> None:
+        """The port vanishes (an unplugged adapter): open ports fail from now on."""
+        self.stop()
+
+    def restore(self) -> None:
+        """The port is back at the same URL, for new opens."""
+        self.start()
 
 
 class LocalSerial(SerialBase):
@@ -66,6 +80,8 @@ class LocalSerial(SerialBase):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self._emu: ServoBusEmulator | None = None
+        self._link: LocalLink | None = None
+        self._generation = 0
         self._rx = bytearray()
         self._wire: deque[tuple[float, bytes]] = deque()  # (arrival time, packet)
         super().__init__(*args, **kwargs)
@@ -74,10 +90,10 @@ class LocalSerial(SerialBase):
         if self.is_open:
             raise SerialException("port is already open")
         with _registry_lock:
-            emu = _registry.get(str(self.port))
-        if emu is None:
+            link = _registry.get(str(self.port))
+        if link is None:
             raise SerialException(f"{self.port}: no emulated bus is serving there")
-        self._emu = emu
+        self._link, self._generation, self._emu = link, link.generation, link.emulator
         self._rx.clear()
         self._wire.clear()
         self.is_open = True
@@ -90,8 +106,11 @@ class LocalSerial(SerialBase):
         pass  # nothing to configure: the baud rate only sets the wire time
 
     def _bus(self) -> ServoBusEmulator:
-        if not self.is_open or self._emu is None:
+        if not self.is_open or self._emu is None or self._link is None:
             raise PortNotOpenError()
+        if not self._link.serving or self._link.generation != self._generation:
+            # An OSError, as a vanished device gives (errno EIO).
+            raise SerialException(5, f"{self.port}: the emulated bus went away")
         return self._emu
 
     def _byte_s(self) -> float:
