@@ -17,8 +17,8 @@ from picker.config import (
     Pair,
     Seq,
     Str,
-    Table,
     Tables,
+    TableSchema,
     did_you_mean,
 )
 from picker.config.schema import Field
@@ -81,14 +81,14 @@ def test_field_converts(field: Field, value: Any, out: Any) -> None:
     assert got == out and type(got) is type(out)
 
 
-SCHEMA = Table(
+SCHEMA = TableSchema(
     {
-        "arm": Table({"name": Str(), "on_stop": Str(default="hold")}),
-        "law": Table(
-            {"gain": OneOf(Num(gt=0), Table({"lambda0": Num(gt=0)}), default=1.0)}, default={}
+        "arm": TableSchema({"name": Str(), "on_stop": Str(default="hold")}),
+        "law": TableSchema(
+            {"gain": OneOf(Num(gt=0), TableSchema({"lambda0": Num(gt=0)}), default=1.0)}, default={}
         ),
         "joint": Tables(
-            Table({"name": Str(), "id": Int(ge=0)}),
+            TableSchema({"name": Str(), "id": Int(ge=0)}),
             min_len=1,
             label=lambda key, i, raw: f"{key}[{i}][{raw.get('name')}]",
         ),

@@ -25,6 +25,7 @@ from picker.config.schema import (
     Str,
     Table,
     Tables,
+    TableSchema,
     brief,
     config_error,
     did_you_mean,
@@ -45,6 +46,7 @@ __all__ = [
     "Seq",
     "Str",
     "Table",
+    "TableSchema",
     "Tables",
     "brief",
     "config_error",
@@ -53,7 +55,7 @@ __all__ = [
 ]
 
 
-def load_toml(path: str | Path, schema: Table, what: str = "file") -> dict[str, Any]:
+def load_toml(path: str | Path, schema: TableSchema, what: str = "file") -> dict[str, Any]:
     """Read the TOML file at ``path`` and check it against ``schema``.
 
     Args:

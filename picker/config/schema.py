@@ -1,14 +1,14 @@
 """Declared configuration fields, checked on load: one reader for every file kind.
 
-A file kind declares its keys once, as a :class:`Table` of fields (types, finite ranges,
-ordered pairs, choices, defaults); :meth:`Table.check` validates a parsed document against
+A file kind declares its keys once, as a :class:`TableSchema` of fields (types, finite ranges,
+ordered pairs, choices, defaults); :meth:`TableSchema.check` validates a parsed document against
 it and returns plain Python values with the defaults filled in. Every problem is a
 :class:`~picker.errors.ConfigError` that names the file, the dotted key and the value; an
 unknown key or table is an error with a "did you mean" suggestion, so a typo never falls
 back to a default silently. Rules between fields (a fiducial smaller than its block) stay
 in each loader, which raises :func:`config_error` for them.
 
->>> SCHEMA = Table({"gain": Num(gt=0), "steps": Int(ge=1, default=10)})
+>>> SCHEMA = TableSchema({"gain": Num(gt=0), "steps": Int(ge=1, default=10)})
 >>> SCHEMA.check({"gain": 2}, "demo.toml")
 {'gain': 2.0, 'steps': 10}
 >>> SCHEMA.check({"gain": float("nan")}, "demo.toml")
@@ -55,7 +55,7 @@ __all__ = [
     "Pair",
     "Seq",
     "Str",
-    "Table",
+    "TableSchema",
     "Tables",
     "brief",
     "config_error",
@@ -215,13 +215,13 @@ class OneOf(Field):
             except ConfigError as e:
                 errors.append(e)
         # One option fitting the value's kind gives the most precise message.
-        kinds = [o for o in self.options if isinstance(value, dict) == isinstance(o, Table)]
+        kinds = [o for o in self.options if isinstance(value, dict) == isinstance(o, TableSchema)]
         if len(kinds) == 1:
             raise errors[self.options.index(kinds[0])]
         raise self.fail(path, key, value)
 
 
-class Table(Field):
+class TableSchema(Field):
     """A TOML table with declared keys; unknown keys are errors with a suggestion.
 
     Args:
@@ -267,18 +267,23 @@ class Table(Field):
             if name in value:
                 out[name] = f.check(value[name], path, sub)
             elif f.required:
-                if isinstance(f, Table):
+                if isinstance(f, TableSchema):
                     raise config_error(path, sub, f"missing [{sub}] table")
                 if isinstance(f, Tables):
                     raise config_error(path, sub, f"missing [[{sub}]] entries")
                 raise config_error(path, sub, "missing")
-            elif isinstance(f, Table) and isinstance(f.default, dict):
+            elif isinstance(f, TableSchema) and isinstance(f.default, dict):
                 out[name] = f.check(f.default, path, sub)
             else:
                 out[name] = f.default
         if self.open:
             out.update({k: v for k, v in value.items() if k not in self.fields})
         return out
+
+
+#: The old name (it clashed with :class:`picker.task.config.Table`); removed once the
+#: remaining readers (scene, servo map, camera mount) say TableSchema.
+Table = TableSchema
 
 
 class Tables(Field):
@@ -293,7 +298,7 @@ class Tables(Field):
 
     def __init__(
         self,
-        table: Table,
+        table: TableSchema,
         *,
         min_len: int = 0,
         label: Callable[[str, int, dict[str, Any]], str] | None = None,

@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
 
-from picker.config import Int, Num, Pair, Str, Table, load_toml
+from picker.config import Int, Num, Pair, Str, TableSchema, load_toml
 from picker.errors import ConfigError
 from picker.paths import data_path
 
@@ -66,9 +66,9 @@ def _ratio() -> Num:
 
 
 #: The file's declaration: every key required, ranges as the extraction needs them.
-CONFIG_SCHEMA = Table(
+CONFIG_SCHEMA = TableSchema(
     {
-        "threshold": Table(
+        "threshold": TableSchema(
             {
                 "hue_low_max": Int(ge=0, le=179),
                 "hue_high_min": Int(ge=0, le=179),
@@ -76,8 +76,8 @@ CONFIG_SCHEMA = Table(
                 "val_min": Int(ge=0, le=255),
             }
         ),
-        "morphology": Table({"open_px": Int(ge=1, le=31), "close_px": Int(ge=1, le=31)}),
-        "blob": Table(
+        "morphology": TableSchema({"open_px": Int(ge=1, le=31), "close_px": Int(ge=1, le=31)}),
+        "blob": TableSchema(
             {
                 "area_px": Pair(Num(ge=1, le=_MAX_PX)),
                 "axis_ratio_min": _ratio(),
@@ -86,7 +86,7 @@ CONFIG_SCHEMA = Table(
                 "pad_px": Int(ge=0, le=10),
             }
         ),
-        "group": Table(
+        "group": TableSchema(
             {
                 "side_px": Pair(Num(ge=1, le=_MAX_PX)),
                 "side_tolerance": _ratio(),
@@ -95,7 +95,7 @@ CONFIG_SCHEMA = Table(
                 "size_ratio": Pair(_ratio()),
             }
         ),
-        "track": Table(
+        "track": TableSchema(
             {"max_jump_px": Num(ge=0, le=_MAX_PX), "area_ratio_max": Num(ge=1, le=_MAX_PX)}
         ),
     }

@@ -25,7 +25,7 @@ from picker.config import (
     Pair,
     Seq,
     Str,
-    Table,
+    TableSchema,
     config_error,
     load_toml,
 )
@@ -86,9 +86,9 @@ class Scenario:
 _POS = Num(gt=0)
 
 #: The scenario file's declaration (see ``docs/servo_scenarios.md``).
-SCENARIO_SCHEMA = Table(
+SCENARIO_SCHEMA = TableSchema(
     {
-        "camera": Table(
+        "camera": TableSchema(
             {
                 "K": Matrix(3, 3),
                 "image_size": Pair(Int(gt=0), ordered=False, names=("width", "height")),
@@ -102,27 +102,27 @@ SCENARIO_SCHEMA = Table(
                 ),
             }
         ),
-        "scene": Table({"points": Matrix(None, 3)}),
-        "start": Table({"T_world_camera": Matrix(4, 4)}),
-        "desired": Table(
+        "scene": TableSchema({"points": Matrix(None, 3)}),
+        "start": TableSchema({"T_world_camera": Matrix(4, 4)}),
+        "desired": TableSchema(
             {
                 "pixels": Matrix(None, 2, default=None),
                 "T_world_camera": Matrix(4, 4, default=None),
                 "Z": OneOf(_POS, Seq(_POS, min_len=1), default=None),
             }
         ),
-        "law": Table(
+        "law": TableSchema(
             {
                 "interaction": Str(choices=tuple(INTERACTION_CHOICES), default="current"),
                 "depth": Str(choices=DEPTH_SOURCES, default="true"),
                 "Z": Num(gt=0, default=None),
                 "gain": OneOf(
                     _POS,
-                    Table({"lambda0": _POS, "lambda_inf": _POS, "slope0": Num(ge=0)}),
+                    TableSchema({"lambda0": _POS, "lambda_inf": _POS, "slope0": Num(ge=0)}),
                 ),
             }
         ),
-        "sim": Table(
+        "sim": TableSchema(
             {
                 "dt": _POS,
                 "max_steps": Int(gt=0),
@@ -130,7 +130,7 @@ SCENARIO_SCHEMA = Table(
                 "max_angular": Num(gt=0, default=math.inf),
             }
         ),
-        "stop": Table({"error_norm": _POS}),
+        "stop": TableSchema({"error_norm": _POS}),
     }
 )
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from picker.config import Matrix, Table
+from picker.config import Matrix, TableSchema
 from picker.errors import ConfigError
 from picker.fiducials import FiducialConfig, extract
 from picker.fileio import atomic_write_text
@@ -81,4 +81,4 @@ def load_taught(path: str | Path) -> np.ndarray:
 
 
 #: A taught file: the four pixels, and what ``save_taught`` records beside them.
-TAUGHT_SCHEMA = Table({"s_star_px": Matrix(4, 2)}, open=True)
+TAUGHT_SCHEMA = TableSchema({"s_star_px": Matrix(4, 2)}, open=True)
