@@ -51,11 +51,6 @@ def rot_z(a: float) -> F64:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
 
 
-def rpy_to_R(roll: float, pitch: float, yaw: float) -> F64:
-    """URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
-
-
 def exp_twist(xi: ArrayLike) -> F64:
     """Exact SE(3) exponential of a twist (v, w) integrated over unit time."""
     return pin.exp6(pin.Motion(np.asarray(xi, dtype=float).reshape(6))).homogeneous

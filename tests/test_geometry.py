@@ -41,3 +41,15 @@ def test_look_at_optical_axes() -> None:
     T = look_at([0.0, 0, 1], [0.0, 0, 0], up=[1.0, 0, 0])
     np.testing.assert_allclose(T[:3, 2], [0, 0, -1], atol=1e-12)  # z forward
     np.testing.assert_allclose(np.linalg.det(T[:3, :3]), 1.0)
+
+
+def test_no_dead_rpy_to_R() -> None:
+    """rpy_to_R had no caller (URDF rotations come from pinocchio): removed, and nothing in
+    the package names it."""
+    from pathlib import Path
+
+    import picker.geometry
+
+    assert not hasattr(picker.geometry, "rpy_to_R")
+    root = Path(picker.geometry.__file__).parent
+    assert not [p for p in root.rglob("*.py") if "rpy_to_R" in p.read_text()]
