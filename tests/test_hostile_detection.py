@@ -328,3 +328,52 @@ def test_merge_refuses_a_non_empty_out(tmp_path: Path, capsys: pytest.CaptureFix
     rc = main(["detector", "dataset", "--merge", str(src), "--out", str(out)])
     assert "folder is not empty" in _one_line_error(capsys, rc)
     assert (out / "annotations.json").read_text() == "{}"
+
+
+def _damaged_images(tmp_path: Path) -> dict[str, Path]:
+    rng = np.random.default_rng(1)
+    noise = rng.integers(0, 255, (240, 320, 3), np.uint8)
+    png = cv2.imencode(".png", noise)[1].tobytes()
+    jpg = cv2.imencode(".jpg", noise)[1].tobytes()
+    files = {
+        "truncated png": (tmp_path / "cut.png", png[: len(png) // 2]),
+        "truncated jpeg": (tmp_path / "cut.jpg", jpg[: len(jpg) // 2]),
+        "png header then zeros": (tmp_path / "zeros.png", png[:8] + bytes(100)),
+        "empty file": (tmp_path / "empty.png", b""),
+    }
+    for path, data in files.values():
+        path.write_bytes(data)
+    return {k: p for k, (p, _) in files.items()}
+
+
+@pytest.mark.parametrize(
+    "case", ["truncated png", "truncated jpeg", "png header then zeros", "empty file"]
+)
+def test_a_damaged_image_is_one_line_with_no_native_warnings(
+    case: str, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """libpng / libjpeg / OpenCV write to file descriptor 2 themselves: capfd sees them."""
+    img = _damaged_images(tmp_path)[case]
+    out = tmp_path / "drawn"
+    rc = main(["detector", "predict", str(img), "--weights", str(SHIPPED), "--out", str(out)])
+    line = _one_line_error(capfd, rc)  # type: ignore[arg-type]  # capfd reads like capsys
+    assert line.startswith(f"picker: error: {img}: ")
+    assert "libpng error: PNG input buffer is incomplete" in line or case != "truncated png"
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_decoder_complaint_about_a_decoded_image_refuses_it(tmp_path: Path) -> None:
+    """libjpeg decodes a JPEG whose end is missing (the rest grey) and only warns."""
+    from picker.detection.errors import DatasetError
+    from picker.detection.tensors import read_image
+
+    noise = np.random.default_rng(2).integers(0, 255, (240, 320, 3), np.uint8)
+    jpg = cv2.imencode(".jpg", noise)[1].tobytes()
+    f = tmp_path / "cut.jpg"
+    f.write_bytes(jpg[: len(jpg) // 2] + b"\xff\xd9")  # cut, then an end-of-image marker
+    assert cv2.imread(str(f)) is not None  # OpenCV alone returns pixels for it
+    with pytest.raises(DatasetError, match=rf"^{f}: damaged image: .*JPEG"):
+        read_image(f)
+    good = tmp_path / "good.jpg"
+    good.write_bytes(jpg)
+    assert read_image(good).shape == (240, 320, 3)

@@ -3,6 +3,12 @@ float tensors in [0, 1] (3 x H x W), boxes scaled with the image."""
 
 from __future__ import annotations
 
+import os
+import re
+import sys
+import tempfile
+from pathlib import Path
+
 import cv2
 import numpy as np
 import torch
@@ -11,16 +17,60 @@ from picker.detection.data import ImageRecord
 from picker.detection.errors import DatasetError
 
 
-def read_image(path) -> np.ndarray:
+def read_image(path: str | Path) -> np.ndarray:
     """BGR uint8 H x W x 3 of an image file.
 
+    The decoders' own complaints (libpng's "Read Error", libjpeg's "Premature end of JPEG
+    file", OpenCV's log lines) would print on stderr before, or without, any error of
+    ours; they are caught and become the message instead. A file the decoder complains
+    about is refused even where it returns pixels (a cut-off JPEG decodes half grey).
+
     Raises:
-        DatasetError: the file is missing or not an image.
+        DatasetError: the file is missing, empty, not an image, or damaged.
     """
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise DatasetError(p, "no such image file") from None
+    except OSError as e:
+        raise DatasetError(p, f"cannot read: {e.strerror or e}") from None
+    if not data:
+        raise DatasetError(p, "empty file (0 bytes), not an image")
+    img, complaint = _decode_quietly(data)
     if img is None:
-        raise DatasetError(path, "missing or not an image")
+        raise DatasetError(
+            p, "not an image OpenCV can decode" + (f": {complaint}" if complaint else "")
+        )
+    if complaint:
+        raise DatasetError(p, f"damaged image: {complaint}")
     return img
+
+
+def _decode_quietly(data: bytes) -> tuple[np.ndarray | None, str]:
+    """(decoded image or None, the decoders' last complaint on stderr, or "").
+
+    The native libraries write to file descriptor 2 directly, so it is pointed at a
+    temporary file while they run.
+    """
+    buf = np.frombuffer(data, np.uint8)
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        text = sink.read().decode("utf-8", "replace")
+    lines = [_LOG_PREFIX.sub("", ln).strip() for ln in text.splitlines() if ln.strip()]
+    return img, (lines[-1] if lines else "")
+
+
+#: OpenCV's log prefix, e.g. "[ERROR:0@13.823] global grfmt_png.cpp:296 readHeader ".
+_LOG_PREFIX = re.compile(r"^\[\w+:\d+@[\d.]+\]\s+global\s+\S+\s+\S+\s+")
 
 
 def to_tensor(
