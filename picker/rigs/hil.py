@@ -31,6 +31,7 @@ from picker.hardware.arm import DynamixelArm
 from picker.interfaces import JointVector
 from picker.kinematics import ArmModel
 from picker.poses import survey_configuration
+from picker.rigs.drills import HilDrills
 from picker.rigs.sim import load_rig_parts
 from picker.sim.camera import SimCamera
 from picker.sim.grasp import Grasp
@@ -94,6 +95,13 @@ class EmulatedJoints:
         past = (ticks - stop) * (g.closed_ticks - g.open_ticks) > 0
         return stop if past else None
 
+    def release_held(self) -> None:
+        """The held block falls from the fingers to the table (fault drill; nothing when
+        the fingers are empty)."""
+        with self.lock:
+            if self.grasp.held is not None:
+                self.grasp.release()
+
     def T_world_frame(self, frame: str) -> np.ndarray:
         with self.lock:
             q = self.q.copy()
@@ -129,6 +137,11 @@ class HilRig:
     def q_survey(self) -> JointVector:
         """The survey pose (``q_home``), under the name the benchmarks use."""
         return self.q_home
+
+    @property
+    def drills(self) -> HilDrills:
+        """Faults on the emulated bus, camera and grasp (:mod:`picker.rigs.drills`)."""
+        return HilDrills(self.emulator, self.joints.release_held, self.camera)
 
     def close(self) -> None:
         """Stop the arm (as its servo map's ``on_stop`` says), close the port and camera,

@@ -8,7 +8,7 @@ beliefs (``rig.model``, ``rig.camera_model``) are the same unless the caller giv
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from picker.camera import CameraModel, load_camera
@@ -18,6 +18,7 @@ from picker.interfaces import JointVector
 from picker.kinematics import ArmModel
 from picker.paths import data_path, default_scene_path, sim_camera_path
 from picker.poses import survey_configuration
+from picker.rigs.drills import SimDrills
 from picker.sim.arm import SimArm
 from picker.sim.camera import SimCamera
 from picker.sim.scene import Scene, load_scene
@@ -45,10 +46,19 @@ class SimRig:
     q_home: JointVector
     camera_model: CameraModel
     true_model: ArmModel
+    _drills: SimDrills | None = field(default=None, init=False, repr=False)
 
     @property
     def q_survey(self) -> JointVector:
         return self.q_home
+
+    @property
+    def drills(self) -> SimDrills:
+        """Faults of the simulated arm and camera (:mod:`picker.rigs.drills`); the one
+        object per rig, so that an alarm it schedules survives the caller's reference."""
+        if self._drills is None:
+            self._drills = SimDrills(self.arm, self.camera, self.clock)
+        return self._drills
 
     def close(self) -> None:
         self.arm.stop()
