@@ -472,3 +472,24 @@ def test_register_value_reads_by_name_with_a_default() -> None:
     assert servo.register_value("return_delay_time") == 7
     assert servo.register_value("id") == 3
     assert servo.register_value("profile_velocity", 99) == 99  # a P2 register: not on P1
+
+
+def test_driver_and_bus_modules_and_functions_stay_small() -> None:
+    """Modules of at most 400 lines, functions of at most 80 (the review's limits), here for the
+    driver, the emulated bus and its bench (``ServoBusEmulator.__init__`` had 91 lines,
+    ``run_bus_bench`` 88, ``hardware/bus.py`` 511 and ``hardware/arm.py`` 447)."""
+    import ast
+
+    files = [p for folder in _DRIVER_AND_BUS for p in sorted((ROOT / folder).glob("*.py"))]
+    files += [ROOT / "picker" / "bench" / "bus.py", ROOT / "picker" / "sim" / "arm.py"]
+    long = []
+    for p in files:
+        text = p.read_text()
+        if len(text.splitlines()) > 400:
+            long.append(f"{p.relative_to(ROOT)}: {len(text.splitlines())} lines")
+        for n in ast.walk(ast.parse(text)):
+            if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef):
+                size = n.end_lineno - n.lineno + 1
+                if size > 80:
+                    long.append(f"{p.relative_to(ROOT)}:{n.lineno} {n.name}: {size} lines")
+    assert not long, "\n".join(long)

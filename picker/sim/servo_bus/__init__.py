@@ -14,6 +14,7 @@ The package, one concept per module: :mod:`~picker.sim.servo_bus.servo` (one ser
 control table and firmware rules), :mod:`~picker.sim.servo_bus.motion` (its motion, load
 and temperature), :mod:`~picker.sim.servo_bus.dispatch` (the instruction table),
 :mod:`~picker.sim.servo_bus.emulator` (the bus: servos, fault injection, the clock),
+:mod:`~picker.sim.servo_bus.roster` (its servos, checked together),
 :mod:`~picker.sim.servo_bus.link` (the pty and its thread) and
 :mod:`~picker.sim.servo_bus.local` (an in-process ``emu://`` port for deterministic tests).
 

@@ -23,6 +23,7 @@ from picker.interfaces import Clock
 from picker.sim.servo_bus.dispatch import dispatch
 from picker.sim.servo_bus.faults import StatusFaults, alarm_names
 from picker.sim.servo_bus.motion import STEP_PERIOD_S, Obstacle
+from picker.sim.servo_bus.roster import bus_servos
 from picker.sim.servo_bus.servo import EmulatedServo, ServoBusEmulatorError
 
 if TYPE_CHECKING:
@@ -96,7 +97,7 @@ class ServoBusEmulator:
         registers: dict[str, int] | None = None,
         transport: Literal["pty", "local"] = "pty",
     ) -> None:
-        servos, protocol = _bus_servos(servos, initial_ticks, registers)
+        servos, protocol = bus_servos(servos, initial_ticks, registers)
         if transport not in ("pty", "local"):
             raise ServoBusEmulatorError(f"transport must be 'pty' or 'local', got {transport!r}")
         self.protocol: float = protocol
@@ -352,47 +353,6 @@ class ServoBusEmulator:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
-
-
-def _bus_servos(
-    servos: ServoMap | Sequence[EmulatedServo],
-    initial_ticks: dict[int, int] | None,
-    registers: dict[str, int] | None,
-) -> tuple[list[EmulatedServo], float]:
-    """The servos of one bus, at their initial positions, and the protocol they share.
-
-    Raises:
-        ServoBusEmulatorError: no servos, two protocols, or an ID twice.
-    """
-    ticks = dict(initial_ticks or {})
-    if isinstance(servos, ServoMap):
-        servos = [
-            EmulatedServo(
-                s.id,
-                s.model,
-                present_ticks=ticks.get(s.id, s.zero_offset_ticks),
-                registers=registers,
-            )
-            for s in servos.servos
-        ]
-    else:
-        for s in servos:
-            if s.id in ticks:
-                s.write("present_position", ticks[s.id])
-                s.write("goal_position", ticks[s.id])
-    servos = list(servos)
-    if not servos:
-        raise ServoBusEmulatorError("no servos to emulate")
-    protocols = {s.protocol for s in servos}
-    if len(protocols) != 1:
-        raise ServoBusEmulatorError(
-            f"one bus speaks one protocol; servos use {sorted(protocols)}: "
-            + ", ".join(f"ID {s.id} {s.model}" for s in servos)
-        )
-    ids = [s.id for s in servos]
-    if len(set(ids)) != len(ids):
-        raise ServoBusEmulatorError(f"duplicate servo IDs in {ids}")
-    return servos, protocols.pop()
 
 
 def emulator_from_servo_map(path: str | Path, **kwargs: object) -> ServoBusEmulator:
