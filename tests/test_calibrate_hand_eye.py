@@ -116,7 +116,7 @@ def test_pose_files_and_pairing(tmp_path: Path) -> None:
     np.testing.assert_allclose(T[:3, 3], [0.1, 0.2, 0.3])
     np.testing.assert_allclose(T[:3, :3] @ [1, 0, 0], [0, 1, 0], atol=1e-12)
     (tmp_path / "bad.yaml").write_text("data: [1, 2, 3]\n")
-    with pytest.raises(ConfigError, match="expected 6 finite numbers"):
+    with pytest.raises(ConfigError, match="expected 6 numbers"):
         load_pose_file(tmp_path / "bad.yaml")
     assert pair_by_number(["img2.png", "img10.png"], ["rPe10.yaml", "rPe2.yaml"]) == [
         ("img2.png", "rPe2.yaml"),

@@ -22,7 +22,7 @@ import numpy as np
 
 from picker.calibration.boards import Board, detect
 from picker.calibration.hand_eye import board_pose
-from picker.calibration.images import ImageError, list_images
+from picker.calibration.images import ImageError, list_images, read_image
 from picker.camera import CameraModel
 from picker.fileio import atomic_write_bytes
 from picker.geometry import transform_points
@@ -118,10 +118,10 @@ def check_calibration(
     paths = list_images(images)
     report = CheckReport(size=camera.size)
     for i, p in enumerate(paths):
-        image = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        image, why = read_image(p)
         v = CheckView(p.name)
         if image is None:
-            v.reason = "unreadable"
+            v.reason = why
         elif (image.shape[1], image.shape[0]) != camera.size:
             raise ImageError(
                 f"{p}: image is {image.shape[1]}x{image.shape[0]} but the calibration is for "

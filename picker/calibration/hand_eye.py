@@ -114,11 +114,17 @@ def load_pose_file(path: str | Path) -> np.ndarray:
         v = flat.astype(float)
     except (TypeError, ValueError):
         raise ConfigError(path, f"pose values are not numbers: {values!r}", key="data") from None
-    if v.size != 6 or not np.all(np.isfinite(v)):
+    if v.size != 6:
         raise ConfigError(
-            path, f"expected 6 finite numbers (tx ty tz tux tuy tuz), got {v.size}", key="data"
+            path, f"expected 6 numbers (tx ty tz tux tuy tuz), got {v.size}", key="data"
         )
+    bad = [f"{n} = {x}" for n, x in zip(_POSE_NAMES, v, strict=True) if not math.isfinite(x)]
+    if bad:
+        raise ConfigError(path, f"pose values must be finite numbers: {', '.join(bad)}", key="data")
     return pose_from_vector(v)
+
+
+_POSE_NAMES = ("tx", "ty", "tz", "tux", "tuy", "tuz")
 
 
 def _flatten(v: object) -> list:

@@ -29,9 +29,13 @@ from picker.calibration.boards import Board, Detection, detect, edge_width_px
 from picker.calibration.images import (
     IMAGE_SUFFIXES,
     ImageError,
+    common_size,
+    image_size,
     list_images,
     natural_key,
+    read_image,
     read_images,
+    size_mismatch,
 )
 from picker.camera import CameraModel
 from picker.errors import PickerError
@@ -47,6 +51,7 @@ __all__ = [
     "detect_views",
     "list_images",
     "natural_key",
+    "read_image",
     "read_images",
 ]
 
@@ -138,7 +143,7 @@ class IntrinsicsResult:
 
 
 def detect_views(
-    images: Iterable[tuple[str, np.ndarray | None]],
+    images: Iterable[tuple[str, np.ndarray | str | None]],
     board: Board,
     *,
     max_edge_width_px: float = 4.0,
@@ -148,7 +153,8 @@ def detect_views(
     """Find the board in each image and screen out the unusable ones.
 
     Args:
-        images: ``(name, image)`` pairs; an image of None counts as unreadable.
+        images: ``(name, image)`` pairs; an image of None, or a string (why, from
+            :func:`read_images`), counts as unreadable.
         board: the board.
         max_edge_width_px: views blurrier than this are rejected.
         expect_size: ``(width, height)`` every image must have. Default: the size most
@@ -163,26 +169,23 @@ def detect_views(
     sizes: list[tuple[int, int] | None] = []
     for i, (name, image) in enumerate(images):
         rec = ViewRecord(name)
-        sizes.append(None if image is None else (image.shape[1], image.shape[0]))
-        if image is None:
-            rec.reason = "unreadable (not an image OpenCV can decode)"
-        elif expect_size is not None and sizes[-1] != tuple(expect_size):
-            rec.reason = _size_reason(sizes[-1], expect_size)
+        if image is None or isinstance(image, str):
+            rec.reason = image or "unreadable (not an image OpenCV can decode)"
+        elif expect_size is not None and image_size(image) != tuple(expect_size):
+            rec.reason = size_mismatch(image_size(image), expect_size)
         else:
             _screen(rec, image, board, max_edge_width_px)
+        sizes.append(None if image is None or isinstance(image, str) else image_size(image))
         records.append(rec)
         if progress is not None:
             progress(i, rec)
-    size = expect_size or _common_size(records, sizes)
+    found = [sz for r, sz in zip(records, sizes, strict=True) if r.detection is not None]
+    size = expect_size or common_size(sizes, found)
     if expect_size is None and size is not None:
         for rec, sz in zip(records, sizes, strict=True):
             if sz is not None and sz != size:
-                rec.reason, rec.detection = _size_reason(sz, size), None
+                rec.reason, rec.detection = size_mismatch(sz, size), None
     return records, size
-
-
-def _size_reason(size: tuple[int, int], expected: tuple[int, int]) -> str:
-    return f"image size {size[0]}x{size[1]} differs from {expected[0]}x{expected[1]}"
 
 
 def _screen(rec: ViewRecord, image: np.ndarray, board: Board, max_edge_width_px: float) -> None:
@@ -195,18 +198,6 @@ def _screen(rec: ViewRecord, image: np.ndarray, board: Board, max_edge_width_px:
     rec.edge_width_px = edge_width_px(image, det)
     if rec.edge_width_px > max_edge_width_px:
         rec.reason = f"blurred (edge width {rec.edge_width_px:.1f} px > {max_edge_width_px:.1f})"
-
-
-def _common_size(
-    records: Sequence[ViewRecord], sizes: Sequence[tuple[int, int] | None]
-) -> tuple[int, int] | None:
-    """The size most images with a board have (ties: most images, then the first seen)."""
-    seen = [s for s in sizes if s is not None]
-    if not seen:
-        return None
-    with_board = [s for r, s in zip(records, sizes, strict=True) if r.detection is not None]
-    order = list(dict.fromkeys(seen))
-    return max(order, key=lambda s: (with_board.count(s), seen.count(s), -order.index(s)))
 
 
 def _flags(model: int, fix_aspect: bool) -> int:

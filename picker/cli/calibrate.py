@@ -193,8 +193,7 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
             key=cal.natural_key,
         )
         pairs = he.pair_by_number([p.name for p in paths], [p.name for p in pose_files])
-        first = cal.read_images(paths[:1])
-        img0 = next(iter(first))[1]
+        img0 = cal.read_image(paths[0])[0]
         camera = load_camera(
             args.calibration,
             expect_size=None if img0 is None else (img0.shape[1], img0.shape[0]),
