@@ -43,13 +43,12 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Self
 
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.errors import PickerError, UnreachableError
+from picker.errors import UnreachableError
 from picker.fiducials import (
     Corners,
     CornerTracker,
@@ -63,9 +62,11 @@ from picker.kinematics import ArmModel
 from picker.visual_servo.align_result import (
     LAWS,
     AlignConfig,
+    AlignError,
     AlignOutcome,
     AlignResult,
     AlignStep,
+    LoopState,
     fiducial_square_side,
 )
 from picker.visual_servo.depth import square_depths, square_pose
@@ -88,31 +89,8 @@ __all__ = [
 ]
 
 
-class AlignError(PickerError):
-    """Alignment could not start: no complete fiducial square in view."""
-
-
 def _rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
-
-
-@dataclass
-class _Loop:
-    """The state of one alignment between cycles."""
-
-    t0: float
-    square: Corners
-    tracker: CornerTracker
-    desired: DesiredFeatures
-    replanned: bool
-    q_cmd: np.ndarray
-    q_prev: np.ndarray
-    steps: list[AlignStep] = field(default_factory=list)
-    lost_run: int = 0
-    held: int = 0
-    fine: bool = False  # fine phase: the arm holds still, errors are averaged, tick steps
-    rotation_matched: bool = False
-    rest: list[np.ndarray] = field(default_factory=list)  # measurements since it stood still
 
 
 class Aligner:
@@ -158,7 +136,7 @@ class Aligner:
         self._centroid_camera = camera_model if self.cfg.undistort_centroids else None
         self.measure = measure
         self.on_frame = on_frame
-        self._loop: _Loop | None = None
+        self._loop: LoopState | None = None
 
     @classmethod
     def from_rig(
@@ -228,9 +206,6 @@ class Aligner:
             c.height if rolls else c.yaw_free_height, try_full=rolls,
         )  # fmt: skip
 
-    def _same_ticks(self, a: np.ndarray, b: np.ndarray) -> bool:
-        return same_ticks(a, b, self.tick)
-
     def taught(self, pixels_px: np.ndarray) -> DesiredFeatures:
         """s* taught by showing (``picker servo teach``): the pixels as they were seen."""
         xy = normalized_from_pixels(self.camera_model, pixels_px)
@@ -240,17 +215,8 @@ class Aligner:
         )
 
     def _result(self, outcome: AlignOutcome, reason: str) -> AlignResult:
-        lp = self._loop
-        assert lp is not None
-        return AlignResult(
-            outcome,
-            reason,
-            lp.desired.pixels_px,
-            lp.steps,
-            lp.t0,
-            self.clock.now(),
-            lp.square.corners_px,
-        )
+        assert self._loop is not None
+        return self._loop.result(outcome, reason, self.clock.now())
 
     def start(
         self,
@@ -276,7 +242,7 @@ class Aligner:
             desired = DesiredFeatures(nan, nan, np.full(4, np.nan), q, np.eye(4))
         tracker = CornerTracker(self.fcfg, square.corners_px, square.area_px)
         # a taught s* is final
-        self._loop = _Loop(t0, square, tracker, desired, desired_px is not None, q.copy(), q)
+        self._loop = LoopState(t0, square, tracker, desired, desired_px is not None, q.copy(), q)
         if unreachable is not None:
             return self._result(AlignOutcome.UNREACHABLE, unreachable)
         return None
@@ -347,7 +313,7 @@ class Aligner:
         meas = track.corners_px if self.measure is None else self.measure(track.corners_px)
         # While the arm stands still the scene is static, so frames are repeated
         # measurements of the same features: their running mean is the estimate.
-        still = self._same_ticks(q_meas, lp.q_prev) and self._same_ticks(q_meas, lp.q_cmd)
+        still = same_ticks(q_meas, lp.q_prev, self.tick) and same_ticks(q_meas, lp.q_cmd, self.tick)
         lp.rest = lp.rest + [meas] if (lp.fine and still) else [meas]
         meas = np.mean(lp.rest, axis=0)
         try:
@@ -375,7 +341,7 @@ class Aligner:
 
     def _command(
         self,
-        lp: _Loop,
+        lp: LoopState,
         xy: np.ndarray,
         meas: np.ndarray,
         err_px: float,
@@ -412,7 +378,7 @@ class Aligner:
                     L @ eJe, e, q_meas, self.tick, self.model.lower, self.model.upper,
                     cfg.fine_damping,
                 )  # fmt: skip
-                if not self._same_ticks(q_next, q_meas):
+                if not same_ticks(q_next, q_meas, self.tick):
                     lp.q_cmd = q_next
                     self.arm.command_positions(lp.q_cmd)
             return q_dot

@@ -1,5 +1,6 @@
-"""What the alignment loop is given (:class:`AlignConfig`) and what it returns
-(:class:`AlignResult` with a typed :class:`AlignOutcome`)."""
+"""What the alignment loop is given (:class:`AlignConfig`), what it returns
+(:class:`AlignResult` with a typed :class:`AlignOutcome`, or :class:`AlignError`) and what
+it keeps between cycles (:class:`LoopState`)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,9 @@ from enum import Enum
 
 import numpy as np
 
+from picker.errors import PickerError
+from picker.fiducials import Corners, CornerTracker
+from picker.visual_servo.desired import DesiredFeatures
 from picker.visual_servo.gains import AdaptiveGain, Gain
 
 #: Servo-phase control laws the loop can run (the fine phase is the same for both).
@@ -71,6 +75,10 @@ class AlignConfig:
             raise ValueError(f"unknown alignment law {self.law!r}; expected one of {LAWS}")
 
 
+class AlignError(PickerError):
+    """Alignment could not start: no complete fiducial square in view."""
+
+
 class AlignOutcome(Enum):
     """How an alignment ended."""
 
@@ -121,3 +129,29 @@ class AlignResult:
     @property
     def final_error_px(self) -> float:
         return self.steps[-1].error_rms_px if self.steps else math.inf
+
+
+@dataclass
+class LoopState:
+    """The state of one alignment between cycles (:class:`~picker.visual_servo.align.Aligner`)."""
+
+    t0: float
+    square: Corners
+    tracker: CornerTracker
+    desired: DesiredFeatures
+    replanned: bool
+    q_cmd: np.ndarray
+    q_prev: np.ndarray
+    steps: list[AlignStep] = field(default_factory=list)
+    lost_run: int = 0
+    held: int = 0
+    fine: bool = False  # fine phase: the arm holds still, errors are averaged, tick steps
+    rotation_matched: bool = False
+    rest: list[np.ndarray] = field(default_factory=list)  # measurements since it stood still
+
+    def result(self, outcome: AlignOutcome, reason: str, t_end: float) -> AlignResult:
+        """The alignment's result, ended at ``t_end`` [s]."""
+        return AlignResult(
+            outcome, reason, self.desired.pixels_px, self.steps, self.t0, t_end,
+            self.square.corners_px,
+        )  # fmt: skip
