@@ -21,6 +21,7 @@ from picker.cli import main
 from picker.paths import data_path
 
 SHIPPED = data_path("models", "blocks")
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _model_copy(tmp_path: Path) -> Path:

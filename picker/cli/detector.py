@@ -7,6 +7,7 @@ import argparse
 import json
 import signal
 import sys
+from pathlib import Path
 
 from picker.cli import group
 
@@ -40,7 +41,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "table. With --merge, instead merge existing COCO / Pascal VOC datasets into OUT."
         ),
     )
-    p.add_argument("--scene", default="sim/default.toml", help="scene file (%(default)s)")
+    p.add_argument("--scene", default=None, help="scene file (default: sim/default.toml)")
     p.add_argument("--n", type=_positive_int, default=3000, help="images (%(default)s)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed (%(default)s)")
     p.add_argument("--out", required=True, help="dataset folder (missing or empty)")
@@ -158,6 +159,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     r.add_argument("--weights", default="models/blocks", help="model folder (%(default)s)")
     r.add_argument("--out", required=True, help="folder for the drawn images")
     r.add_argument("--score", type=float, default=0.5, help="score threshold (%(default)s)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_predict)
 
     b = bench.add_parser(
@@ -181,8 +183,6 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from picker.detection.make_dataset import prepare_out, render_dataset
 
     if args.merge:
-        from pathlib import Path
-
         from picker.detection.coco import write_coco
         from picker.detection.data import load_datasets
 
@@ -193,6 +193,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         if bak:
             print(f"previous annotations kept as {bak}")
         return 0
+    scene = _scene_path(args.scene)
     bak = prepare_out(args.out, args.overwrite)
     if bak:
         print(f"previous annotations kept as {bak}", file=sys.stderr)
@@ -202,7 +203,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         data = render_dataset(
-            args.scene, args.n, args.seed, args.out, args.workers, image_size=args.image_size
+            scene, args.n, args.seed, args.out, args.workers, image_size=args.image_size
         )
     except _Terminated:
         print("picker: terminated", file=sys.stderr)
@@ -215,6 +216,15 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     boxes = sum(len(im.annotations) for im in data.images)
     print(f"wrote {len(data)} images, {boxes} boxes, classes {list(data.classes)} -> {args.out}")
     return 0
+
+
+def _scene_path(scene: str | None) -> Path:
+    """The scene as ``run`` finds it: the shipped default, or a path given (tried as is,
+    then in the shipped ``sim/``), so the command works outside the checkout's root."""
+    from picker.paths import resolve
+    from picker.sim.scene import default_scene_path
+
+    return default_scene_path() if scene is None else resolve(scene, "sim")
 
 
 class _Terminated(BaseException):
@@ -302,6 +312,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if res.get("card_backup"):
         print(f"recorded in the card; the previous one kept as {res['card_backup']}")
     print(f"images {res['images']}, boxes {res['boxes']}")
+    print(
+        f"ignored boxes {res['ignored_boxes']} (COCO iscrowd / VOC difficult: too hidden or "
+        "cut to name); they count neither as misses nor, with "
+        f"{res['ignored_detections']} detections on them, as false positives"
+    )
+    print(
+        f"at score >= {res['score_threshold']}: misses {res['misses']}, "
+        f"false positives {res['false_positives']}"
+    )
     print(f"mAP@0.5       {res['map50']}")
     print(f"mAP@[.5:.95]  {res['map50_95']}")
     for c, ap in res["per_class_ap"].items():
@@ -317,7 +336,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
 def cmd_predict(args: argparse.Namespace) -> int:
     from picker.detection.detector import predict_files
 
-    for path, dets in predict_files(args.weights, args.images, args.out, args.score):
+    results = predict_files(args.weights, args.images, args.out, args.score)
+    if args.json:
+        images = [
+            {
+                "image": str(path),
+                "drawn": str(drawn),
+                "detections": [
+                    {"label": d.label, "score": round(d.score, 4), "box_px": list(d.box_px)}
+                    for d in dets
+                ],
+            }
+            for path, drawn, dets in results
+        ]
+        print(json.dumps({"weights": str(args.weights), "score": args.score, "images": images}))
+        return 0
+    for path, _, dets in results:
         print(f"{path}: " + ", ".join(f"{d.label} {d.score:.2f}" for d in dets), file=sys.stdout)
     return 0
 

@@ -214,8 +214,12 @@ def evaluate_weights(
 
 def predict_files(
     weights: str | Path, images: Sequence[str | Path], out: str | Path, score: float = 0.5
-) -> list[tuple[Path, list[Detection]]]:
-    """Detect in image files and write each with its boxes drawn into ``out``."""
+) -> list[tuple[Path, Path, list[Detection]]]:
+    """Detect in image files and write each with its boxes drawn into ``out``.
+
+    Returns:
+        (image, drawn image written, its detections) per image.
+    """
     import cv2
 
     from picker.detection.evaluate import draw
@@ -233,6 +237,7 @@ def predict_files(
             np.array([d.score for d in dets], float),
         )
         ok, buf = cv2.imencode(".png", draw(img, None, pred, score))
-        atomic_write_bytes(Path(out) / f"{p.stem}_detections.png", buf.tobytes())
-        results.append((p, dets))
+        drawn = Path(out) / f"{p.stem}_detections.png"
+        atomic_write_bytes(drawn, buf.tobytes())
+        results.append((p, drawn, dets))
     return results

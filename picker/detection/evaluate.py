@@ -77,8 +77,9 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / (area_a[:, None] + area_b[None, :] - inter)
 
 
-def _match(rec: ImageRecord, pred: Prediction, thr: float) -> tuple[list, int, int]:
-    """(matched (gt label, predicted label) pairs, misses, false positives) of one image."""
+def _match(rec: ImageRecord, pred: Prediction, thr: float) -> tuple[list, int, int, int]:
+    """(matched (gt label, predicted label) pairs, misses, false positives, detections
+    forgiven for lying on an ignored box) of one image."""
     gts = [a for a in rec.annotations if not a.ignore]
     ign = np.array([a.box for a in rec.annotations if a.ignore], float).reshape(-1, 4)
     gb = np.array([a.box for a in gts], float).reshape(-1, 4)
@@ -87,16 +88,18 @@ def _match(rec: ImageRecord, pred: Prediction, thr: float) -> tuple[list, int, i
     iou = iou_matrix(pred.boxes[keep], gb)
     iou_ign = iou_matrix(pred.boxes[keep], ign)
     used = np.zeros(len(gts), bool)
-    pairs, fp = [], 0
+    pairs, fp, forgiven = [], 0, 0
     for r, k in enumerate(keep):
         cand = np.where(used, -1.0, iou[r]) if len(gts) else np.zeros(0)
         j = int(np.argmax(cand)) if len(cand) else -1
         if j >= 0 and cand[j] >= 0.5:
             used[j] = True
             pairs.append((gts[j].label, pred.labels[k]))
-        elif not (len(ign) and iou_ign[r].max() >= 0.3):
+        elif len(ign) and iou_ign[r].max() >= 0.3:
+            forgiven += 1
+        else:
             fp += 1
-    return pairs, int((~used).sum()), fp
+    return pairs, int((~used).sum()), fp, forgiven
 
 
 def evaluate(
@@ -110,8 +113,11 @@ def evaluate(
     Returns:
         JSON-ready dict: ``map50``, ``map50_95``, ``per_class_ap`` (AP@0.5 per class name,
         None for a class absent from the set), ``class_accuracy``, ``confusion``
-        ({true: {predicted: count}}), ``images``, ``boxes``, ``misses``,
-        ``false_positives`` (both at ``score_threshold``), ``score_threshold``.
+        ({true: {predicted: count}}), ``images``, ``boxes`` (that count), ``misses``,
+        ``false_positives`` (both at ``score_threshold``), ``ignored_boxes`` (COCO
+        ``iscrowd``, VOC ``difficult``: blocks too hidden or cut to name; finding one is
+        no true positive, missing one no miss), ``ignored_detections`` (detections on
+        them, not counted as false positives), ``score_threshold``.
     """
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
@@ -170,11 +176,12 @@ def evaluate(
                 )
                 per_class[c] = float(col[col > -1].mean()) if has_gt and (col > -1).any() else None
     confusion = {c: dict.fromkeys(classes, 0) for c in classes}
-    misses = fps = 0
+    misses = fps = forgiven = 0
     for rec, p in zip(data.images, preds, strict=True):
-        pairs, m, f = _match(rec, p, score_threshold)
+        pairs, m, f, g = _match(rec, p, score_threshold)
         misses += m
         fps += f
+        forgiven += g
         for t, q in pairs:
             confusion[t][q] += 1
     matched = sum(sum(r.values()) for r in confusion.values())
@@ -189,6 +196,8 @@ def evaluate(
         "boxes": n_boxes,
         "misses": misses,
         "false_positives": fps,
+        "ignored_boxes": sum(1 for a in gt_doc["annotations"] if a["iscrowd"]),
+        "ignored_detections": forgiven,
         "score_threshold": score_threshold,
     }
 
@@ -228,7 +237,7 @@ def write_worst(
     out = Path(out)
     scored = []
     for i, (rec, p) in enumerate(zip(data.images, preds, strict=True)):
-        pairs, m, f = _match(rec, p, thr)
+        pairs, m, f, _ = _match(rec, p, thr)
         wrong = sum(1 for t, q in pairs if t != q)
         scored.append((m + f + wrong, i))
     scored.sort(key=lambda t: (-t[0], t[1]))
