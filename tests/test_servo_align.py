@@ -218,3 +218,23 @@ def test_with_rotation_of_takes_only_the_in_plane_angle() -> None:
     )  # size kept
     a = out.pixels_px[3] - out.pixels_px[0]
     assert math.degrees(math.atan2(a[1], a[0])) == pytest.approx(3.0, abs=1e-6)  # turned as seen
+
+
+@pytest.mark.parametrize("rolls", [True, False])
+def test_plan_follows_the_wrist_roll(monkeypatch: pytest.MonkeyPatch, rolls: bool) -> None:
+    """s* is planned yaw-free exactly when the model has no wrist roll (ArmModel's own
+    answer, not a joint count): arm5 told it has none plans as a 4-joint arm does."""
+    from picker.kinematics import ArmModel
+    from picker.visual_servo.align import Aligner
+    from picker.visual_servo.features import normalized_from_pixels
+
+    rig = make_rig(None, 0, arm="arm5")
+    assert rig.model.has_wrist_roll
+    aligner = Aligner.from_rig(rig, align_config())
+    # only this rig's model answers otherwise (the scene's reach check asks arm4's too)
+    told = type("Told", (ArmModel,), {"has_wrist_roll": property(lambda self: rolls)})
+    monkeypatch.setattr(aligner.model, "__class__", told)
+    square = aligner.acquire(rig.camera.read())
+    xy = normalized_from_pixels(rig.camera_model, square.corners_px)
+    plan = aligner.plan(xy, rig.arm.read_positions())
+    assert plan.yaw_free is (not rolls)

@@ -200,7 +200,7 @@ class Aligner:
         # Four joints (waist + three pitch) cannot turn the camera about its optical axis
         # without moving it: the waist does both. A wrist roll can; a full pose that is
         # missed only through the controller's model errors does not make the arm yaw-free.
-        rolls = self.model.nq >= 5
+        rolls = self.model.has_wrist_roll
         return desired_features(
             self.model, self.camera_model, q, T_c_sq, self.side, c.height, c.min_height,
             c.height if rolls else c.yaw_free_height, try_full=rolls,
