@@ -23,7 +23,7 @@ Usage (an illustration, not run)::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Literal
 
@@ -96,7 +96,6 @@ class Board:
     square: float
     marker: float = 0.0
     dictionary: str = "DICT_4X4_50"
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.kind not in ("chessboard", "charuco"):
@@ -154,6 +153,11 @@ class Board:
         return cv2.aruco.CharucoBoard(
             (self.cols, self.rows), self.square, self.marker, self._aruco_dict
         )
+
+    @cached_property
+    def charuco_detector(self) -> cv2.aruco.CharucoDetector:
+        """OpenCV's ChArUco detector for this board, made once (ChArUco only)."""
+        return cv2.aruco.CharucoDetector(self.charuco_board, cv2.aruco.CharucoParameters())
 
     @cached_property
     def corner_points(self) -> np.ndarray:
@@ -315,11 +319,7 @@ def _detect_chessboard(board: Board, gray: np.ndarray) -> Detection | None:
 
 
 def _detect_charuco(board: Board, gray: np.ndarray, min_corners: int) -> Detection | None:
-    cache = board._cache
-    if "detector" not in cache:
-        params = cv2.aruco.CharucoParameters()
-        cache["detector"] = cv2.aruco.CharucoDetector(board.charuco_board, params)
-    corners, ids, _, _ = cache["detector"].detectBoard(gray)
+    corners, ids, _, _ = board.charuco_detector.detectBoard(gray)
     if ids is None or len(ids) < min_corners:
         return None
     pts = np.asarray(corners, np.float32).reshape(-1, 1, 2)

@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from picker.camera.model import CameraModel, _check_model, _shape_str
+from picker.camera.model import CameraModel, model_problem, shape_str
 from picker.config.yamlfile import StrictLoader, read_text
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
@@ -132,7 +132,7 @@ def load_camera(path: str | Path, expect_size: tuple[int, int] | None = None) ->
     height = _int(path, data, "image_height")
     K = _matrix(path, data, "camera_matrix")
     if K.shape != (3, 3):
-        raise ConfigError(path, f"must be 3x3, got {_shape_str(K.shape)}", key="camera_matrix")
+        raise ConfigError(path, f"must be 3x3, got {shape_str(K.shape)}", key="camera_matrix")
     if fmt == "ros" and "distortion_model" in data:
         model = data["distortion_model"]
         if model not in ROS_MODELS.values():
@@ -146,14 +146,14 @@ def load_camera(path: str | Path, expect_size: tuple[int, int] | None = None) ->
         # Not used by the model, but a wrong shape means a damaged or mislabelled file.
         for key, shape in (("rectification_matrix", (3, 3)), ("projection_matrix", (3, 4))):
             if key in data and (m := _matrix(path, data, key)).shape != shape:
-                want = _shape_str(shape)
-                raise ConfigError(path, f"must be {want}, got {_shape_str(m.shape)}", key=key)
+                want = shape_str(shape)
+                raise ConfigError(path, f"must be {want}, got {shape_str(m.shape)}", key=key)
     D = _matrix(path, data, "distortion_coefficients")
     if min(D.shape) != 1 or D.size not in (4, 5, 8):
         raise ConfigError(
             path,
             "must be a vector of 4, 5 or 8 values (k1, k2, p1, p2[, k3[, k4, k5, k6]]), "
-            f"got {_shape_str(D.shape)}",
+            f"got {shape_str(D.shape)}",
             key="distortion_coefficients",
         )
     if fmt == "ros" and data.get("distortion_model") == "rational_polynomial" and D.size != 8:
@@ -169,7 +169,7 @@ def load_camera(path: str | Path, expect_size: tuple[int, int] | None = None) ->
         )
     dist = np.zeros(8 if D.size == 8 else 5)
     dist[: D.size] = D.ravel()
-    problem = _check_model(K, dist, width, height)
+    problem = model_problem(K, dist, width, height)
     if problem is not None:
         raise ConfigError(path, problem[1], key=problem[0])
     if expect_size is not None and (width, height) != tuple(expect_size):

@@ -34,7 +34,7 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["CameraModel", "DIST_SIZES"]
+__all__ = ["DIST_SIZES", "CameraModel", "model_problem", "shape_str"]
 
 #: Distortion vector lengths the model supports: plumb_bob and rational.
 DIST_SIZES = (5, 8)
@@ -45,7 +45,7 @@ _NEWTON_ITERS = 30
 _NORMALIZE_TOL = 1e-10
 
 
-def _check_model(
+def model_problem(
     K: np.ndarray, dist: np.ndarray, width: int, height: int
 ) -> tuple[str, str] | None:
     """First problem with a camera's parameters as ``(key, problem)``, or None if it is sound.
@@ -58,7 +58,7 @@ def _check_model(
         if value <= 0:
             return key, f"must be positive, got {value}"
     if K.shape != (3, 3):
-        return "camera_matrix", f"must be 3x3, got shape {_shape_str(K.shape)}"
+        return "camera_matrix", f"must be 3x3, got shape {shape_str(K.shape)}"
     if not np.all(np.isfinite(K)):
         return "camera_matrix", "contains non-finite values (nan or inf)"
     if dist.ndim != 1 or dist.size not in DIST_SIZES:
@@ -82,7 +82,8 @@ def _check_model(
     return None
 
 
-def _shape_str(shape: tuple[int, ...]) -> str:
+def shape_str(shape: tuple[int, ...]) -> str:
+    """``"3x3"``: an array shape as messages write it."""
     return "x".join(str(s) for s in shape) if shape else "scalar"
 
 
@@ -116,7 +117,7 @@ class CameraModel:
     def __post_init__(self) -> None:
         K = np.array(self.K, dtype=np.float64)
         dist = np.array(self.dist, dtype=np.float64).reshape(-1)
-        problem = _check_model(K, dist, self.width, self.height)
+        problem = model_problem(K, dist, self.width, self.height)
         if problem is not None:
             raise ValueError(f"{problem[0]}: {problem[1]}")
         # Frozen means frozen: callers must not be able to change a shared model's arrays.

@@ -3,19 +3,19 @@
 The renderer draws props into its ideal pinhole canvas before resampling through the lens
 distortion, so a board's corners go through exactly the same distortion, blur and noise as
 everything else. Black areas are rasterised by exact area coverage (the renderer's
-``_fill_exact``), so corner positions carry no rasterisation bias.
+:func:`~picker.sim.raster.fill_exact`), so corner positions carry no rasterisation bias.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from picker.calibration.boards import Board
 from picker.geometry import make_T, transform_points
-from picker.sim.render import _NEAR, Renderer, _fill_exact
+from picker.sim.raster import NEAR, fill_aa, fill_exact
+from picker.sim.render import Renderer
 from picker.sim.world import World
 
 #: Board frame lying face up on the table: x_board = -y_world, y_board = -x_world, z down
@@ -54,17 +54,16 @@ class BoardProp:
         x0, y0, x1, y1 = self.board.extent()
         outline = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
         out_c = transform_points(T_cb, outline)
-        if np.any(out_c[:, 2] < _NEAR):
+        if np.any(out_c[:, 2] < NEAR):
             return  # the board reaches behind the camera: not drawn (never the case in use)
-        px = renderer._ideal_px(out_c)
-        cv2.fillPoly(canvas, [renderer._fixed(px)], tuple(float(v) for v in _WHITE), cv2.LINE_AA, 4)
+        fill_aa(canvas, renderer.ideal_px(out_c), tuple(float(v) for v in _WHITE))
         h, w = canvas.shape[:2]
         for poly in self._polys:
-            p = renderer._ideal_px(transform_points(T_cb, poly))
+            p = renderer.ideal_px(transform_points(T_cb, poly))
             lo, hi = p.min(axis=0), p.max(axis=0)
             if hi[0] < 0 or hi[1] < 0 or lo[0] >= w or lo[1] >= h:
                 continue
-            _fill_exact(canvas, p, _BLACK)
+            fill_exact(canvas, p, _BLACK)
 
 
 def place_board(

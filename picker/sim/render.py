@@ -25,12 +25,11 @@ import numpy as np
 
 from picker.camera import CameraModel
 from picker.geometry import inv_T, transform_points
+from picker.sim.raster import NEAR, fill_aa, fill_exact, sensor_rays
 from picker.sim.scene import LightingSpec, sample_uniform
 from picker.sim.textures import TOP_TEXTURE_PX, block_top, table_texture
 from picker.sim.world import Block, World
 
-_SHIFT = 4  # fixed-point bits for polygon vertices: 1/16 px
-_NEAR = 0.01  # m; faces with a vertex nearer than this are not drawn
 _BACKGROUND = (55.0, 52.0, 50.0)  # floor beyond the table, BGR
 _TABLE_PX_PER_M = 1500.0
 _LIGHT_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])  # towards the lamp
@@ -112,55 +111,7 @@ class FrameTruth:
         }
 
 
-_SUPERSAMPLE = 8
 _NOISE_MARGIN = 64
-
-
-def _fill_exact(canvas: np.ndarray, poly_px: np.ndarray, color_bgr: np.ndarray) -> None:
-    """Blend a polygon into the canvas by its exact area coverage of each pixel.
-
-    OpenCV's anti-aliased ``fillPoly`` shifts edges by up to a few tenths of a pixel, which
-    would bias the fiducials' centroids; so the fiducials are rasterised 8x finer in a small
-    patch and box-filtered down (pixel i covers [i - 0.5, i + 0.5]).
-    """
-    h_c, w_c = canvas.shape[:2]
-    x0, y0 = np.floor(poly_px.min(axis=0)).astype(int) - 1
-    x1, y1 = np.ceil(poly_px.max(axis=0)).astype(int) + 2
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w_c), min(y1, h_c)
-    if x1 <= x0 or y1 <= y0:
-        return
-    ss = _SUPERSAMPLE
-    mask = np.zeros(((y1 - y0) * ss, (x1 - x0) * ss), np.uint8)
-    local = (poly_px - [x0, y0] + 0.5) * ss - 0.5
-    cv2.fillPoly(mask, [np.round(local * (1 << _SHIFT)).astype(np.int32)], 255, cv2.LINE_8, _SHIFT)
-    alpha = cv2.resize(mask, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA).astype(np.float32)
-    alpha = (alpha / 255.0)[..., None]
-    roi = canvas[y0:y1, x0:x1]
-    roi[:] = (roi * (1.0 - alpha) + color_bgr * alpha + 0.5).astype(np.uint8)
-
-
-def _rays(camera: CameraModel, uv_px: np.ndarray) -> np.ndarray:
-    """Normalized rays seen by sensor pixels (N x 2).
-
-    Strong radial distortion (the sim camera's k2 = -1.21) folds back before the image
-    corners: no ray maps there and ``normalize`` gives nan. A real lens still images those
-    pixels, so continue the radial mapping past the fold proportionally; the model's own
-    ``project`` reports such points as out of the image, so ground truth never uses them.
-    """
-    xy = camera.normalize(uv_px)
-    bad = ~np.isfinite(xy).all(axis=1)
-    if bad.any():
-        r_f = camera.fold_radius
-        # the radial factor at the fold, for the 5- and the 8-coefficient (rational) model
-        d = list(camera.dist) + [0.0] * (8 - len(camera.dist))
-        k1, k2, _, _, k3, k4, k5, k6 = d
-        s = r_f * r_f
-        radial = (1 + k1 * s + k2 * s * s + k3 * s**3) / (1 + k4 * s + k5 * s * s + k6 * s**3)
-        r_dmax = r_f * radial
-        yd = (uv_px[bad, 1] - camera.cy) / camera.fy
-        xd = (uv_px[bad, 0] - camera.cx - camera.skew * yd) / camera.fx
-        xy[bad] = np.column_stack([xd, yd]) * (r_f / r_dmax)
-    return xy
 
 
 class Renderer:
@@ -179,7 +130,7 @@ class Renderer:
         self.camera = camera
         w, h = camera.width, camera.height
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        xy = _rays(camera, np.column_stack([u.ravel(), v.ravel()]))
+        xy = sensor_rays(camera, np.column_stack([u.ravel(), v.ravel()]))
         ideal = xy * [camera.fx, camera.fy] + [camera.cx, camera.cy]
         ideal[:, 0] += camera.skew * xy[:, 1]
         lo = np.floor(ideal.min(axis=0)) - 4
@@ -202,13 +153,10 @@ class Renderer:
 
     # -- geometry -----------------------------------------------------------------------
 
-    def _ideal_px(self, P_c: np.ndarray) -> np.ndarray:
-        """Camera-frame points (N x 3) to ideal-canvas pixels (N x 2)."""
+    def ideal_px(self, P_c: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N x 3) to ideal-canvas pixels (N x 2), where props draw."""
         p = P_c @ self.K_ideal.T
         return p[:, :2] / p[:, 2:3]
-
-    def _fixed(self, px: np.ndarray) -> np.ndarray:
-        return np.round(px * (1 << _SHIFT)).astype(np.int32)
 
     # -- drawing ------------------------------------------------------------------------
 
@@ -246,9 +194,9 @@ class Renderer:
 
     def _draw_block(self, canvas: np.ndarray, block: Block, T_camera_block: np.ndarray) -> None:
         corners_c = transform_points(T_camera_block, block.corners_block())
-        if np.any(corners_c[:, 2] < _NEAR):
+        if np.any(corners_c[:, 2] < NEAR):
             return
-        px = self._ideal_px(corners_c)
+        px = self.ideal_px(corners_c)
         cam_b = inv_T(T_camera_block)[:3, 3]  # camera centre in the block frame
         wood_bgr = np.array([120.0, 170.0, 205.0])
         h = block.side / 2
@@ -267,19 +215,19 @@ class Renderer:
                 continue  # facing away
             shade = 0.45 + 0.4 * max(0.0, float((R_wb @ n_b) @ _LIGHT_DIR))
             color = tuple(float(c) for c in wood_bgr * shade)
-            cv2.fillPoly(canvas, [self._fixed(px[list(idx)])], color, cv2.LINE_AA, _SHIFT)
+            fill_aa(canvas, px[list(idx)], color)
         if cam_b[2] <= 0:
             return  # camera below the top face: the top is not visible
         top = px[:4]
         top_shade = 0.55 + 0.45 * float((R_wb @ [0, 0, 1.0]) @ _LIGHT_DIR)
         color = tuple(float(c) for c in wood_bgr * top_shade)
-        cv2.fillPoly(canvas, [self._fixed(top)], color, cv2.LINE_AA, _SHIFT)
+        fill_aa(canvas, top, color)
         self._warp_top(canvas, block, top, top_shade)
         squares = transform_points(T_camera_block, block.fiducial_squares_block().reshape(-1, 3))
-        fpx = self._ideal_px(squares).reshape(4, 4, 2)
+        fpx = self.ideal_px(squares).reshape(4, 4, 2)
         red = np.array(block.fiducial_color_bgr, np.float32) * (0.6 + 0.4 * top_shade)
         for quad in fpx:
-            _fill_exact(canvas, quad, red)
+            fill_exact(canvas, quad, red)
 
     def _warp_top(self, canvas: np.ndarray, block: Block, top_px: np.ndarray, shade: float) -> None:
         tex = block_top(block.label, block.texture_seed, block.paint_bgr, block.glyph_fraction)
@@ -380,7 +328,7 @@ class Renderer:
             fid_c = transform_points(T_cb, b.fiducials_block)
             fid_px = cam.project(fid_c)
             box = None
-            if np.all(corners_c[:, 2] > _NEAR):
+            if np.all(corners_c[:, 2] > NEAR):
                 cpx = cam.project(corners_c)
                 hull = cv2.convexHull(cpx.astype(np.float32))
                 hulls.append((float(np.linalg.norm(T_cb[:3, 3])), hull))
@@ -390,7 +338,7 @@ class Renderer:
                     box = (float(x0), float(y0), float(x1), float(y1))
             records.append((b, T_cb, fid_px, fid_c, box))
         for b, T_cb, fid_px, fid_c, box in records:
-            vis = cam.in_image(fid_px) & (fid_c[:, 2] > _NEAR)
+            vis = cam.in_image(fid_px) & (fid_c[:, 2] > NEAR)
             if (inv_T(T_cb)[:3, 3][2]) <= 0:
                 vis[:] = False  # seen from below the top face
             d = float(np.linalg.norm(T_cb[:3, 3]))
