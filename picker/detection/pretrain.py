@@ -98,8 +98,10 @@ def _cut(img: np.ndarray, cx: float, cy: float, side: float) -> np.ndarray:
     return cv2.resize(patch, (_PAD, _PAD), interpolation=cv2.INTER_AREA)
 
 
-class CropClassifier(nn.Module):
-    """MobileNetV3-small features + global average pool + linear (classes + background)."""
+class BackboneClassifier(nn.Module):
+    """The detector's backbone (MobileNetV3-small features) + global average pool + linear
+    (classes + background): a classifier only in order to pre-train those features. Not
+    the class stage (:class:`picker.detection.classifier.CropClassifier`)."""
 
     def __init__(self, n_classes: int) -> None:
         super().__init__()
@@ -151,7 +153,7 @@ def pretrain(
     n = len(labels)
     val = np.arange(n) % 10 == 9
     tr_idx, va_idx = np.flatnonzero(~val), np.flatnonzero(val)
-    model = CropClassifier(len(data.classes))
+    model = BackboneClassifier(len(data.classes))
     if opts.init:
         init = Path(opts.init)
         blob = read_torch_file(init, "picker detector weights")
