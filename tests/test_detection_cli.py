@@ -13,8 +13,7 @@ import pytest
 from picker.cli import main
 from picker.detection.data import Annotation, ImageRecord, LabelledSet
 from picker.detection.evaluate import Prediction, evaluate
-from picker.paths import data_path
-from picker.sim.scene import default_scene_path
+from picker.paths import data_path, default_scene_path
 
 SHIPPED = data_path("models", "blocks")
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -17,7 +17,8 @@ def _frames(n: int, seed: int) -> list[np.ndarray]:
 
     from picker.detection.config import load_randomisation
     from picker.detection.synth import SynthRenderer
-    from picker.sim.scene import default_scene_path, load_scene
+    from picker.paths import default_scene_path
+    from picker.sim.scene import load_scene
 
     path = default_scene_path()
     rand = replace(load_randomisation(path), image_size=(640, 480))

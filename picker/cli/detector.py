@@ -221,8 +221,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 def _scene_path(scene: str | None) -> Path:
     """The scene as ``run`` finds it: the shipped default, or a path given (tried as is,
     then in the shipped ``sim/``), so the command works outside the checkout's root."""
-    from picker.paths import resolve
-    from picker.sim.scene import default_scene_path
+    from picker.paths import default_scene_path, resolve
 
     return default_scene_path() if scene is None else resolve(scene, "sim")
 

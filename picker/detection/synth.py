@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -26,7 +25,7 @@ import numpy as np
 from picker.camera import CameraModel, load_camera
 from picker.detection.config import Randomisation
 from picker.geometry import make_T, rot_x, rot_y, transform_points
-from picker.paths import data_path
+from picker.paths import sim_camera_path
 from picker.poses import SURVEY_EYE, camera_down
 from picker.sim.distractors import Surface, random_props
 from picker.sim.render import Lighting, Renderer
@@ -166,7 +165,7 @@ class SynthRenderer:
     ) -> None:
         self.scene = scene
         self.rand = rand
-        self.camera = camera or load_camera(data_path("calibration", "sim_camera.yaml"))
+        self.camera = camera or load_camera(sim_camera_path())
         self.renderer = Renderer(self.camera)
         self._scenes: dict[int, Scene] = {}
         # sensor pixel -> ideal-canvas pixel (the renderer's own distortion map), and the
@@ -362,7 +361,3 @@ def _near_block(prop: object, world: World) -> bool:
         if d < 1.6 * b.side:
             return True
     return False
-
-
-def default_camera_path() -> Path:
-    return data_path("calibration", "sim_camera.yaml")
