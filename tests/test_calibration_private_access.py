@@ -63,3 +63,12 @@ def test_the_check_sees_a_private_use(tmp_path: Path) -> None:
     p = tmp_path / "m.py"
     p.write_text("from a import _b\nx = renderer._ideal_px(1)\ny = self._ok\n")
     assert private_uses(p) == ["import _b (line 1)", "renderer._ideal_px (line 2)"]
+
+
+def test_one_name_per_concept_for_detections() -> None:
+    """``Detection`` is the block detector's (picker.detection.detector); a board found in
+    an image is a ``BoardDetection``."""
+    import picker.calibration.boards as boards
+
+    assert hasattr(boards, "BoardDetection") and not hasattr(boards, "Detection")
+    assert "BoardDetection" in boards.__all__

@@ -32,7 +32,7 @@ import numpy as np
 
 from picker.errors import PickerError
 
-__all__ = ["Board", "BoardError", "Detection", "detect", "edge_width_px", "parse_size"]
+__all__ = ["Board", "BoardError", "BoardDetection", "detect", "edge_width_px", "parse_size"]
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 60, 1e-4)
 
@@ -58,7 +58,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 @dataclass(frozen=True)
-class Detection:
+class BoardDetection:
     """A board found in one image.
 
     Attributes:
@@ -280,7 +280,7 @@ def _canonical_grid(gray: np.ndarray, grid: np.ndarray) -> np.ndarray | None:
     return None
 
 
-def _detect_chessboard(board: Board, gray: np.ndarray) -> Detection | None:
+def _detect_chessboard(board: Board, gray: np.ndarray) -> BoardDetection | None:
     size = board.pattern_size
     found: list[tuple[str, np.ndarray]] = []
     ok, c = cv2.findChessboardCornersSB(
@@ -301,12 +301,12 @@ def _detect_chessboard(board: Board, gray: np.ndarray) -> Detection | None:
         win = int(np.clip(d / 3, 2, 11))
         cv2.cornerSubPix(gray, c, (win, win), (-1, -1), _SUBPIX_CRITERIA)
         found.append(("classic", c.reshape(-1, 2)))
-    best: Detection | None = None
+    best: BoardDetection | None = None
     for method, pts in found:
         grid = _canonical_grid(gray, pts.reshape(size[1], size[0], 2).astype(np.float64))
         if grid is None:
             continue
-        det = Detection(
+        det = BoardDetection(
             corners_px=grid.reshape(-1, 2),
             object_points=board.corner_points,
             ids=np.arange(size[0] * size[1]),
@@ -318,7 +318,7 @@ def _detect_chessboard(board: Board, gray: np.ndarray) -> Detection | None:
     return best
 
 
-def _detect_charuco(board: Board, gray: np.ndarray, min_corners: int) -> Detection | None:
+def _detect_charuco(board: Board, gray: np.ndarray, min_corners: int) -> BoardDetection | None:
     corners, ids, _, _ = board.charuco_detector.detectBoard(gray)
     if ids is None or len(ids) < min_corners:
         return None
@@ -334,7 +334,7 @@ def _detect_charuco(board: Board, gray: np.ndarray, min_corners: int) -> Detecti
         sel = ids // nc == r
         if sel.sum() >= 5:
             res.append(_straightness(corners[sel][None]))
-    return Detection(
+    return BoardDetection(
         corners_px=corners,
         object_points=board.corner_points[ids],
         ids=ids,
@@ -343,12 +343,12 @@ def _detect_charuco(board: Board, gray: np.ndarray, min_corners: int) -> Detecti
     )
 
 
-def detect(board: Board, image: np.ndarray, min_corners: int = 6) -> Detection | None:
+def detect(board: Board, image: np.ndarray, min_corners: int = 6) -> BoardDetection | None:
     """Find the board in an image, with sub-pixel corners.
 
     For a chessboard both OpenCV detectors run (``findChessboardCornersSB`` and the classic
     ``findChessboardCorners`` + ``cornerSubPix``); the one whose corners lie on smoother
-    rows and columns (smaller :attr:`Detection.straightness_px`) is kept.
+    rows and columns (smaller :attr:`BoardDetection.straightness_px`) is kept.
 
     Args:
         board: what to look for.
@@ -364,7 +364,7 @@ def detect(board: Board, image: np.ndarray, min_corners: int = 6) -> Detection |
     return _detect_charuco(board, gray, min_corners)
 
 
-def edge_width_px(image: np.ndarray, det: Detection) -> float:
+def edge_width_px(image: np.ndarray, det: BoardDetection) -> float:
     """How blurred the board looks: edge width [px] = contrast / steepest gradient.
 
     Over the corners' convex hull, ``(p95 - p5 of intensity) / (p99.5 of |grad I|)``. A step

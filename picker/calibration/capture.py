@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from picker.calibration.boards import Board, Detection, detect, edge_width_px
+from picker.calibration.boards import Board, BoardDetection, detect, edge_width_px
 from picker.calibration.intrinsics import ViewRecord
 from picker.camera import CameraModel
 from picker.geometry import inv_T, transform_points
@@ -34,7 +34,7 @@ PARAM_RANGES = (0.7, 0.7, 0.4, 0.5)
 PARAM_NAMES = ("X", "Y", "Size", "Skew")
 
 
-def _outside_corners(board: Board, det: Detection) -> np.ndarray:
+def _outside_corners(board: Board, det: BoardDetection) -> np.ndarray:
     """Four outermost corners, up-left, up-right, down-right, down-left (4 x 2 px)."""
     nc = board.pattern_size[0]
     c, r = det.ids % nc, det.ids // nc
@@ -42,7 +42,7 @@ def _outside_corners(board: Board, det: Detection) -> np.ndarray:
     return det.corners_px[list(picks)]
 
 
-def view_parameters(board: Board, det: Detection, size: tuple[int, int]) -> np.ndarray:
+def view_parameters(board: Board, det: BoardDetection, size: tuple[int, int]) -> np.ndarray:
     """ROS camera_calibration's ``(x, y, size, skew)`` of one view, each in [0, 1]."""
     w, h = size
     ul, ur, dr, dl = _outside_corners(board, det)

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 import yaml
 
-from picker.calibration.boards import Detection
+from picker.calibration.boards import BoardDetection
 from picker.camera import CameraModel
 from picker.errors import ConfigError, PickerError
 from picker.geometry import inv_T, make_T
@@ -169,7 +169,7 @@ def pair_by_number(images: Sequence[str], poses: Sequence[str]) -> list[tuple[st
     return pairs
 
 
-def board_pose(det: Detection, camera: CameraModel) -> tuple[np.ndarray, float]:
+def board_pose(det: BoardDetection, camera: CameraModel) -> tuple[np.ndarray, float]:
     """``T_camera_board`` from a detection (IPPE, refined by Levenberg-Marquardt) and its RMS
     reprojection error [px]."""
     obj = det.object_points.astype(np.float64)

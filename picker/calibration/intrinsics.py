@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from picker.calibration.boards import Board, Detection, detect, edge_width_px
+from picker.calibration.boards import Board, BoardDetection, detect, edge_width_px
 from picker.calibration.images import (
     IMAGE_SUFFIXES,
     ImageError,
@@ -84,7 +84,7 @@ class ViewRecord:
     name: str
     used: bool = False
     reason: str = ""
-    detection: Detection | None = None
+    detection: BoardDetection | None = None
     edge_width_px: float = math.nan
     rms_px: float = math.nan
     rvec: np.ndarray | None = None
