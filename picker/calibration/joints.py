@@ -172,17 +172,6 @@ def calibrate_joints(
     return out
 
 
-def apply_calibration(servo_map: ServoMap, results: Sequence[JointCalibration]) -> ServoMap:
-    """A copy of the servo map with the recorded zero offsets and limits."""
-    out = servo_map
-    by_name = {j.name: j for j in servo_map.joints}
-    for r in results:
-        out = out.with_joint(
-            replace(by_name[r.name], zero_offset_ticks=r.zero_offset_ticks, limits_rad=r.limits_rad)
-        )
-    return out
-
-
 def calibrated_text(servo_map: ServoMap, results: Sequence[JointCalibration], target: Path) -> str:
     """The servo map file's text with only the calibrated keys changed.
 

@@ -41,14 +41,6 @@ class SimSession:
     fk_parent: Callable[[np.ndarray], np.ndarray]  # q -> T_base_parent
 
 
-def _make_rig(seed: int, arm: str | None):
-    try:
-        from picker.rigs.sim import make_rig
-    except ImportError:  # before the rigs/ refactor
-        from picker.sim.rig import make_rig  # type: ignore[no-redef,import-not-found]
-    return make_rig(None, seed, arm=arm)
-
-
 def sim_capture(
     board: Board,
     *,
@@ -69,9 +61,10 @@ def sim_capture(
     """
     from picker.geometry import inv_T
     from picker.poses import camera_down, reach_camera_pose
+    from picker.rigs.sim import make_rig
     from picker.sim.boards import place_board
 
-    rig = _make_rig(seed, arm)
+    rig = make_rig(None, seed, arm=arm)
     prop = place_board(rig.world, board, (0.20, 0.0))
     model = rig.model
     T_wb = rig.world.T_world_base

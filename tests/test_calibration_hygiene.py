@@ -1,7 +1,7 @@
-"""The calibration, camera and simulated-board modules use each other's public names only:
-no ``other._attribute`` and no ``from module import _name`` across modules (the board
-renderer reached into the renderer's ``_ideal_px``/``_fixed``, the ChArUco detection into
-``board._cache``)."""
+"""Code hygiene of the calibration, camera and simulated-board modules: public names only
+across modules (no ``other._attribute``, no ``from module import _name``: the board renderer
+reached into the renderer's ``_ideal_px``/``_fixed``, the ChArUco detection into
+``board._cache``), one name per concept, no dead code."""
 
 from __future__ import annotations
 
@@ -72,3 +72,13 @@ def test_one_name_per_concept_for_detections() -> None:
 
     assert hasattr(boards, "BoardDetection") and not hasattr(boards, "Detection")
     assert "BoardDetection" in boards.__all__
+
+
+def test_dead_code_is_gone() -> None:
+    """``apply_calibration`` had no caller (write_calibration edits the file itself); the
+    calibration sources fell back to a ``picker.sim.rig`` that does not exist."""
+    import picker.calibration.joints as joints
+
+    assert not hasattr(joints, "apply_calibration")
+    text = (ROOT / "picker" / "cli" / "_calibration_sources.py").read_text()
+    assert "picker.sim.rig" not in text
