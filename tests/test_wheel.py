@@ -140,8 +140,10 @@ def test_installed_wheel_places_a_block_with_the_shipped_detector(
         timeout=600,
     )
     assert "no such model folder" not in r.stderr
-    assert r.returncode in (0, 1), r.stderr[-3000:]
+    assert r.returncode == 0, r.stderr[-3000:]  # the request (one block) is met
     report = json.loads(r.stdout)
     assert report["state"] == "DONE", report
     assert report["placed"] == 1, report
+    placed = [b for b in report["blocks"] if b["outcome"] == "placed"]
+    assert len(placed) == 1 and placed[0]["final_rms_px"] is not None
     assert list(tmp_path.iterdir()) == []  # nothing written beside the user's files
