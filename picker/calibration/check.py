@@ -13,6 +13,7 @@ reprojected, yellow: residual x 20), ``<image>_undistorted.png`` and ``summary.p
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +28,7 @@ from picker.camera import CameraModel
 from picker.fileio import atomic_write_bytes
 from picker.geometry import transform_points
 
-__all__ = ["CheckReport", "CheckView", "check_calibration", "summary_figure"]
+__all__ = ["CheckReport", "CheckView", "bar_labels", "check_calibration", "summary_figure"]
 
 _GREEN, _RED, _YELLOW = (60, 200, 60), (40, 40, 230), (0, 220, 255)
 _ARROW_GAIN = 20.0
@@ -162,6 +163,19 @@ def _colour(i: int, n: int) -> tuple[int, int, int]:
     return int(b), int(g), int(r)
 
 
+def bar_labels(report: CheckReport) -> list[str]:
+    """The label under each RMS bar (one per image with a board), numbered like the files:
+    the last number in the file's name (``img7.png``: 7, ``view003.png``: 3), else the
+    image's place in the folder counting from 1, so a skipped image does not shift them."""
+    labels = []
+    for k, v in enumerate(report.views, start=1):
+        if v.detected_px is None:
+            continue
+        numbers = re.findall(r"\d+", Path(v.name).stem)
+        labels.append(str(int(numbers[-1])) if numbers else str(k))
+    return labels
+
+
 def summary_figure(report: CheckReport) -> np.ndarray:
     """Left: per-view RMS bars; right: every corner's residual vector (magnified) at its place
     in the image, one colour per view. BGR uint8, 1240 x 560."""
@@ -181,19 +195,20 @@ def summary_figure(report: CheckReport) -> np.ndarray:
         cv2.line(fig, (x0 - 4, y), (x0, y), (0, 0, 0), 1)
         cv2.putText(fig, f"{val:.3f}", (5, y + 4), font, 0.35, (0, 0, 0), 1)
     slot = bw / n
+    labels = bar_labels(report)
     for i, v in enumerate(views):
         h = int(bh * v.rms_px / top)
         xa = int(x0 + i * slot + 0.15 * slot)
         xb = int(x0 + (i + 1) * slot - 0.15 * slot)
         cv2.rectangle(fig, (xa, y0 + bh - h), (xb, y0 + bh), _colour(i, n), -1)
         if n <= 30:
-            cv2.putText(fig, str(i), (xa, y0 + bh + 14), font, 0.33, (0, 0, 0), 1)
+            cv2.putText(fig, labels[i], (xa, y0 + bh + 14), font, 0.33, (0, 0, 0), 1)
     overall = report.rms_px
     if math.isfinite(overall):
         y = int(y0 + bh - bh * overall / top)
         cv2.line(fig, (x0, y), (x0 + bw, y), (0, 0, 200), 1)
         cv2.putText(fig, f"all {overall:.3f} px", (x0 + bw - 110, y - 5), font, 0.4, (0, 0, 200), 1)
-    cv2.putText(fig, "view", (x0 + bw // 2 - 15, y0 + bh + 32), font, 0.45, (0, 0, 0), 1)
+    cv2.putText(fig, "image", (x0 + bw // 2 - 15, y0 + bh + 32), font, 0.45, (0, 0, 0), 1)
     # -- residual vectors over the image area
     w, h = report.size
     s = min(600 / max(w, 1), 440 / max(h, 1))
