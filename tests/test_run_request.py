@@ -8,6 +8,7 @@ they are fast; one end-to-end run checks the command's report and exit code.
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -80,12 +81,17 @@ def test_a_failed_requested_block_still_fails_the_run() -> None:
 
 def test_run_count_reports_not_requested_and_exits_0(capsys) -> None:
     """``picker run --sim --seed 7 --count 1``: one block placed, the others reported
-    ``not_requested`` (neither failed nor in the rate), exit 0."""
-    code = main(
-        ["run", "--sim", "--seed", "7", "--count", "1", "--detector", "truth", "--json",
-         "--quiet"]
-    )  # fmt: skip
-    r = json.loads(capsys.readouterr().out)
+    ``not_requested`` (neither failed nor in the rate), exit 0; readable progress."""
+    code = main(["run", "--sim", "--seed", "7", "--count", "1", "--detector", "truth", "--json"])
+    io = capsys.readouterr()
+    r = json.loads(io.out)
+    progress = io.err.splitlines()
+    for view in (1, 2, 3):
+        pattern = rf"DETECT: \d blocks found in survey view {view}"
+        assert any(re.search(pattern, s) for s in progress), io.err
+    assert any(re.search(r"ALIGN \w+-\d: RMS [\d.]+ px in [\d.]+ s$", s) for s in progress)
+    assert not any(s.startswith("{") for s in progress)
+    assert r["time_base"] == "simulated"
     assert code == 0, r
     outcomes = sorted(b["outcome"] for b in r["blocks"])
     assert outcomes.count("placed") == 1 and "failed" not in outcomes, outcomes

@@ -4,6 +4,7 @@ that fails before it starts leaves an existing recording as it was."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -31,7 +32,7 @@ def test_sigterm_stops_safely_with_exit_143(tmp_path: Path) -> None:
     rrd = tmp_path / "run.rrd"
     p = _spawn(
         ["run", "--hil", "--seed", "1", "--detector", "truth", "--count", "1",
-         "--rerun-save", str(rrd)]
+         "--rerun-save", str(rrd), "--log-json"]
     )  # fmt: skip
     assert p.stderr is not None
     seen = []
@@ -39,6 +40,8 @@ def test_sigterm_stops_safely_with_exit_143(tmp_path: Path) -> None:
         seen.append(line)
         if '"to": "ALIGN"' in line:
             break
+    first = json.loads(next(s for s in seen if s.startswith("{")))
+    assert first["from"] == "INIT" and 0 <= first["t"] < 5  # from the run's start, on HIL too
     p.send_signal(signal.SIGTERM)
     out, err = p.communicate(timeout=60)
     err = "".join(seen) + err

@@ -119,6 +119,7 @@ class TestSorting:
         tol = TaskConfig().align_tol_px
         assert all(b.final_rms_px is not None and b.final_rms_px <= 2 * tol for b in placed)
         assert report.order and report.travel_m > 0
+        assert [b.name for b in report.blocks[: len(report.order)]] == report.order  # pick order
         np.testing.assert_allclose(rig.arm.read_positions(), rig.q_home, atol=0.01)  # home
 
     def test_only_and_count(self) -> None:
@@ -275,7 +276,7 @@ def test_sigint_stops_safely_with_exit_130(tmp_path: Path) -> None:
     """Ctrl-C while the arm servos on a block: the HIL rig (real time, so the interrupt
     lands mid-alignment; the simulated rig can finish before the signal arrives)."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    cmd = ["run", "--hil", "--seed", "1", "--detector", "truth", "--count", "1"]
+    cmd = ["run", "--hil", "--seed", "1", "--detector", "truth", "--count", "1", "--log-json"]
     p = subprocess.Popen(
         [sys.executable, "-m", "picker", *cmd],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
@@ -300,9 +301,13 @@ def test_sorts_with_the_shipped_detector(tmp_path: Path, capsys) -> None:
         ["run", "--sim", "--seed", "1", "--json", "--quiet", "--figures", str(tmp_path),
          "--rerun-save", str(rrd)]
     )  # fmt: skip
-    r = json.loads(capsys.readouterr().out)
+    io = capsys.readouterr()
+    r = json.loads(io.out)
     assert code == 0, r
     assert r["state"] == "DONE" and r["placed"] >= 3
+    # where the figures and the recording went (stderr beside --json), as make demo shows
+    assert f"alignment figure(s) to {tmp_path}/" in io.err
+    assert f"wrote the recording {rrd} (open it with: rerun {rrd})" in io.err
     assert all(b["outcome"] == "placed" for b in r["blocks"] if b["outcome"] != "infeasible")
     assert len(r["figures"]) == r["placed"]
     assert 0 < rrd.stat().st_size < 20e6

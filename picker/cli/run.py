@@ -59,7 +59,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--figures", metavar="DIR", help="write one PNG per alignment here")
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run for the rerun viewer")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    p.add_argument("--quiet", action="store_true", help="no transition log on stderr")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr (only the report)")
+    p.add_argument(
+        "--log-json",
+        action="store_true",
+        help="progress as JSON lines on stderr, one per transition (t: seconds since the "
+        "run began, simulated on --sim), instead of the readable lines",
+    )
     p.add_argument(
         "--graph", metavar="FILE", help="write the state diagram (.dot or .mmd) and exit"
     )
@@ -122,7 +128,10 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     models = _real_models(args) if args.port else None
     detector = args.detector if args.detector == "truth" else launch.load_detector(args.detector)
     if not args.quiet:
+        from picker.task.progress import show_progress
+
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+        show_progress(json_lines=args.log_json)
     listener = None
     if args.rerun_save:
         from picker.viz.task_log import TaskRecorder
@@ -137,13 +146,21 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
         )  # fmt: skip
     finally:
         guard.disarm()  # the arm is stopped: the report and recording are written whatever
-        if listener is not None:
-            listener.close()
+        recording = listener.close() if listener is not None else None
     if args.json:
         print(json.dumps(res.report.to_json()))
     else:
         print(res.report.table())
+    _say_written(res.report.figures, figures, recording, sys.stderr if args.json else sys.stdout)
     return res.exit_code
+
+
+def _say_written(figures: list[str], folder: Path | None, recording: Path | None, out) -> None:
+    """Where the run's figures and recording went (stdout; stderr beside ``--json``)."""
+    if folder is not None:
+        print(f"wrote {len(figures)} alignment figure(s) to {folder}/", file=out)
+    if recording is not None:
+        print(f"wrote the recording {recording} (open it with: rerun {recording})", file=out)
 
 
 def _check_options(args: argparse.Namespace) -> None:

@@ -155,9 +155,11 @@ class PickAndPlace(StateMachine):
             self.fiducials, t.square_side, t.block_side,
         )  # fmt: skip
         self._pose_i += 1
+        self._why = f"{len(dets)} blocks found in survey view {self._pose_i}"
         if self._pose_i < len(self._survey_qs or ()):
             return E.MORE
         self._plan()
+        self._why += f"; {len(self._queue)} to pick"
         return E.SURVEYED
 
     def _plan(self) -> None:

@@ -59,6 +59,12 @@ class RunReport:
     sim_s: float = 0.0
     figures: list[str] = field(default_factory=list)
     events: list[str] = field(default_factory=list)  # dropped blocks, re-surveys, ...
+    time_base: str = "simulated"  # the rig's clock: "simulated" (sim) or "wall" seconds
+
+    @property
+    def unit(self) -> str:
+        """How the report's times read: ``"simulated s"`` or ``"s"``."""
+        return "simulated s" if self.time_base == "simulated" else "s"
 
     @property
     def placed(self) -> int:
@@ -79,18 +85,21 @@ class RunReport:
             "placed": self.placed,
             "requested": len(self.requested),
             "duration_s": round(self.sim_s, 3),
+            "time_base": self.time_base,
             "events": self.events,
             "figures": self.figures,
         }
 
     def table(self) -> str:
-        """The report as people read it."""
+        """The report as people read it: blocks in the order they were picked, times in
+        simulated seconds on the simulator (its clock runs faster than the wall's)."""
         lines = [f"final state {self.state}" + (f": {self.reason}" if self.reason else "")]
         if self.order:
             lines.append(f"pick order {' -> '.join(self.order)} (travel {self.travel_m:.3f} m)")
+        time_head = "sim s" if self.time_base == "simulated" else "time s"
         head = (
             f"{'block':<10} {'class':<8} {'bin':<12} {'outcome':<13} {'rms px':>7} "
-            f"{'time s':>7}  reason"
+            f"{time_head:>7}  reason"
         )
         lines += [head, "-" * len(head)]
         for b in self.blocks:
@@ -104,7 +113,7 @@ class RunReport:
         lines.append(
             f"{self.placed} of {len(self.requested)} requested blocks placed"
             + (f" ({skipped} not requested)" if skipped else "")
-            + f" in {self.sim_s:.1f} s"
+            + f" in {self.sim_s:.1f} {self.unit}"
         )
         lines += [f"note: {e}" for e in self.events]
         return "\n".join(lines)

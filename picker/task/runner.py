@@ -14,7 +14,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 from picker.errors import PickerError
-from picker.interfaces import Frame, Rig
+from picker.interfaces import Frame, Rig, SteppedClock
 from picker.task.interrupts import Terminated
 from picker.task.report import BlockReport, RunReport
 from picker.task.states import TERMINAL, Event, State, next_state
@@ -45,6 +45,8 @@ class StateMachine:
     report: RunReport
     interrupted: bool
     terminated: bool = False  # the interrupt was SIGTERM
+    _t_start: float = 0.0  # the rig's clock when the run began
+    _picked: list[BlockReport]  # blocks in the order SELECT took them (again after a retry)
     _handlers: dict[State, Callable[[], Event]]
     _current: BlockReport | None
     _state: State
@@ -61,7 +63,9 @@ class StateMachine:
         :attr:`interrupted` is set (and :attr:`terminated` for SIGTERM).
         """
         state = State.INIT
-        t_start = self.rig.clock.now()
+        self._picked = []
+        t_start = self._t_start = self.rig.clock.now()
+        self.report.time_base = "simulated" if isinstance(self.rig.clock, SteppedClock) else "wall"
         while True:
             try:
                 dst = self._step(state)
@@ -73,7 +77,16 @@ class StateMachine:
             state = dst
         self.report.state = state.value
         self.report.sim_s = self.rig.clock.now() - t_start
+        self._in_pick_order()
         return self.report
+
+    def _in_pick_order(self) -> None:
+        """The report's blocks in the order they were picked, then the others as found."""
+        first = {id(b): i for i, b in reversed(list(enumerate(self._picked)))}
+        n = len(first)
+        blocks = list(enumerate(self.report.blocks))
+        blocks.sort(key=lambda ib: (first.get(id(ib[1]), n), ib[0]))
+        self.report.blocks[:] = [b for _, b in blocks]
 
     def _step(self, state: State) -> State | None:
         """Run one state; the next state, or None when the run has ended."""
@@ -97,7 +110,8 @@ class StateMachine:
             return None
         else:
             dst = next_state(state, event)
-        self._log(state, event, dst, self._fault_reason if event is E.FAULT else self._why)
+        why = self._fault_reason if event is E.FAULT else self._why
+        self._log(state, event, dst, why, self.rig.clock.now() - t0)
         return dst
 
     def _interrupt(self, e: KeyboardInterrupt) -> None:
@@ -106,15 +120,19 @@ class StateMachine:
         how = "terminated (SIGTERM)" if self.terminated else "interrupted (Ctrl-C)"
         self._fault_reason = f"{how}: arm stopped"
 
-    def _log(self, src: State, event: Event, dst: State, reason: str) -> None:
+    def _log(self, src: State, event: Event, dst: State, reason: str, dt: float) -> None:
+        """One transition: a JSON line on the ``picker.task`` logger (the same fields in
+        ``record.transition``, see :mod:`picker.task.progress`), and the listener told.
+
+        ``t`` counts from the run's start (the listener gets the rig's clock, as frames do).
+        """
         t = self.rig.clock.now()
         self.report.transitions += 1
         block = self._current.name if self._current else None
-        log.info(
-            json.dumps(
-                {"t": round(t, 3), "from": src.value, "event": event.value, "to": dst.value,
-                 "reason": reason, "block": block}
-            )
-        )  # fmt: skip
+        if src is State.SELECT and event is E.NEXT and self._current is not None:
+            self._picked.append(self._current)
+        tr = {"t": round(t - self._t_start, 3), "from": src.value, "event": event.value,
+              "to": dst.value, "reason": reason, "block": block, "dt": round(dt, 3)}  # fmt: skip
+        log.info(json.dumps(tr), extra={"transition": tr})
         if self.listener is not None:
             self.listener.transition(t, src.value, event.value, dst.value, reason)
