@@ -185,9 +185,9 @@ def _near_pairs(Pi: np.ndarray, Ai: np.ndarray, cfg: FiducialConfig) -> np.ndarr
     return (dist >= lo) & (dist <= hi) & area_ok & (ratio >= r_lo) & (ratio <= r_hi)
 
 
-def _quads(near: np.ndarray) -> list[tuple[int, int, int, int]]:
+def _quads(near: np.ndarray) -> list[tuple[int | np.integer, ...]]:
     """Index quadruples (a < b < c < d) whose six pairs are all ``near``."""
-    quads = []
+    quads: list[tuple[int | np.integer, ...]] = []
     for a in range(len(near)):
         nb = np.flatnonzero(near[a, a + 1 :]) + a + 1
         if len(nb) < 3:
