@@ -191,7 +191,7 @@ def test_live_hand_eye_path_on_a_recorded_session(
     real VideoCapture path), a stand-in arm for the servos; Enter records, q finishes."""
     import cv2
 
-    import picker.cli.calibrate as cli_calibrate
+    import picker.cli._calibrate_hand_eye as cli_hand_eye
 
     sess = rendered_set("chessboard")
     views = sess.views[:10]
@@ -200,7 +200,7 @@ def test_live_hand_eye_path_on_a_recorded_session(
     for i, v in enumerate(views):
         cv2.imwrite(str(folder / f"frame{i:03d}.png"), v.image)
     monkeypatch.setattr(
-        cli_calibrate, "open_arm", lambda args: _HandGuidedArm([v.extra["q"] for v in views])
+        cli_hand_eye, "open_arm", lambda args: _HandGuidedArm([v.extra["q"] for v in views])
     )
     answers = iter([""] * len(views) + ["q"])
     monkeypatch.setattr("builtins.input", lambda prompt="": next(answers))

@@ -17,7 +17,8 @@ MODULES = sorted(
             ROOT / "picker" / "sim" / n
             for n in ("boards.py", "render.py", "raster.py", "camera.py")
         ),
-        *(ROOT / "picker" / "cli" / n for n in ("calibrate.py", "_calibration_sources.py")),
+        *(ROOT / "picker" / "cli").glob("_calibrat*.py"),
+        ROOT / "picker" / "cli" / "calibrate.py",
         ROOT / "picker" / "cli" / "camera.py",
         ROOT / "picker" / "kinematics.py",
     ]
@@ -82,3 +83,16 @@ def test_dead_code_is_gone() -> None:
     assert not hasattr(joints, "apply_calibration")
     text = (ROOT / "picker" / "cli" / "_calibration_sources.py").read_text()
     assert "picker.sim.rig" not in text
+
+
+def test_calibration_cli_functions_stay_short() -> None:
+    """No function over 80 lines in the calibration CLI (cmd_hand_eye was 95 lines,
+    register 111): each source of hand-eye views is its own function."""
+    long = []
+    for p in MODULES:
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1  # type: ignore[operator]
+                if n > 80:
+                    long.append(f"{p.relative_to(ROOT)}: {node.name} ({n} lines)")
+    assert not long, long
