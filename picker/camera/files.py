@@ -304,6 +304,6 @@ def save_ros_yaml(
 
 def sim_camera() -> CameraModel:
     """The simulated camera, ``calibration/sim_camera.yaml`` (seed 003 Table 3, 640x480)."""
-    from picker.paths import data_path
+    from picker.paths import sim_camera_path
 
-    return load_camera(data_path("calibration", "sim_camera.yaml"), expect_size=(640, 480))
+    return load_camera(sim_camera_path(), expect_size=(640, 480))
