@@ -28,3 +28,16 @@ def test_the_pretraining_network_is_named_for_what_it_is() -> None:
 
     assert BackboneClassifier is not CropClassifier
     assert BackboneClassifier(4).fc.out_features == 5  # 4 classes + background
+
+
+def test_detector_functions_stay_short() -> None:
+    """No function of the detector's modules (and its CLI) over 80 lines, docstring in:
+    ``register``, ``evaluate``, ``train`` and ``train_classifier`` were 90-142."""
+    files = sorted(PACKAGE.glob("*.py")) + [PACKAGE.parent / "cli" / "detector.py"]
+    long = {
+        f"{p.name}:{node.name}": node.end_lineno - node.lineno + 1  # type: ignore[operator]
+        for p in files
+        for node in ast.walk(ast.parse(p.read_text()))
+        if isinstance(node, ast.FunctionDef) and node.end_lineno - node.lineno + 1 > 80  # type: ignore[operator]
+    }
+    assert not long, long

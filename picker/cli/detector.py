@@ -30,8 +30,18 @@ def _image_size(s: str) -> tuple[int, int]:
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    """The ``picker detector ...`` commands and ``picker bench detector``."""
     g = group(commands, "detector")
+    _add_dataset(g)
+    _add_train(g)
+    _add_pretrain(g)
+    _add_train_classifier(g)
+    _add_eval(g)
+    _add_predict(g)
+    _add_bench_detector(bench)
 
+
+def _add_dataset(g: argparse._SubParsersAction) -> None:
     p = g.add_parser(
         "dataset",
         help="render labelled synthetic images (COCO JSON) with domain randomisation",
@@ -66,6 +76,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     p.set_defaults(func=cmd_dataset)
 
+
+def _add_train(g: argparse._SubParsersAction) -> None:
     t = g.add_parser(
         "train",
         help="train the detector (CPU by default, a GPU when present)",
@@ -83,17 +95,32 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     t.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
     t.add_argument("--max-steps", type=_positive_int, default=None)
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    t.add_argument("--head-lr-scale", type=float, default=0.1, help="box head lr / lr")
+    t.add_argument(
+        "--head-lr-scale",
+        type=float,
+        default=0.1,
+        help="box head lr / lr",
+    )
     t.add_argument("--init", nargs="+", default=None, help="start from weights (loaded in order)")
     t.add_argument(
         "--reset-head", action="store_true", help="with --init: keep backbone and RPN only"
     )
-    t.add_argument("--cls-weight", type=float, default=1.0, help="box classifier loss weight")
     t.add_argument(
-        "--box-positive-fraction", type=float, default=0.25, help="block share of head RoIs"
+        "--cls-weight",
+        type=float,
+        default=1.0,
+        help="box classifier loss weight",
+    )
+    t.add_argument(
+        "--box-positive-fraction",
+        type=float,
+        default=0.25,
+        help="block share of head RoIs",
     )
     t.set_defaults(func=cmd_train)
 
+
+def _add_pretrain(g: argparse._SubParsersAction) -> None:
     q = g.add_parser(
         "pretrain",
         help="pre-train the backbone as a classifier on block crops (an --init for train)",
@@ -108,6 +135,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     q.add_argument("--init", default=None, help="start from a detector's backbone")
     q.set_defaults(func=cmd_pretrain)
 
+
+def _add_train_classifier(g: argparse._SubParsersAction) -> None:
     c = g.add_parser(
         "train-classifier",
         help="train the class stage: a crop classifier that names each detected block",
@@ -130,6 +159,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     c.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     c.set_defaults(func=cmd_train_classifier)
 
+
+def _add_eval(g: argparse._SubParsersAction) -> None:
     e = g.add_parser(
         "eval",
         help="COCO mAP, per-class AP and class confusion of weights on a dataset",
@@ -154,14 +185,23 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     e.set_defaults(func=cmd_eval)
 
+
+def _add_predict(g: argparse._SubParsersAction) -> None:
     r = g.add_parser("predict", help="detect blocks in images and draw the boxes")
     r.add_argument("images", nargs="+", help="image files")
     r.add_argument("--weights", default="models/blocks", help="model folder (%(default)s)")
     r.add_argument("--out", required=True, help="folder for the drawn images")
-    r.add_argument("--score", type=float, default=0.5, help="score threshold (%(default)s)")
+    r.add_argument(
+        "--score",
+        type=float,
+        default=0.5,
+        help="score threshold (%(default)s)",
+    )
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_predict)
 
+
+def _add_bench_detector(bench: argparse._SubParsersAction) -> None:
     b = bench.add_parser(
         "detector",
         help="detector CPU latency per 640x480 frame vs torchvision's stock model",

@@ -119,10 +119,39 @@ def evaluate(
         no true positive, missing one no miss), ``ignored_detections`` (detections on
         them, not counted as false positives), ``score_threshold``.
     """
-    from pycocotools.coco import COCO
-    from pycocotools.cocoeval import COCOeval
-
     cat = {c: i + 1 for i, c in enumerate(classes)}
+    gt_doc = _ground_truth(data, classes, cat)
+    map50, map50_95, per_class = _coco_ap(gt_doc, preds, classes, cat)
+    confusion = {c: dict.fromkeys(classes, 0) for c in classes}
+    misses = fps = forgiven = 0
+    for rec, p in zip(data.images, preds, strict=True):
+        pairs, m, f, g = _match(rec, p, score_threshold)
+        misses += m
+        fps += f
+        forgiven += g
+        for t, q in pairs:
+            confusion[t][q] += 1
+    matched = sum(sum(r.values()) for r in confusion.values())
+    correct = sum(confusion[c][c] for c in classes)
+    crowd = sum(1 for a in gt_doc["annotations"] if a["iscrowd"])
+    return {
+        "map50": round(map50, 4),
+        "map50_95": round(map50_95, 4),
+        "per_class_ap": {c: (None if v is None else round(v, 4)) for c, v in per_class.items()},
+        "class_accuracy": round(correct / matched, 4) if matched else None,
+        "confusion": confusion,
+        "images": len(data.images),
+        "boxes": len(gt_doc["annotations"]) - crowd,
+        "misses": misses,
+        "false_positives": fps,
+        "ignored_boxes": crowd,
+        "ignored_detections": forgiven,
+        "score_threshold": score_threshold,
+    }
+
+
+def _ground_truth(data: LabelledSet, classes: tuple[str, ...], cat: dict[str, int]) -> dict:
+    """The set as a pycocotools ground-truth document (ignored boxes as ``iscrowd``)."""
     gt_doc: dict[str, Any] = {
         "images": [
             {"id": i + 1, "width": im.width, "height": im.height}
@@ -144,6 +173,17 @@ def evaluate(
                     "iscrowd": int(a.ignore),
                 }
             )
+    return gt_doc
+
+
+def _coco_ap(
+    gt_doc: dict, preds: list[Prediction], classes: tuple[str, ...], cat: dict[str, int]
+) -> tuple[float, float, dict[str, float | None]]:
+    """(mAP@0.5, mAP@[.5:.95], AP@0.5 per class or None) by pycocotools; 0 and None
+    where there is nothing to score."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
     dets = [
         {
             "image_id": i + 1,
@@ -175,31 +215,7 @@ def evaluate(
                     a["category_id"] == cat[c] and not a["iscrowd"] for a in gt_doc["annotations"]
                 )
                 per_class[c] = float(col[col > -1].mean()) if has_gt and (col > -1).any() else None
-    confusion = {c: dict.fromkeys(classes, 0) for c in classes}
-    misses = fps = forgiven = 0
-    for rec, p in zip(data.images, preds, strict=True):
-        pairs, m, f, g = _match(rec, p, score_threshold)
-        misses += m
-        fps += f
-        forgiven += g
-        for t, q in pairs:
-            confusion[t][q] += 1
-    matched = sum(sum(r.values()) for r in confusion.values())
-    correct = sum(confusion[c][c] for c in classes)
-    return {
-        "map50": round(map50, 4),
-        "map50_95": round(map50_95, 4),
-        "per_class_ap": {c: (None if v is None else round(v, 4)) for c, v in per_class.items()},
-        "class_accuracy": round(correct / matched, 4) if matched else None,
-        "confusion": confusion,
-        "images": len(data.images),
-        "boxes": n_boxes,
-        "misses": misses,
-        "false_positives": fps,
-        "ignored_boxes": sum(1 for a in gt_doc["annotations"] if a["iscrowd"]),
-        "ignored_detections": forgiven,
-        "score_threshold": score_threshold,
-    }
+    return map50, map50_95, per_class
 
 
 def draw(image: np.ndarray, rec: ImageRecord | None, pred: Prediction, thr: float) -> np.ndarray:

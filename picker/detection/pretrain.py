@@ -185,18 +185,7 @@ def pretrain(
             bar.update(1, f"loss {float(loss):.3f} acc {np.mean(hits[-50:]):.3f}")
     if bar:
         bar.close()
-    model.eval()
-    correct = 0
-    with torch.no_grad():
-        for i in range(0, len(va_idx), 256):
-            idx = va_idx[i : i + 256]
-            x = (
-                torch.from_numpy(np.ascontiguousarray(crops[idx, 8:72, 8:72, ::-1]))
-                .permute(0, 3, 1, 2)
-                .float()
-                / 255
-            )
-            correct += int((model(x).argmax(1) == torch.from_numpy(labels[idx])).sum())
+    correct = _correct(model, crops, labels, va_idx)
     cfg = ModelConfig(classes=data.classes)
     state = {f"backbone.body.{k}": v for k, v in model.features.state_dict().items()}
     report = {
@@ -213,3 +202,18 @@ def pretrain(
     torch.save({"config": cfg.as_dict(), "state_dict": state, "pretrain": report}, buf)
     atomic_write_bytes(out, buf.getvalue())
     return report
+
+
+@torch.no_grad()
+def _correct(
+    model: BackboneClassifier, crops: np.ndarray, labels: np.ndarray, idx: np.ndarray
+) -> int:
+    """How many of the crops ``idx`` (their central 64 px) the model names right."""
+    model.eval()
+    correct = 0
+    for i in range(0, len(idx), 256):
+        sel = idx[i : i + 256]
+        x = torch.from_numpy(np.ascontiguousarray(crops[sel, 8:72, 8:72, ::-1]))
+        x = x.permute(0, 3, 1, 2).float() / 255
+        correct += int((model(x).argmax(1) == torch.from_numpy(labels[sel])).sum())
+    return correct

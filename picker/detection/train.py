@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import io
 import math
-import platform
 import shlex
 import sys
 import time
@@ -36,11 +35,11 @@ from picker.detection.evaluate import evaluate, predict_records
 from picker.detection.model import (
     ModelConfig,
     build_model,
-    count_parameters,
     recalibrate_batchnorm,
 )
 from picker.detection.progress import Progress
 from picker.detection.tensors import record_tensors
+from picker.detection.train_card import card_history, finish_card, new_card
 from picker.fileio import atomic_write_bytes
 
 CHECKPOINT = "checkpoint.pt"
@@ -72,21 +71,6 @@ class TrainOptions:
     max_steps: int | None = None  # stop early (smoke tests, time boxes)
     input_size: tuple[int, int] | None = None  # default: the dataset's image size
     progress: bool = True
-
-
-def hardware_name(device: torch.device) -> str:
-    """The GPU's name, or the CPU's model and the torch thread count (for model cards)."""
-    if device.type == "cuda":
-        return torch.cuda.get_device_name(device)
-    name = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"CPU ({name}), {torch.get_num_threads()} threads"
 
 
 def lr_factor(step: int, total: int, warmup: int, floor: float = 0.05) -> float:
@@ -146,49 +130,16 @@ def train(
     train_set, val_set = data.split(opts.val_fraction)
     if opts.val_max and len(val_set) > opts.val_max:
         val_set.images = val_set.images[: opts.val_max]
-    torch.manual_seed(opts.seed)
-    model = build_model(cfg).to(device)
-    model.roi_heads.fg_bg_sampler.positive_fraction = opts.box_positive_fraction
-    init_report = None
-    if ckpt is None and opts.init:
-        inits = [opts.init] if isinstance(opts.init, str) else list(opts.init)
-        for path in inits:
-            init_report = _init_from(model, cfg, path, opts.reset_head) or init_report
-    # Adam moves every weight by about lr per step whatever its gradient; in the box head's
-    # 6272-input layer that shifts pre-activations by up to ~10 per step at lr 2e-3 and
-    # leaves most ReLUs dead (seen: 1.4 % of fc6 active, class scores uniform), so the
-    # head learns at a tenth of the rate.
-    head = [p for n, p in model.named_parameters() if n.startswith("roi_heads.")]
-    rest = [p for n, p in model.named_parameters() if not n.startswith("roi_heads.")]
-    params = head + rest
-    optim = torch.optim.AdamW(
-        [{"params": rest, "scale": 1.0}, {"params": head, "scale": opts.head_lr_scale}],
-        lr=opts.lr,
-        weight_decay=opts.weight_decay,
-    )
+    model, optim, init_report = _start(cfg, opts, device, ckpt)
     per_epoch = max(len(train_set) // opts.batch_size, 1)
     total = opts.epochs * per_epoch
     step, seconds, last_eval = 0, 0.0, None
     if ckpt is not None:
-        model.load_state_dict(ckpt["model"])
-        optim.load_state_dict(ckpt["optim"])
         step, seconds, last_eval = ckpt["step"], ckpt["seconds"], ckpt.get("last_eval")
-        torch.set_rng_state(ckpt["torch_rng"])
     stop = total if opts.max_steps is None else min(total, opts.max_steps)
     command = command or shlex.join(["picker", *sys.argv[1:]])
-    card = _card(cfg, data, opts, command, model, out)
-    if opts.init and ckpt is None:
-        first = opts.init if isinstance(opts.init, str) else opts.init[0]
-        init_dir = Path(first) if Path(first).is_dir() else Path(first).parent
-        if (init_dir / "model.json").is_file():  # how the initial weights were made
-            card["training"]["init_training"] = read_card(init_dir).get("training")
-    if init_report:
-        card["training"]["init_pretrain"] = init_report
-    if ckpt is not None and (out / "model.json").is_file():
-        # a resumed run keeps the command that started it and lists the resumes
-        before = read_card(out).get("training", {})
-        card["training"]["command"] = before.get("command", command)
-        card["training"]["resumed_with"] = [*before.get("resumed_with", []), command]
+    card = new_card(cfg, data, opts, command, model, out)
+    card_history(card, opts, out, command, resumed=ckpt is not None, init_report=init_report)
     bar = Progress(stop, "train", unit="step", start=step) if opts.progress else None
     ema = None
     losses: list[float] = []
@@ -197,26 +148,9 @@ def train(
     seconds_at_start = seconds
     model.train()
     while step < stop:
-        epoch, pos = divmod(step, per_epoch)
-        order, flips = _order(len(train_set), opts.seed, epoch)
-        idx = order[pos * opts.batch_size : (pos + 1) * opts.batch_size]
-        images, targets = [], []
-        for i in idx:
-            t, tg = record_tensors(train_set.images[i], cfg.classes, cfg.input_size, bool(flips[i]))
-            images.append(t.to(device))
-            targets.append({k: v.to(device) for k, v in tg.items()})
-        for g in optim.param_groups:
-            g["lr"] = opts.lr * g["scale"] * lr_factor(step, total, opts.warmup_steps)
-        loss_dict = model(images, targets)
-        loss = sum(
-            v * (opts.cls_weight if k == "loss_classifier" else 1.0) for k, v in loss_dict.items()
-        )
-        optim.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 10.0)
-        optim.step()
+        epoch = step // per_epoch
+        value = _step(model, optim, train_set, cfg, opts, step, per_epoch, total, device)
         step += 1
-        value = float(loss.detach())
         losses.append(value)
         ema = value if ema is None else 0.95 * ema + 0.05 * value
         seconds = seconds_at_start + time.perf_counter() - t_run
@@ -225,20 +159,14 @@ def train(
             bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{opts.epochs}")
         due_eval = step % opts.eval_every == 0 or step == stop
         if due_eval:
-            _recalibrate(model, train_set, cfg, opts)
-        if due_eval and len(val_set):
-            last_eval = _validate(model, val_set, cfg, device)
-            if bar:
+            last_eval = _validate(model, train_set, val_set, cfg, opts, device) or last_eval
+            if bar and len(val_set):
                 bar.stream.write(
                     f"\nstep {step}: val mAP@0.5 {last_eval['map50']} mAP@[.5:.95] "
                     f"{last_eval['map50_95']} class accuracy {last_eval['class_accuracy']}\n"
                 )
-        if due_eval:
-            card = _finish_card(card, step, per_epoch, opts, seconds, device, last_eval)
-            save_weights(out, model.to("cpu"), cfg)
-            model.to(device)
-            card["weights_bytes"] = (out / WEIGHTS).stat().st_size
-            write_card(out, card)
+            card = finish_card(card, step, per_epoch, opts, seconds, device, last_eval)
+            _save(out, model, cfg, card, device)
         if due_eval or time.perf_counter() - t_last_ckpt > 60 * opts.checkpoint_minutes:
             _checkpoint(ckpt_path, model, optim, cfg, step, seconds, last_eval)
             t_last_ckpt = time.perf_counter()
@@ -247,6 +175,88 @@ def train(
     card = read_card(out) if (out / "model.json").is_file() else card
     card["loss_history"] = {"first": losses[:20], "last": losses[-20:]}
     return card
+
+
+def _start(
+    cfg: ModelConfig, opts: TrainOptions, device: torch.device, ckpt: dict | None
+) -> tuple[torch.nn.Module, torch.optim.AdamW, dict | None]:
+    """(model, optimiser, pre-training report): initialised from ``torch.manual_seed``
+    and ``opts.init``, or restored from the checkpoint with the torch RNG state."""
+    torch.manual_seed(opts.seed)
+    model = build_model(cfg).to(device)
+    model.roi_heads.fg_bg_sampler.positive_fraction = opts.box_positive_fraction
+    init_report = None
+    if ckpt is None and opts.init:
+        inits = [opts.init] if isinstance(opts.init, str) else list(opts.init)
+        for path in inits:
+            init_report = _init_from(model, cfg, path, opts.reset_head) or init_report
+    optim = _optimizer(model, opts)
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        optim.load_state_dict(ckpt["optim"])
+        torch.set_rng_state(ckpt["torch_rng"])
+    return model, optim, init_report
+
+
+def _optimizer(model: torch.nn.Module, opts: TrainOptions) -> torch.optim.AdamW:
+    """AdamW with the box head in its own group at ``head_lr_scale`` of the rate.
+
+    Adam moves every weight by about lr per step whatever its gradient; in the box head's
+    6272-input layer that shifts pre-activations by up to ~10 per step at lr 2e-3 and
+    leaves most ReLUs dead (seen: 1.4 % of fc6 active, class scores uniform), so the
+    head learns at a tenth of the rate.
+    """
+    head = [p for n, p in model.named_parameters() if n.startswith("roi_heads.")]
+    rest = [p for n, p in model.named_parameters() if not n.startswith("roi_heads.")]
+    return torch.optim.AdamW(
+        [{"params": rest, "scale": 1.0}, {"params": head, "scale": opts.head_lr_scale}],
+        lr=opts.lr,
+        weight_decay=opts.weight_decay,
+    )
+
+
+def _step(
+    model,
+    optim,
+    train_set: LabelledSet,
+    cfg: ModelConfig,
+    opts: TrainOptions,
+    step: int,
+    per_epoch: int,
+    total: int,
+    device: torch.device,
+) -> float:
+    """One optimiser step on step ``step``'s batch (epoch order and flips from (seed,
+    epoch)); its weighted loss."""
+    epoch, pos = divmod(step, per_epoch)
+    order, flips = _order(len(train_set), opts.seed, epoch)
+    idx = order[pos * opts.batch_size : (pos + 1) * opts.batch_size]
+    images, targets = [], []
+    for i in idx:
+        t, tg = record_tensors(train_set.images[i], cfg.classes, cfg.input_size, bool(flips[i]))
+        images.append(t.to(device))
+        targets.append({k: v.to(device) for k, v in tg.items()})
+    for g in optim.param_groups:
+        g["lr"] = opts.lr * g["scale"] * lr_factor(step, total, opts.warmup_steps)
+    loss_dict = model(images, targets)
+    loss = sum(
+        v * (opts.cls_weight if k == "loss_classifier" else 1.0) for k, v in loss_dict.items()
+    )
+    optim.zero_grad(set_to_none=True)
+    loss.backward()
+    # the head's parameters first, as the order was when they were listed here
+    params = [p for g in reversed(optim.param_groups) for p in g["params"]]
+    torch.nn.utils.clip_grad_norm_(params, 10.0)
+    optim.step()
+    return float(loss.detach())
+
+
+def _save(out: Path, model, cfg: ModelConfig, card: dict, device: torch.device) -> None:
+    """The weights (from the CPU) and the card with their size."""
+    save_weights(out, model.to("cpu"), cfg)
+    model.to(device)
+    card["weights_bytes"] = (out / WEIGHTS).stat().st_size
+    write_card(out, card)
 
 
 def _init_from(model, cfg: ModelConfig, path: str, reset_head: bool) -> dict | None:
@@ -286,7 +296,13 @@ def _recalibrate(model, train_set: LabelledSet, cfg: ModelConfig, opts: TrainOpt
     recalibrate_batchnorm(model, images)
 
 
-def _validate(model, val_set: LabelledSet, cfg: ModelConfig, device) -> dict:
+def _validate(
+    model, train_set: LabelledSet, val_set: LabelledSet, cfg: ModelConfig, opts, device
+) -> dict | None:
+    """BatchNorm statistics recomputed, then the figures on ``val_set`` (None if empty)."""
+    _recalibrate(model, train_set, cfg, opts)
+    if not len(val_set):
+        return None
     model.to("cpu") if device.type != "cpu" else None
     preds = predict_records(model, val_set.images, cfg.classes, cfg.input_size)
     model.to(device)
@@ -310,49 +326,3 @@ def _checkpoint(path: Path, model, optim, cfg: ModelConfig, step, seconds, last_
         buf,
     )
     atomic_write_bytes(path, buf.getvalue())
-
-
-def _card(cfg: ModelConfig, data: LabelledSet, opts: TrainOptions, command, model, out) -> dict:
-    return {
-        "name": Path(out).name,
-        "classes": list(cfg.classes),
-        "input_size": list(cfg.input_size),
-        "architecture": "torchvision FasterRCNN, MobileNetV3-small + FPN, from scratch",
-        "config": cfg.as_dict(),
-        "parameters": count_parameters(model),
-        "data": [
-            {k: s.get(k) for k in ("command", "seed", "n", "scene", "path") if k in s}
-            for s in data.sources
-        ],
-        "training": {
-            "command": command,
-            "seed": opts.seed,
-            "epochs": opts.epochs,
-            "batch_size": opts.batch_size,
-            "lr": opts.lr,
-            "head_lr_scale": opts.head_lr_scale,
-            "init": opts.init,
-            "reset_head": opts.reset_head,
-            "cls_weight": opts.cls_weight,
-            "box_positive_fraction": opts.box_positive_fraction,
-            "threads": opts.threads,
-            "torch": torch.__version__,
-        },
-        "evaluation": None,
-    }
-
-
-def _finish_card(card, step, per_epoch, opts, seconds, device, last_eval) -> dict:
-    card = dict(card)
-    tr = dict(card["training"])
-    tr.update(
-        steps=step,
-        epochs_done=round(step / per_epoch, 2),
-        images_seen=step * opts.batch_size,
-        seconds=round(seconds, 1),
-        hardware=hardware_name(device),
-    )
-    card["training"] = tr
-    if last_eval is not None:
-        card["validation"] = last_eval
-    return card

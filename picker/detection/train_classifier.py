@@ -42,7 +42,8 @@ from picker.detection.data import LabelledSet, check_classes, load_datasets
 from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.progress import Progress
 from picker.detection.tensors import read_image
-from picker.detection.train import hardware_name, lr_factor
+from picker.detection.train import lr_factor
+from picker.detection.train_card import hardware_name
 from picker.fileio import atomic_write_bytes
 
 CLASSIFIER = "classifier.pt"
@@ -217,30 +218,14 @@ def train_classifier(
     ckpt_path = model_dir / CHECKPOINT
     step, seconds, history = 0, 0.0, []
     if resume and ckpt_path.is_file():
-        ckpt = read_torch_file(ckpt_path, "picker class-stage checkpoint")
-        model.load_state_dict(ckpt["model"])
-        optim.load_state_dict(ckpt["optim"])
-        step, seconds, history = ckpt["step"], ckpt["seconds"], ckpt["history"]
-        command = ckpt.get("command", command)
-        torch.set_rng_state(ckpt["torch_rng"])
+        step, seconds, history, command = _resume(ckpt_path, model, optim, command)
     stop = opts.steps if opts.max_steps is None else min(opts.steps, opts.max_steps)
     bar = Progress(stop, "classifier", unit="step", start=step) if opts.progress else None
     t0, t_ckpt, ema = time.perf_counter() - seconds, time.perf_counter(), None
     model.train()
-    n = len(train_set.labels)
     while step < stop:
-        rng = np.random.default_rng([opts.seed, step])
-        idx = rng.choice(n, opts.batch_size, replace=n < opts.batch_size)
-        x, y = jittered_batch(train_set, idx, cfg, rng)
-        for g in optim.param_groups:
-            g["lr"] = opts.lr * lr_factor(step, opts.steps, opts.warmup_steps, floor=0.02)
-        logits = model(x)
-        loss = F.cross_entropy(logits, y, label_smoothing=opts.label_smoothing)
-        optim.zero_grad(set_to_none=True)
-        loss.backward()
-        optim.step()
+        value = _step(model, optim, train_set, opts, step)
         step += 1
-        value = float(loss.detach())
         ema = value if ema is None else 0.95 * ema + 0.05 * value
         if bar:
             bar.update(1, f"loss {ema:.3f} {bar.rate * opts.batch_size:.0f} crops/s")
@@ -267,7 +252,7 @@ def train_classifier(
         "history": history,
         "seconds": round(seconds, 1),
         "hardware": hardware_name(torch.device("cpu")),
-        "data": [{k: s.get(k) for k in ("command", "seed", "n") if k in s} for s in data.sources],
+        "data": _provenance(data),
         "config": cfg.as_dict(),
     }
     save_classifier(model_dir / CLASSIFIER, model, report)
@@ -275,6 +260,41 @@ def train_classifier(
     card["classifier"] = report | {"weights_bytes": (model_dir / CLASSIFIER).stat().st_size}
     write_card(model_dir, card)
     return report
+
+
+def _step(
+    model: CropClassifier,
+    optim: torch.optim.Optimizer,
+    crops: CropSet,
+    opts: ClassifierOptions,
+    step: int,
+) -> float:
+    """One optimiser step on step ``step``'s batch (drawn from (seed, step)); its loss."""
+    n = len(crops.labels)
+    rng = np.random.default_rng([opts.seed, step])
+    idx = rng.choice(n, opts.batch_size, replace=n < opts.batch_size)
+    x, y = jittered_batch(crops, idx, model.cfg, rng)
+    for g in optim.param_groups:
+        g["lr"] = opts.lr * lr_factor(step, opts.steps, opts.warmup_steps, floor=0.02)
+    loss = F.cross_entropy(model(x), y, label_smoothing=opts.label_smoothing)
+    optim.zero_grad(set_to_none=True)
+    loss.backward()
+    optim.step()
+    return float(loss.detach())
+
+
+def _resume(path: Path, model: CropClassifier, optim, command: str) -> tuple[int, float, list, str]:
+    """Load a checkpoint into ``model`` and ``optim`` and the torch RNG; (step, seconds,
+    history, the command that started the run)."""
+    ckpt = read_torch_file(path, "picker class-stage checkpoint")
+    model.load_state_dict(ckpt["model"])
+    optim.load_state_dict(ckpt["optim"])
+    torch.set_rng_state(ckpt["torch_rng"])
+    return ckpt["step"], ckpt["seconds"], ckpt["history"], ckpt.get("command", command)
+
+
+def _provenance(data: LabelledSet) -> list[dict[str, Any]]:
+    return [{k: s.get(k) for k in ("command", "seed", "n") if k in s} for s in data.sources]
 
 
 def _checkpoint(path: Path, model, optim, step, seconds, history, command) -> None:
