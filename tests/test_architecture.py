@@ -3,6 +3,7 @@ and modules stay small."""
 
 from __future__ import annotations
 
+import ast
 import shutil
 import subprocess
 import sys
@@ -45,3 +46,41 @@ def test_modules_stay_small() -> None:
         if (n := len(p.read_text().splitlines())) > 450
     }
     assert not big, f"modules over 450 lines: {big}"
+
+
+DEFAULT_PATH_NAMES = {
+    "default.toml",
+    "sim/default.toml",
+    "sim_camera.yaml",
+    "calibration/sim_camera.yaml",
+}
+
+
+def _code_strings(tree: ast.AST) -> list[ast.Constant]:
+    """String constants in code, docstrings left out."""
+    docs = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    return [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs
+    ]
+
+
+def test_default_paths_have_one_place() -> None:
+    """The default scene and the sim camera's file are named once, in picker.paths
+    (``default_scene_path``, ``sim_camera_path``); every caller asks there."""
+    found = [
+        f"{p.relative_to(ROOT)}:{n.lineno} {n.value!r}"
+        for p in sorted((ROOT / "picker").rglob("*.py"))
+        if p != ROOT / "picker" / "paths.py"
+        for n in _code_strings(ast.parse(p.read_text()))
+        if n.value in DEFAULT_PATH_NAMES
+    ]
+    assert not found, "default paths named outside picker/paths.py:\n" + "\n".join(found)
