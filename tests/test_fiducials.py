@@ -24,7 +24,7 @@ from picker.fiducials import (
     load_config,
     order_corners,
 )
-from picker.paths import data_path
+from picker.paths import data_path, default_scene_path
 from picker.poses import camera_down
 from picker.rigs.sim import make_rig
 from picker.sim.render import Lighting, Renderer
@@ -46,7 +46,7 @@ def renderer() -> Renderer:
 
 @pytest.fixture(scope="module")
 def scene():
-    return load_scene(data_path("sim", "default.toml"))
+    return load_scene(default_scene_path())
 
 
 def one_block_world(scene, x: float = 0.2, y: float = 0.0, yaw: float = 0.0) -> World:

@@ -9,7 +9,7 @@ import pytest
 from picker.camera import CameraModel, sim_camera
 from picker.fiducials import FiducialConfig, extract, extract_blobs, find_squares, load_config
 from picker.fiducials.centroids import undistort_centroids
-from picker.paths import data_path
+from picker.paths import data_path, default_scene_path
 from picker.poses import camera_down
 from picker.sim.render import Lighting, Renderer
 from picker.sim.scene import load_scene
@@ -97,7 +97,7 @@ class TestUndistortedCentroid:
     def test_rendered_fiducial_near_corner(self, cfg, cam) -> None:
         """Through the sim camera (k2 = -1.2111), a block 0.09 m below, one fiducial at
         r ~ 300 px: the pixel centroid is ~0.9 px off, the camera-aware one is not."""
-        scene = load_scene(data_path("sim", "default.toml"))
+        scene = load_scene(default_scene_path())
         world: World = make_world(scene, 0)
         world.blocks = world.blocks[:1]
         world.blocks[0].T_world_block = block_pose(0.2, 0.0, 0.0, scene.block_side)
