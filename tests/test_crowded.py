@@ -105,3 +105,32 @@ def test_bench_finds_a_block_set_down_on_another(scene) -> None:
     assert stacked_blocks(w) == {a.id, b.id}
     b.in_bin = "bird bin"  # overlapping outlines in two bins: not the same floor
     assert stacked_blocks(w) == set()
+
+
+def test_bench_pick_scene_option_checks_the_file(tmp_path, capsys) -> None:
+    from picker.cli import main
+
+    bad = tmp_path / "no.toml"
+    assert main(["bench", "pick", "--scene", str(bad), "--trials", "1"]) == 2
+    assert str(bad) in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("arm", "ok"), [("arm4", True), ("arm5", False)])
+def test_a_block_the_camera_cannot_look_down_on_is_infeasible(arm: str, ok: bool) -> None:
+    """At 0.28 m arm5 reaches the grasp but not the camera pose above the block where the
+    alignment ends: it failed in APPROACH ('cannot reach above the block'), now infeasible
+    before anything moves. arm4 reaches both."""
+    from picker.rigs.sim import make_rig
+    from picker.task.config import TaskConfig
+    from picker.task.feasibility import check_block
+    from picker.task.motion import Mover
+
+    with make_rig(CROWDED, 1, arm=arm) as rig:
+        mover = Mover(rig, TaskConfig())
+        xy = np.array([0.255, -0.118])
+        f = check_block(
+            mover, xy, math.atan2(xy[1], xy[0]), 0.03, np.array([0.0, -0.265]), rig.q_home
+        )
+    assert f.ok is ok, f.reason
+    if not ok:
+        assert f.reason.startswith("camera pose above the block out of reach")

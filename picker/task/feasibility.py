@@ -1,6 +1,7 @@
 """Can the arm pick this block and place it in its bin? Checked before anything moves.
 
-A block is feasible when the grasp pose (tool at the block's centre, approach straight
+A block is feasible when the camera can look down on it from the approach height (where
+the alignment ends), the grasp pose (tool at the block's centre, approach straight
 down), the pre-grasp pose above it and the place pose above its bin are all reachable
 within the joint limits and clear of the table, and, on an arm without a wrist roll, when
 the jaws that the waist angle imposes meet the block's faces within the gripper's yaw
@@ -56,6 +57,10 @@ def check_block(
         "pre-grasp": tool_down(xy[0], xy[1], block_side + cfg.pregrasp_clearance, yaw),
         "place": tool_down(bin_xy[0], bin_xy[1], block_side / 2 + cfg.place_clearance, yaw),
     }
+    try:  # the alignment ends with the camera above the block: the arm must get there
+        mover.solve_camera_above(np.asarray(xy, float), block_side + cfg.approach_height, q0)
+    except UnreachableError as e:
+        return Feasibility(False, f"camera pose above the block out of reach ({e.residual:.3f})")
     q = q0
     jaw = yaw
     for name, T in poses.items():
