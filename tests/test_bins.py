@@ -65,3 +65,12 @@ def test_plan_reports_blocks_for_a_full_bin(monkeypatch: pytest.MonkeyPatch) -> 
     assert [b.reason for b in full] == ["cat bin is full (4 slots)"] * 3
     d = lambda b: math.dist(b.xy, CAT.center)  # noqa: E731
     assert max(d(b) for b in queue) <= min(d(b) for b in full)
+
+
+def test_blocks_are_set_down_square_to_the_bin() -> None:
+    """arm5 kept the grasp's yaw (a block at 40 deg spans 0.042 m, more than a slot); the
+    place yaw is the quarter turn of the jaws nearest them, square to the bin."""
+    from picker.task.bins import place_yaw
+
+    for jaw, want in ((0.3, 0.0), (1.2, math.pi / 2), (-2.0, -math.pi / 2), (3.0, math.pi)):
+        assert place_yaw(jaw) == pytest.approx(want)

@@ -19,6 +19,7 @@ import numpy as np
 
 from picker.errors import PickerError
 from picker.task.config import BinPlace
+from picker.task.locate import wrap_quarter
 
 #: The largest turn of a placed block from its bin's axes that the slots leave room for.
 SLOT_TURN_DEG = 25.0
@@ -87,3 +88,14 @@ def slot(bin_: BinPlace, side: float, k: int) -> tuple[float, float]:
     if k >= capacity(bin_, side):
         raise BinFullError(f"no slot for another block: {full_reason(bin_, side)}")
     return bin_slots(bin_, side)[k]
+
+
+def place_yaw(jaw_yaw: float) -> float:
+    """The jaw yaw [rad] to set a held block down at: square to the bin's axes (bins lie
+    along the table's x and y), the quarter turn nearest the jaws now.
+
+    The grasp set the jaws on the block's faces, so squaring the jaws squares the block,
+    which is what the slots leave room for. A 4-joint arm cannot choose (its waist sets
+    the yaw at the slot) and ignores this.
+    """
+    return jaw_yaw - wrap_quarter(jaw_yaw)

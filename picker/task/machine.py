@@ -19,6 +19,7 @@ import numpy as np
 from picker.errors import UnreachableError
 from picker.fiducials import load_config
 from picker.interfaces import Frame, Rig
+from picker.task.bins import place_yaw
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import tool_yaw
 from picker.task.grasping import (
@@ -349,7 +350,7 @@ class PickAndPlace(StateMachine):
         b = self._current
         assert b is not None
         c = bin_slot(self.table.bin(b.bin), self.table.block_side, self._filled.get(b.bin, 0))
-        yaw = tool_yaw(self.rig.model.fk(self._q(), "tool"))
+        yaw = place_yaw(tool_yaw(self.rig.model.fk(self._q(), "tool")))  # square to the bin
         T = tool_down(c[0], c[1], self.cfg.lift_height, yaw)
         try:
             _, q = self.mover.quarter_pose(T, self._q())
