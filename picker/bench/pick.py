@@ -24,7 +24,7 @@ import numpy as np
 from picker.bench.align import BENCH_NOISE_PX
 from picker.bench.trials import BENCH_PERTURBATION, perturbed_models, pixel_noise
 from picker.interfaces import Rig, WorldSource
-from picker.paths import data_path
+from picker.paths import default_scene_path
 from picker.sim.scene import Scene, load_scene
 from picker.sim.world import World
 from picker.task.config import Table
@@ -79,7 +79,7 @@ def run_pick_trial(
     seed: int, arm: str | None, hil: bool, detector, detector_spec: str, scene: Path | None = None
 ) -> dict:
     """One sorting task; returns its scores (see the module docstring)."""
-    base = load_scene(scene or data_path("sim", "default.toml"))
+    base = load_scene(scene or default_scene_path())
     rng = np.random.default_rng(seed + 7_000_001)
     scene_ = _trial_scene(base, rng, scene is None)
     t_wall = time.perf_counter()
@@ -141,6 +141,7 @@ def bench_pick(
     completed = unhandled = 0
     block_s: list[float] = []
     task_s: list[float] = []
+    sizes: list[int] = []
     failures: list[dict] = []
     walls: list[float] = []
     for i in range(trials):
@@ -158,6 +159,7 @@ def bench_pick(
         completed += r["completed"]
         block_s += r["block_s"]
         task_s.append(r["task_sim_s"])
+        sizes.append(r["blocks"])
         failures += r["failures"]
         walls.append(r["wall_s"])
         if progress:
@@ -178,6 +180,7 @@ def bench_pick(
         "tasks_completed_rate": round(completed / trials, 4) if trials else None,
         "block_s_median": round(float(np.median(block_s)), 3) if block_s else None,
         "task_sim_s_max": round(max(task_s), 1) if task_s else None,
+        "tasks_blocks_sim_s": [[n, round(t, 1)] for n, t in zip(sizes, task_s, strict=True)],
         **tot,
         "unhandled_exceptions": unhandled,
         "failures": failures,

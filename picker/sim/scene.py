@@ -28,7 +28,7 @@ from picker.config import (
     config_error,
     load_toml,
 )
-from picker.paths import data_path
+from picker.paths import data_path, default_scene_path  # noqa: F401 (re-exported)
 from picker.sim.glyphs import GLYPHS
 
 BGR = tuple[int, int, int]
@@ -329,10 +329,6 @@ def reach_radius(arm: str, z: float) -> float:
     z_wrist = z + float(np.linalg.norm(tool - joints[pitch]))
     offset = float(np.hypot(*joints[1][:2]))
     return offset + math.sqrt(max(0.0, links**2 - (z_wrist - joints[1][2]) ** 2))
-
-
-def default_scene_path() -> Path:
-    return data_path("sim", "default.toml")
 
 
 def sample_uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
