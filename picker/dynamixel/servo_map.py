@@ -85,6 +85,9 @@ def tick_rad(model: str) -> float:
 
 
 _BAUDS = (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000)
+#: Of those, the ones a Protocol 1.0 MX-28 has (Baud Rate register 2000000 / (n + 1), and
+#: 250..252 for 2.25 to 3 Mbps): 4 Mbps is Protocol 2.0's.
+_BAUDS_P1 = (9600, 57600, 115200, 1000000, 2000000, 3000000)
 
 
 @dataclass(frozen=True)
@@ -268,6 +271,13 @@ def _check_servo(path: Path, key: str, t: dict, gripper: bool) -> JointServo:
             path,
             f"{key}.protocol",
             f"{model.name} speaks protocol {model.protocols}, not {t['protocol']}",
+        )
+    if t["protocol"] < 2 and t["baud"] not in _BAUDS_P1:
+        raise config_error(
+            path,
+            f"{key}.baud",
+            f"{t['baud']} is not a baud rate of {model.name} on protocol 1.0 "
+            f"(one of {', '.join(map(str, _BAUDS_P1))})",
         )
     res = model.resolution
     ticks = (
