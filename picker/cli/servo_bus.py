@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import time
@@ -112,6 +113,10 @@ def _parse_alarm(text: str) -> tuple[int, str, float]:
         raise PickerError(
             f"--alarm {text!r}: expected ID:NAME:SECONDS, e.g. 2:overload:10"
         ) from None
+    if not (math.isfinite(after) and after >= 0):
+        raise PickerError(
+            f"--alarm {text!r}: SECONDS must be a finite number >= 0, got {parts[2]!r}"
+        )
     return sid, name, after
 
 

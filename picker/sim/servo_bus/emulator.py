@@ -219,6 +219,8 @@ class ServoBusEmulator:
         on the emulator's clock."""
         if servo_id not in self.servos:
             raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
+        if not (math.isfinite(after_s) and after_s >= 0):
+            raise ServoBusEmulatorError(f"alarm delay must be finite and >= 0, got {after_s}")
         names = self.servos[servo_id].alarm_names
         if name not in names:
             raise ServoBusEmulatorError(
