@@ -64,9 +64,9 @@ def open_arm(args: argparse.Namespace):
 def _parse_ids(text: str) -> list[int]:
     ids: list[int] = []
     for part in text.split(","):
-        lo, _, hi = part.partition("-")
+        lo, dash, hi = part.partition("-")
         try:
-            a, b = int(lo), int(hi or lo)
+            a, b = int(lo), int(hi if dash else lo)
         except ValueError:
             raise PickerError(f"--ids: expected e.g. '1-6' or '1,3,5', got {text!r}") from None
         if not 0 <= a <= b <= 252:
@@ -155,6 +155,13 @@ def cmd_jog(args: argparse.Namespace) -> int:
         if args.joint not in arm.joint_names:
             raise PickerError(f"no joint {args.joint!r}; joints: {', '.join(arm.joint_names)}")
         i = arm.joint_names.index(args.joint)
+        # The joint ends on the tick nearest its target: up to half a tick off.
+        half_tick = math.degrees(arm.servo_map.joints[i].tick_rad) / 2
+        if args.tol_deg < half_tick:
+            raise PickerError(
+                f"--tol-deg {args.tol_deg:g}: below what {args.joint} can reach "
+                f"(half an encoder tick, {half_tick:.3f} deg); nothing was moved"
+            )
         arm.enable()
         start = arm.read_positions()
         target = start.copy()
@@ -241,7 +248,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--deg", type=float_range(-720, 720), required=True, help="degrees to move by")
     p.add_argument("--absolute", action="store_true", help="--deg is the target, not a step")
     p.add_argument(
-        "--tol-deg", type=positive_float, default=1.0, help="arrival tolerance (default 1)"
+        "--tol-deg",
+        type=float_range(0, 45, lo_open=True),
+        default=1.0,
+        help="arrival tolerance, degrees (default 1)",
     )
     p.add_argument("--timeout", type=positive_float, default=10.0, help="seconds (default 10)")
     p.set_defaults(func=cmd_jog)
