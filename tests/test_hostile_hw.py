@@ -75,6 +75,8 @@ SERVO_MAPS = [
     ("limits_rad = [-2.6, 2.6]", "limits_rad = [-2.6, nan]", "joint[0][waist].limits_rad", "nan"),
     ("id = 1\n", "id = 300\n", "joint[0][waist].id", "got 300"),
     ("direction = 1\n", "direction = 1.0\n", "joint[0][waist].direction", "got 1.0"),
+    # 4 Mbps is an MX-28's on Protocol 2.0 only (Protocol 1.0 tops out at 3 Mbps)
+    ("baud = 1000000", "baud = 4000000", "joint[0][waist].baud", "on protocol 1.0"),
 ]
 
 
@@ -112,6 +114,7 @@ OPTIONS = [
     (["sim", "servo-bus", "--corrupt", "nan"], "--corrupt"),
     (["sim", "servo-bus", "--silent", "999"], "--silent"),
     (["bench", "bus", "--cycles", "0"], "--cycles"),
+    (["hw", "jog", "--joint", "elbow", "--deg", "5", "--tol-deg", "1e308"], "--tol-deg"),
     (["calibrate", "joints", "--margin-deg", "-5"], "--margin-deg"),
 ]
 
@@ -328,3 +331,64 @@ def test_a_port_in_use_is_refused_by_name(capsys: pytest.CaptureFixture[str]) ->
         rc, _ = run_cli(["hw", "torque", "off", *base], capsys)
         assert rc == 0
         assert all(s.read("torque_enable") == 0 for s in emu.servos.values())
+
+
+# -- values the parser lets through -----------------------------------------------------------
+
+BAD_VALUES = [
+    # an alarm that would never fire (NaN) or fire at once although asked for later
+    (
+        ["sim", "servo-bus", "--alarm", "2:overload:nan", "--duration", "0.1"],
+        "--alarm '2:overload:nan'",
+    ),
+    (["sim", "servo-bus", "--alarm", "2:overload:1e400", "--duration", "0.1"], "finite"),
+    (["sim", "servo-bus", "--alarm", "2:overload:-5", "--duration", "0.1"], ">= 0"),
+    (
+        ["sim", "servo-bus", "--alarm", "300:overload:1", "--duration", "0.1"],
+        "no servo with ID 300",
+    ),
+    (["hw", "scan", "--port", "/dev/null", "--ids", "3-"], "--ids"),
+    (["hw", "scan", "--port", "/dev/null", "--ids", "1-300"], "0..252"),
+]
+
+
+@pytest.mark.parametrize(("argv", "fragment"), BAD_VALUES, ids=[" ".join(a) for a, _ in BAD_VALUES])
+def test_bad_value_is_a_one_line_error(
+    capsys: pytest.CaptureFixture[str], argv: list[str], fragment: str
+) -> None:
+    code, err = run_cli(argv, capsys)
+    assert code == 2 and "Traceback" not in err
+    assert fragment in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_scan_at_a_baud_the_adapter_cannot_set_says_which_it_can(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with ServoBusEmulator(ARM4) as emu:
+        code, err = run_cli(["hw", "scan", "--port", emu.port, "--baud", "12345"], capsys)
+    assert code == 2
+    assert "baud rate 12345" in err and "57600, 115200" in err and "1000000" in err
+
+
+def test_jog_tolerance_below_the_encoder_resolution_is_refused(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Half a tick (0.044 deg on an MX-28) is the closest a joint can come to a target:
+    a tighter tolerance could only time out, after moving the arm."""
+    with ServoBusEmulator(ARM4) as emu:
+        base = ["--servo-map", str(ARM4_PATH), "--port", emu.port, "--latency-ms", "100"]
+        code, err = run_cli(
+            ["hw", "jog", "--joint", "elbow", "--deg", "5", "--tol-deg", "0.01", *base], capsys
+        )
+        assert code == 2 and "--tol-deg 0.01" in err and "0.044" in err
+        assert all(s.read("torque_enable") == 0 for s in emu.servos.values())  # not moved
+
+
+def test_the_baud_rates_named_are_the_ones_the_sdk_sets() -> None:
+    from dynamixel_sdk import PortHandler
+
+    from picker.hardware.ports import SDK_BAUDS
+
+    handler = PortHandler("/dev/null")
+    assert all(handler.getCFlagBaud(b) > 0 for b in SDK_BAUDS)
+    assert handler.getCFlagBaud(1500000) < 0 and 1500000 not in SDK_BAUDS

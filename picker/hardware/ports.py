@@ -29,6 +29,12 @@ from picker.interfaces import Clock
 #: OSError; its termios calls raise termios.error).
 PORT_FAULTS = (OSError, termios.error)
 
+#: The baud rates the SDK's port handler sets (``PortHandler.getCFlagBaud``).
+SDK_BAUDS = (
+    9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000,
+    1152000, 2000000, 2500000, 3000000, 3500000, 4000000,
+)  # fmt: skip
+
 #: The SDK's own USB latency allowance (``dynamixel_sdk.port_handler.LATENCY_TIMER``), in ms.
 SDK_LATENCY_MS = 16.0
 
@@ -187,7 +193,10 @@ def open_port(name: str, baud: int, *, latency_ms: float = SDK_LATENCY_MS) -> La
         hint = " (is your user in the 'dialout' group?)" if "ermission" in str(e) else ""
         raise PortOpenError(f"cannot open serial port {name!r}: {e}{hint}") from None
     if not ok:
-        raise PortOpenError(f"serial port {name!r}: baud rate {baud} not supported by the SDK")
+        raise PortOpenError(
+            f"serial port {name!r}: baud rate {baud} not supported by the SDK (it sets "
+            f"{', '.join(map(str, SDK_BAUDS))}; an MX-28 runs at 57600 or 1000000 by default)"
+        )
     return port
 
 
