@@ -378,3 +378,54 @@ def test_a_decoder_complaint_about_a_decoded_image_refuses_it(tmp_path: Path) ->
     good = tmp_path / "good.jpg"
     good.write_bytes(jpg)
     assert read_image(good).shape == (240, 320, 3)
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["dataset", "--out", "x", "--seed", "-1"], "--seed: expected 0 to"),  # was a traceback
+        (["dataset", "--out", "x", "--n", "1000000000000"], "--n: expected 1 to 10000000"),
+        (["dataset", "--out", "x", "--workers", "5000"], "--workers: expected 1 to 64"),
+        (["predict", "a.png", "--out", "o", "--score", "nan"], "--score: expected a finite"),
+        (["predict", "a.png", "--out", "o", "--score", "50"], "in [0, 1], got 50"),  # percent
+        (["train", "--data", "d", "--out", "o", "--lr", "nan"], "--lr: expected a finite"),
+        (["train", "--data", "d", "--out", "o", "--lr", "1e400"], "--lr: expected a finite"),
+        (["train", "--data", "d", "--out", "o", "--lr", "0"], "in (0, 1], got 0"),
+        (["train", "--data", "d", "--out", "o", "--val-fraction", "5"], "--val-fraction"),
+        (["train", "--data", "d", "--out", "o", "--cls-weight", "inf"], "--cls-weight"),
+        (["train", "--data", "d", "--out", "o", "--box-positive-fraction", "25"], "--box-pos"),
+        (["train", "--data", "d", "--out", "o", "--head-lr-scale", "-1"], "--head-lr-scale"),
+        (["train-classifier", "--data", "d", "--model", "m", "--lr", "-2e-3"], "--lr"),
+        (["pretrain", "--data", "d", "--out", "o.pt", "--threads", "100000"], "--threads"),
+        (["eval", "--weights", "m", "--data", "d", "--threads", "0"], "--threads: expected 1"),
+    ],
+)
+def test_numbers_at_the_extremes_are_refused_by_the_parser(
+    args: list[str], fragment: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["detector", *args])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and fragment in err and "Traceback" not in err, err
+
+
+def test_predict_refuses_two_images_that_would_draw_to_one_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a, b = _image(tmp_path / "a" / "x.png"), _image(tmp_path / "b" / "x.jpg")
+    out = tmp_path / "drawn"
+    rc = main(["detector", "predict", str(a), str(b), "--weights", str(SHIPPED), "--out", str(out)])
+    line = _one_line_error(capsys, rc)
+    assert f"{a} and {b} would both be drawn to {out / 'x_detections.png'}" in line
+    assert not out.exists()
+
+
+def test_pretrain_checks_its_out_before_training(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    box = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [10, 10, 60, 60], "iscrowd": 0}
+    d = _coco_doc(tmp_path, [box])
+    rc = main(["detector", "pretrain", "--data", str(d), "--out", str(folder), "--steps", "1"])
+    assert "is a folder, not a file" in _one_line_error(capsys, rc)

@@ -33,6 +33,8 @@ from picker.detection.inference import Boxes, agnostic_detections
 from picker.detection.model import ModelConfig, build_model
 from picker.detection.tensors import read_image, to_tensor
 from picker.detection.train_classifier import CLASSIFIER, load_classifier
+from picker.errors import OutputError
+from picker.fileio import check_folder
 from picker.paths import resolve
 
 #: Lowest score of a class hypothesis kept for evaluation (torchvision's default, 0.01).
@@ -184,6 +186,8 @@ def evaluate_weights(
         DatasetError: the data has a class the model does not, or no images; or, to
             record, no box that counts.
     """
+    if out is not None:
+        check_folder(out, what="--out")
     det = Detector.load(weights, score_threshold=0.0, class_views=class_views)
     data = load_datasets(data_paths)
     check_classes(data, det.classes, data_paths[0])
@@ -219,12 +223,25 @@ def predict_files(
 
     Returns:
         (image, drawn image written, its detections) per image.
+
+    Raises:
+        OutputError: ``out`` cannot be written, or two images share a name (``a/x.png``
+            and ``b/x.jpg`` would both be drawn to ``OUT/x_detections.png``).
     """
     import cv2
 
     from picker.detection.evaluate import draw
     from picker.fileio import atomic_write_bytes
 
+    out = check_folder(out, what="--out")
+    drawn_from: dict[Path, Path] = {}
+    for p in map(Path, images):  # before any work: two inputs, one drawing
+        drawn = out / f"{p.stem}_detections.png"
+        if drawn in drawn_from:
+            raise OutputError(
+                f"--out {out}: {drawn_from[drawn]} and {p} would both be drawn to {drawn}"
+            )
+        drawn_from[drawn] = p
     det = Detector.load(weights, score_threshold=score)
     results = []
     for p in images:

@@ -27,7 +27,7 @@ from picker.detection.evaluate import iou_matrix
 from picker.detection.model import BN_MOMENTUM, ModelConfig
 from picker.detection.progress import Progress
 from picker.detection.tensors import read_image
-from picker.fileio import atomic_write_bytes
+from picker.fileio import atomic_write_bytes, check_destination
 
 CROP = 64  # px, network input side
 _PAD = 80  # px, stored crop side (random 64 px windows of it are trained on)
@@ -146,6 +146,7 @@ def pretrain(
     """
     import time
 
+    check_destination(out, what="--out")  # before the minutes of training
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
     data = load_datasets(data_paths)
