@@ -51,7 +51,7 @@ def test_blocks_beyond_count_are_not_requested() -> None:
     assert len(queue) == 2
     cut = [b for b in report.blocks if b.outcome == "not_requested"]
     assert len(cut) == 5 - 2 - sum(b.outcome == "infeasible" for b in report.blocks)
-    assert all(b.reason == "beyond --count 2" for b in cut)
+    assert all(b.reason.startswith("beyond --count 2") for b in cut)
     for b in queue:  # as the run would leave them
         b.outcome = "placed"
     assert [b.outcome for b in report.requested].count("placed") == 2

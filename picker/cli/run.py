@@ -17,6 +17,10 @@ from picker.sim.scene import Scene
 
 if TYPE_CHECKING:
     from picker.task.interrupts import SigtermGuard
+    from picker.task.resume import RunContext
+
+#: Where ``picker run`` keeps its report unless ``--report`` says otherwise.
+DEFAULT_REPORT = "out/run_report.json"
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -59,6 +63,29 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--figures", metavar="DIR", help="write one PNG per alignment here")
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run for the rerun viewer")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    _add_output_options(p)
+    p.set_defaults(func=cmd_run)
+    _register_bench(bench)
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--report",
+        metavar="FILE.json",
+        default=DEFAULT_REPORT,
+        help="keep the run's report here, rewritten atomically after every block and at "
+        "the end, so that --resume can continue however the run ended (default: "
+        "%(default)s, under the working folder)",
+    )
+    p.add_argument(
+        "--resume",
+        metavar="REPORT.json",
+        help="continue the run that wrote this report (same backend, scene, --seed and "
+        "--arm): its placed blocks are kept (and looked for in their bins), the rest of "
+        "the table surveyed again. On --sim and --hil the simulated world is put back as "
+        "the report left it (it lived in the earlier process); on the real arm the table "
+        "is as it is. The new report includes the earlier placed blocks.",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr (only the report)")
     p.add_argument(
         "--log-json",
@@ -69,8 +96,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument(
         "--graph", metavar="FILE", help="write the state diagram (.dot or .mmd) and exit"
     )
-    p.set_defaults(func=cmd_run)
 
+
+def _register_bench(bench: argparse._SubParsersAction) -> None:
     b = bench.add_parser(
         "pick",
         help="whole sorting tasks on random tables (JSON: blocks_placed_rate, block_s_median)",
@@ -126,6 +154,9 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     table = Table.from_scene(scene)
     request = launch.make_request(table, args.sort, args.only, args.count)
     models = _real_models(args) if args.port else None
+    context = _context(args, scene)
+    if args.resume:
+        launch.check_resume(args.resume, context)
     detector = args.detector if args.detector == "truth" else launch.load_detector(args.detector)
     if not args.quiet:
         from picker.task.progress import show_progress
@@ -140,10 +171,14 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     figures = Path(args.figures) if args.figures else None
     try:
         # run_task holds the rig in a `with` from here on: on_stop on every way out
-        res = launch.run_task(
-            _open_rig(args, scene, models), table, request, detector,
-            listener=listener, figures=figures,
-        )  # fmt: skip
+        rig = _open_rig(args, scene, models)
+        kw = {"listener": listener, "figures": figures, "context": context}
+        if args.resume:
+            res = launch.resume_task(
+                rig, table, request, args.resume, detector, save_to=args.report, **kw
+            )
+        else:
+            res = launch.run_task(rig, table, request, detector, report_path=args.report, **kw)
     finally:
         guard.disarm()  # the arm is stopped: the report and recording are written whatever
         recording = listener.close() if listener is not None else None
@@ -151,7 +186,9 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
         print(json.dumps(res.report.to_json()))
     else:
         print(res.report.table())
-    _say_written(res.report.figures, figures, recording, sys.stderr if args.json else sys.stdout)
+    out = sys.stderr if args.json else sys.stdout
+    _say_written(res.report.figures, figures, recording, out)
+    print(f"wrote the report {args.report} (--resume {args.report} continues the run)", file=out)
     return res.exit_code
 
 
@@ -163,8 +200,17 @@ def _say_written(figures: list[str], folder: Path | None, recording: Path | None
         print(f"wrote the recording {recording} (open it with: rerun {recording})", file=out)
 
 
+def _context(args: argparse.Namespace, scene: Scene) -> RunContext:
+    from picker.task.resume import RunContext
+
+    if args.port:
+        return RunContext.of("real", scene.path, None, str(args.servo_map))
+    return RunContext.of("hil" if args.hil else "sim", scene.path, args.seed, args.arm or scene.arm)
+
+
 def _check_options(args: argparse.Namespace) -> None:
     """The options that need no file read: destinations, and which backend goes with what."""
+    check_destination(args.report, (".json",), what="--report")
     if args.rerun_save:
         check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
     if args.figures:

@@ -12,11 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from picker.errors import PickerError
-from picker.interfaces import Rig, TruthSource
+from picker.interfaces import Rig, TruthSource, WorldSource
+from picker.task import resume
 from picker.task.config import Request, Table, TaskConfig, parse_sort
 from picker.task.interrupts import EXIT_TERMINATED
 from picker.task.machine import PickAndPlace, TaskListener
 from picker.task.report import RunReport
+from picker.task.resume import RunContext
 from picker.task.runner import BlockDetector
 
 #: Exit codes of ``picker run``.
@@ -81,17 +83,104 @@ def run_task(
     cfg: TaskConfig | None = None,
     listener: TaskListener | None = None,
     figures: Path | None = None,
+    report_path: str | Path | None = None,
+    context: RunContext | None = None,
 ) -> RunResult:
     """Run the pick-and-place task on an open rig; the rig is closed afterwards (also when
     this raises), as its servo map's ``on_stop`` says.
 
     Args:
         detector: a detector, or its spec for :func:`load_detector`.
+        report_path: where to keep the report (JSON, rewritten atomically after every
+            block and at the end, with ``context`` and a simulated rig's world), so that
+            :func:`resume_task` can continue the run however it ends; None: not written.
+        context: the run's backend, scene, seed and arm, for a later resume to check.
     """
     with rig:
-        det = load_detector(detector, rig) if isinstance(detector, str) else detector
-        if figures is not None:
-            figures.mkdir(parents=True, exist_ok=True)
-        task = PickAndPlace(rig, det, table, request, cfg, listener=listener, figures=figures)
-        report = task.run()
+        return _run(rig, table, request, detector, cfg, listener, figures, report_path, context)
+
+
+def resume_task(
+    rig: Rig,
+    table: Table,
+    request: Request,
+    report_path: str | Path,
+    detector: str | BlockDetector = "blocks",
+    *,
+    cfg: TaskConfig | None = None,
+    listener: TaskListener | None = None,
+    figures: Path | None = None,
+    context: RunContext | None = None,
+    save_to: str | Path | None = None,
+    restore_world: bool = True,
+) -> RunResult:
+    """Continue the run whose report is at ``report_path`` (see :mod:`picker.task.resume`).
+
+    The blocks it placed are kept, checked in their bins by the camera, and not touched;
+    the rest of the table is surveyed again and ``request`` carried out (``--count`` counts
+    the earlier placed blocks too). The new report (the earlier placed blocks included) is
+    kept at ``save_to`` (default: ``report_path``) as :func:`run_task` keeps it. The rig is
+    closed afterwards, also when this raises.
+
+    Args:
+        rig: an open rig. A simulated one (sim or HIL) is a fresh world: with
+            ``restore_world`` its blocks are first put where the report left them (False:
+            the caller's world is already that table, e.g. the same process continues).
+        context: this run's; the report's must match (backend, scene, seed, arm).
+
+    Raises:
+        ConfigError: the report cannot be read.
+        PickerError: it was made by another run, or has no world for a simulated rig.
+    """
+    with rig:
+        earlier = check_resume(report_path, context)
+        if restore_world and isinstance(rig, WorldSource):
+            if earlier.world is None:
+                raise PickerError(
+                    f"--resume {report_path}: the report holds no simulated world to continue"
+                )
+            resume.restore_world(rig.world, earlier.world, f"--resume {report_path}")
+        return _run(
+            rig, table, request, detector, cfg, listener, figures,
+            report_path if save_to is None else save_to, context, earlier,
+        )  # fmt: skip
+
+
+def check_resume(report_path: str | Path, context: RunContext | None) -> resume.EarlierRun:
+    """The report read and checked against this run's context (before a rig opens)."""
+    earlier = resume.load_run_report(report_path)
+    resume.check_resumable(earlier, context)
+    return earlier
+
+
+def _run(
+    rig: Rig,
+    table: Table,
+    request: Request,
+    detector: str | BlockDetector,
+    cfg: TaskConfig | None,
+    listener: TaskListener | None,
+    figures: Path | None,
+    report_path: str | Path | None,
+    context: RunContext | None,
+    earlier: resume.EarlierRun | None = None,
+) -> RunResult:
+    det = load_detector(detector, rig) if isinstance(detector, str) else detector
+    if figures is not None:
+        figures.mkdir(parents=True, exist_ok=True)
+    kw = {"listener": listener, "figures": figures}
+    if earlier is None:
+        task = PickAndPlace(rig, det, table, request, cfg, **kw)
+    else:
+        task = resume.ResumedPickAndPlace(
+            rig, det, table, request, cfg, earlier=earlier.placed, **kw
+        )
+        task.report.events.append(
+            f"resumed from {earlier.path} ({len(earlier.placed)} block(s) placed before)"
+        )
+    if report_path is not None:
+        writer = resume.ReportWriter(report_path, context, rig)
+        writer.resumed_from = None if earlier is None else str(earlier.path)
+        task.checkpoint = writer
+    report = task.run()
     return RunResult(report, exit_code(report, task.interrupted, request, task.terminated))

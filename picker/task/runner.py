@@ -46,7 +46,11 @@ class StateMachine:
     interrupted: bool
     terminated: bool = False  # the interrupt was SIGTERM
     _t_start: float = 0.0  # the rig's clock when the run began
+    #: Called with the report whenever a block's outcome changes and when the run ends
+    #: (:class:`picker.task.resume.ReportWriter` writes it to disk), or None.
+    checkpoint: Callable[[RunReport], None] | None = None
     _picked: list[BlockReport]  # blocks in the order SELECT took them (again after a retry)
+    _picked_before: tuple[BlockReport, ...] = ()  # picked by the run this one resumes
     _handlers: dict[State, Callable[[], Event]]
     _current: BlockReport | None
     _state: State
@@ -63,22 +67,37 @@ class StateMachine:
         :attr:`interrupted` is set (and :attr:`terminated` for SIGTERM).
         """
         state = State.INIT
-        self._picked = []
-        t_start = self._t_start = self.rig.clock.now()
+        self._picked = list(self._picked_before)
+        self._t_start = self.rig.clock.now()
         self.report.time_base = "simulated" if isinstance(self.rig.clock, SteppedClock) else "wall"
+        self._written: object = None
         while True:
             try:
                 dst = self._step(state)
+                if dst is not None:
+                    self._save(dst, changed_only=True)
             except KeyboardInterrupt as e:
                 self._interrupt(e)
                 dst = State.FAULT if state is not State.FAULT else None
             if dst is None:
                 break
             state = dst
-        self.report.state = state.value
-        self.report.sim_s = self.rig.clock.now() - t_start
         self._in_pick_order()
+        self._save(state, changed_only=False)
         return self.report
+
+    def _save(self, state: State, changed_only: bool) -> None:
+        """Bring the report up to date; hand it to :attr:`checkpoint` when a block's
+        outcome (or the set of blocks) changed since the last time, or at the end."""
+        self.report.state = state.value
+        self.report.sim_s = self.rig.clock.now() - self._t_start
+        if self.checkpoint is None:
+            return
+        outcomes = [(id(b), b.outcome) for b in self.report.blocks]
+        if changed_only and outcomes == self._written:
+            return
+        self.checkpoint(self.report)
+        self._written = outcomes
 
     def _in_pick_order(self) -> None:
         """The report's blocks in the order they were picked, then the others as found."""
