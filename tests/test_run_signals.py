@@ -12,6 +12,9 @@ import sys
 from pathlib import Path
 
 from picker.cli import main
+from picker.paths import default_scene_path
+from picker.task.launch import check_resume
+from picker.task.resume import RunContext
 
 #: The last bytes of a finished .rrd file (rerun writes its footer on disconnect).
 RRD_FOOTER = b"RRF2FOOT"
@@ -29,10 +32,10 @@ def _spawn(args: list[str]) -> subprocess.Popen:
 
 def test_sigterm_stops_safely_with_exit_143(tmp_path: Path) -> None:
     """SIGTERM while the HIL arm servos on a block (real time: it lands mid-alignment)."""
-    rrd = tmp_path / "run.rrd"
+    rrd, report = tmp_path / "run.rrd", tmp_path / "report.json"
     p = _spawn(
         ["run", "--hil", "--seed", "1", "--detector", "truth", "--count", "1",
-         "--rerun-save", str(rrd), "--log-json"]
+         "--rerun-save", str(rrd), "--log-json", "--report", str(report)]
     )  # fmt: skip
     assert p.stderr is not None
     seen = []
@@ -51,6 +54,9 @@ def test_sigterm_stops_safely_with_exit_143(tmp_path: Path) -> None:
     data = rrd.read_bytes()
     assert data[:4] == b"RRF2" and RRD_FOOTER in data[-16:]
     assert not list(tmp_path.glob(".*partial"))
+    # the report on disk is one --resume reads, for this run's context
+    earlier = check_resume(report, RunContext.of("hil", default_scene_path(), 1, "arm4"))
+    assert earlier.state == "FAULT" and earlier.world is not None
 
 
 def test_a_run_that_fails_before_it_starts_leaves_the_recording(tmp_path: Path, capsys) -> None:
