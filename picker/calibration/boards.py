@@ -34,6 +34,11 @@ from picker.errors import PickerError
 
 __all__ = ["Board", "BoardError", "BoardDetection", "detect", "edge_width_px", "parse_size"]
 
+#: A board's square must lie within these [m]: outside, the size was given in other units
+#: (25 for 25 mm makes 25 m squares, and hand-eye translations 1000 times too long).
+MIN_SQUARE_M = 0.001
+MAX_SQUARE_M = 0.5
+
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 60, 1e-4)
 
 
@@ -104,6 +109,12 @@ class Board:
             raise BoardError(f"board {self.cols}x{self.rows}: both counts must be at least 2")
         if not self.square > 0:
             raise BoardError(f"square size must be positive, got {self.square} m")
+        if not MIN_SQUARE_M <= self.square <= MAX_SQUARE_M:
+            raise BoardError(
+                f"square size {self.square:g} m is no printed board's (between "
+                f"{MIN_SQUARE_M * 1e3:g} mm and {MAX_SQUARE_M:g} m): sizes are in metres, "
+                "a 25 mm square is 0.025"
+            )
         if self.kind == "charuco":
             if not 0 < self.marker < self.square:
                 raise BoardError(

@@ -83,6 +83,14 @@ def sim_capture(
         min_visible=1.0 if board.kind == "chessboard" else 0.6,
         seed=seed,
     )
+    if not qs:
+        cam = rig.camera.model
+        raise PickerError(
+            f"no pose of the simulated arm sees the whole {board.describe()} board (it is "
+            f"{_board_width_m(board):.2f} m across; the camera sees "
+            f"{0.26 * cam.width / cam.fx:.2f} x {0.26 * cam.height / cam.fy:.2f} m from "
+            "0.26 m above it): a smaller --size or --square"
+        )
 
     def move(q: np.ndarray) -> np.ndarray:
         rig.arm.move_to(q, timeout=10.0)
@@ -102,6 +110,11 @@ def sim_capture(
     q0 = np.zeros(model.nq)
     T_pc = inv_T(model.fk(q0, parent)) @ model.fk(q0, "camera")
     return SimSession(kept, rig.camera.model, T_pc, parent, lambda q: model.fk(q, parent))
+
+
+def _board_width_m(board: Board) -> float:
+    x0, y0, x1, y1 = board.extent()
+    return max(x1 - x0, y1 - y0)
 
 
 def live_capture(
