@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from picker.calibration.boards import Board, BoardError
+from picker.camera import save_opencv_yaml, sim_camera
 from picker.cli import main
 
 
@@ -40,6 +41,82 @@ def test_square_in_other_units_is_refused(square: float) -> None:
 def test_cli_square_in_millimetres(frames: Path, capsys) -> None:
     msg = run_error(["calibrate", "camera", "--images", str(frames), "--square", "25"], capsys)
     assert "square size 25 m" in msg and "0.025" in msg
+
+
+def test_check_figures_into_the_images_folder_are_refused(
+    frames: Path, tmp_path: Path, capsys
+) -> None:
+    cam = tmp_path / "cam.yaml"
+    save_opencv_yaml(sim_camera(), cam)
+    argv = ["calibrate", "check", "--calibration", str(cam), "--images", str(frames)]
+    msg = run_error([*argv, "--out", str(frames)], capsys)
+    assert "--out" in msg and "--images" in msg
+    assert sorted(p.name for p in frames.iterdir()) == ["frame000.png", "frame001.png"]
+
+
+def test_saved_frames_into_the_recorded_session_are_refused(frames: Path, capsys) -> None:
+    argv = ["calibrate", "camera", "--live", "--device", str(frames)]
+    msg = run_error([*argv, "--save-images", str(frames)], capsys)
+    assert "--save-images" in msg and "--device" in msg
+
+
+def test_save_images_without_a_capture_is_refused(frames: Path, tmp_path: Path, capsys) -> None:
+    argv = ["calibrate", "camera", "--images", str(frames), "--save-images", str(tmp_path / "s")]
+    assert "--live or --sim" in run_error(argv, capsys)
+
+
+def test_mount_over_the_camera_file_is_refused(frames: Path, tmp_path: Path, capsys) -> None:
+    cam = tmp_path / "cam.yaml"
+    save_opencv_yaml(sim_camera(), cam)
+    before = cam.read_bytes()
+    argv = ["calibrate", "hand-eye", "--images", str(frames), "--poses", str(frames)]
+    msg = run_error([*argv, "--calibration", str(cam), "--out", str(cam)], capsys)
+    assert "--calibration" in msg
+    assert cam.read_bytes() == before and not cam.with_suffix(".yaml.bak").exists()
+
+
+def test_mount_among_the_pose_files_is_refused(frames: Path, tmp_path: Path, capsys) -> None:
+    cam = tmp_path / "cam.yaml"
+    save_opencv_yaml(sim_camera(), cam)
+    argv = ["calibrate", "hand-eye", "--images", str(frames), "--poses", str(frames)]
+    msg = run_error([*argv, "--calibration", str(cam), "--out", str(frames / "m1.yaml")], capsys)
+    assert "--poses" in msg or "--images" in msg
+
+
+def test_camera_check_snapshot_over_a_recorded_frame(frames: Path, capsys) -> None:
+    before = (frames / "frame000.png").read_bytes()
+    argv = ["camera", "check", "--device", str(frames), "--seconds", "0.2"]
+    msg = run_error([*argv, "--snapshot", str(frames / "frame000.png")], capsys)
+    assert "--snapshot" in msg and "--device" in msg
+    assert (frames / "frame000.png").read_bytes() == before
+
+
+def test_camera_check_snapshot_must_be_png(frames: Path, tmp_path: Path, capsys) -> None:
+    argv = ["camera", "check", "--device", str(frames), "--seconds", "0.2"]
+    msg = run_error([*argv, "--snapshot", str(tmp_path / "shot.jpg")], capsys)
+    assert "expected a .png file name" in msg
+    assert not (tmp_path / "shot.jpg").exists()
+
+
+def test_min_views_beyond_the_views_is_refused_before_capture(frames: Path, capsys) -> None:
+    argv = ["calibrate", "camera", "--live", "--device", str(frames), "--views", "5"]
+    msg = run_error([*argv, "--min-views", "8"], capsys)
+    assert "--min-views 8" in msg and "5 --views" in msg
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["calibrate", "camera", "--sim", "--views", "1000000"],
+        ["calibrate", "hand-eye", "--sim", "--views", "1000000"],
+        ["camera", "list", "--max-index", "100000"],
+    ],
+)
+def test_counts_that_would_run_for_hours_are_refused(argv: list[str], capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert "expected an integer in 1.." in capsys.readouterr().err
 
 
 def test_a_board_too_big_for_the_view_says_so(capsys) -> None:

@@ -22,7 +22,10 @@ from picker.cli._calibration_args import (
     progress_log,
 )
 from picker.cli.hw import add_arm_args, open_arm
-from picker.cli.options import positive_float, positive_int, seed
+from picker.cli.options import int_range, positive_float, seed
+
+#: The most views a --sim capture collects (see picker.cli.calibrate.MAX_VIEWS).
+MAX_VIEWS = 500
 
 
 @dataclass
@@ -219,7 +222,9 @@ def add_hand_eye_parser(cal: argparse._SubParsersAction) -> None:
         help="skip views whose board pose reprojects worse than this [px] (default 2)",
     )
     _residual_args(p)
-    p.add_argument("--views", type=positive_int, default=20, help="--sim: views to collect")
+    p.add_argument(
+        "--views", type=int_range(1, MAX_VIEWS), default=20, help="--sim: views to collect"
+    )
     p.add_argument("--seed", type=seed, default=1, help="--sim: world and lighting seed")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="mount file to write, e.g. calibration/camera_mount.yaml")

@@ -4,12 +4,20 @@ checked before any capture, and the progress log."""
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from pathlib import Path
 
 from picker.cli.options import positive_float
+from picker.errors import OutputError
 from picker.fileio import check_destination, check_folder
 
-__all__ = ["add_board_args", "board_from_args", "check_outputs", "progress_log"]
+__all__ = [
+    "add_board_args",
+    "board_from_args",
+    "check_not_an_input",
+    "check_outputs",
+    "progress_log",
+]
 
 
 def board_from_args(args: argparse.Namespace, sim: bool):  # -> Board
@@ -27,11 +35,49 @@ def board_from_args(args: argparse.Namespace, sim: bool):  # -> Board
 
 
 def check_outputs(args: argparse.Namespace) -> None:
-    """Destinations checked before the capture: a bad --out must not cost the views."""
+    """Destinations checked before the capture: a bad --out must not cost the views, nor
+    overwrite an input (the camera file, a pose file, the recorded frames)."""
+    inputs = {
+        "--calibration": getattr(args, "calibration", None),
+        "--poses": getattr(args, "poses", None),
+        "--images": getattr(args, "images", None),
+    }
+    if getattr(args, "live", False) or getattr(args, "sim", False):
+        inputs["--device"] = getattr(args, "device", None) if args.live else None
     if args.out:
         check_destination(args.out, (".yaml", ".yml"), what="--out")
+        check_not_an_input(args.out, "--out", inputs)
     if getattr(args, "save_images", None):
+        if not (args.live or args.sim):
+            raise OutputError("--save-images keeps the frames of a --live or --sim capture")
         check_folder(args.save_images, what="--save-images")
+        check_not_an_input(args.save_images, "--save-images", inputs, folder=True)
+
+
+def check_not_an_input(
+    out: str | Path, what: str, inputs: Mapping[str, str | Path | None], *, folder: bool = False
+) -> None:
+    """Refuse an output that is one of the inputs or, for a file, lies in an input folder
+    (where it would overwrite a frame or a pose file, or be read as one next time).
+
+    Args:
+        out: the output file (or folder, with ``folder``).
+        what: its option, for the message.
+        inputs: option -> path (a file or a folder; None: not given).
+        folder: ``out`` is a folder the command writes files into.
+
+    Raises:
+        OutputError: naming both options.
+    """
+    o = Path(out).resolve()
+    for name, given in inputs.items():
+        if given is None:
+            continue
+        i = Path(given).resolve()
+        if o == i or (not folder and i.is_dir() and o.parent == i):
+            raise OutputError(
+                f"{what} {out}: would write among the inputs ({name} {given}); choose another place"
+            )
 
 
 def progress_log(args: argparse.Namespace) -> Callable[[str], None]:

@@ -18,12 +18,18 @@ from picker.cli._calibrate_hand_eye import add_hand_eye_parser
 from picker.cli._calibration_args import (
     add_board_args,
     board_from_args,
+    check_not_an_input,
     check_outputs,
     progress_log,
 )
 from picker.cli.hw import add_arm_args, open_arm
-from picker.cli.options import float_range, int_range, positive_int, seed
+from picker.cli.options import float_range, int_range, seed
+from picker.errors import OutputError
 from picker.fileio import check_destination, check_folder
+
+#: The most views a capture collects (a calibration needs 10-40; the simulator tries 40
+#: arm poses per view wanted, so a huge number would plan for hours).
+MAX_VIEWS = 500
 
 
 def cmd_joints(args: argparse.Namespace) -> int:
@@ -60,6 +66,11 @@ def cmd_camera(args: argparse.Namespace) -> int:
     from picker.cli import _calibration_sources as src
 
     check_outputs(args)
+    if (args.sim or args.live) and args.min_views > args.views:
+        raise OutputError(
+            f"--min-views {args.min_views} is more than the {args.views} --views the capture "
+            "keeps: it could never calibrate"
+        )
     board = board_from_args(args, sim=args.sim)
     log = progress_log(args)
     truth = None
@@ -124,6 +135,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from picker.camera import load_camera
 
     check_folder(args.out, what="--out")
+    check_not_an_input(args.out, "--out", {"--images": args.images}, folder=True)
     board = board_from_args(args, sim=False)
     camera = load_camera(args.calibration)
     report = check_calibration(camera, args.images, board, args.out, log=progress_log(args))
@@ -162,7 +174,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         default=5,
         help="distortion coefficients: 5 (plumb_bob) or 8 (rational)",
     )
-    p.add_argument("--views", type=positive_int, default=20, help="views to collect (--live/--sim)")
+    p.add_argument(
+        "--views", type=int_range(1, MAX_VIEWS), default=20, help="views to collect (--live/--sim)"
+    )
     p.add_argument(
         "--min-views", type=int_range(3), default=8, help="refuse below this (default 8)"
     )

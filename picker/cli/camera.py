@@ -9,7 +9,12 @@ import argparse
 import json
 
 from picker.cli import group
-from picker.cli.options import positive_float, positive_int
+from picker.cli._calibration_args import check_not_an_input
+from picker.cli.options import int_range, positive_float, positive_int
+from picker.fileio import check_destination
+
+#: V4L2 numbers devices below 64; each index tried costs an open attempt (up to seconds).
+MAX_INDEX = 64
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -33,6 +38,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     from picker.hardware.camera_probe import check_camera
     from picker.hardware.opencv_camera import OpenCVCamera
 
+    # checked before the camera opens: not a PNG name, or over a recorded input frame
+    check_destination(args.snapshot, (".png",), what="--snapshot")
+    check_not_an_input(args.snapshot, "--snapshot", {"--device": args.device})
     model = load_camera(args.calibration) if args.calibration else None
     with OpenCVCamera(
         args.device,
@@ -60,7 +68,12 @@ def cmd_check(args: argparse.Namespace) -> int:
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
     cam = group(commands, "camera")
     p = cam.add_parser("list", help="camera devices that open, with the modes they accept")
-    p.add_argument("--max-index", type=positive_int, default=8, help="try indices below this (8)")
+    p.add_argument(
+        "--max-index",
+        type=int_range(1, MAX_INDEX),
+        default=8,
+        help=f"try indices below this (default 8, at most {MAX_INDEX})",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_list)
     p = cam.add_parser(
