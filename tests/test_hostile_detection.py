@@ -164,7 +164,7 @@ def test_a_damaged_coco_file_names_file_item_field_and_value(case: str, tmp_path
         ({"images": [], "categories": [], "annotations": ["x"]}, "expected an object"),
         (
             {
-                "images": [{"id": 1, "file_name": "a", "width": 9, "height": 9}] * 2,
+                "images": [{"id": 1, "file_name": "a.json", "width": 9, "height": 9}] * 2,
                 "categories": [],
             },
             "image id 1 given twice",
@@ -429,3 +429,45 @@ def test_pretrain_checks_its_out_before_training(
     d = _coco_doc(tmp_path, [box])
     rc = main(["detector", "pretrain", "--data", str(d), "--out", str(folder), "--steps", "1"])
     assert "is a folder, not a file" in _one_line_error(capsys, rc)
+
+
+def test_coco_naming_a_missing_image_is_refused_at_load(tmp_path: Path) -> None:
+    """Not at the first training step that reaches it."""
+    from picker.detection.data import load_dataset
+    from picker.detection.errors import DatasetError
+
+    d = _coco(tmp_path)
+    (d / "images" / "x.jpg").unlink()
+    with pytest.raises(DatasetError, match=r"images\[0\] \(id 7\)\.file_name: image 'x.jpg' not"):
+        load_dataset(d)
+
+
+def test_train_refuses_to_replace_a_model_unless_asked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``train --out models/blocks`` (or ``--init X --out X``) replaced the weights there."""
+    folder = _model_copy(tmp_path)
+    before = (folder / "model.pt").read_bytes()
+    box = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [10, 10, 60, 60], "iscrowd": 0}
+    d = _coco_doc(tmp_path, [box])
+    rc = main(["detector", "train", "--data", str(d), "--out", str(folder), "--max-steps", "1"])
+    line = _one_line_error(capsys, rc)
+    assert "holds a trained model (model.pt)" in line and "--overwrite" in line
+    # --resume with no checkpoint used to start afresh over the weights there
+    args = ["--data", str(d), "--out", str(folder), "--max-steps", "1", "--resume"]
+    line = _one_line_error(capsys, main(["detector", "train", *args]))
+    assert f"{folder / 'checkpoint.pt'}: no checkpoint to resume from" in line
+    assert (folder / "model.pt").read_bytes() == before
+
+
+def test_train_classifier_resume_needs_a_checkpoint(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = _model_copy(tmp_path)
+    before = (folder / "classifier.pt").read_bytes()
+    box = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [10, 10, 60, 60], "iscrowd": 0}
+    d = _coco_doc(tmp_path, [box])
+    args = ["--data", str(d), "--model", str(folder), "--max-steps", "1", "--resume"]
+    line = _one_line_error(capsys, main(["detector", "train-classifier", *args]))
+    assert "checkpoint_classifier.pt: no checkpoint to resume from" in line
+    assert (folder / "classifier.pt").read_bytes() == before

@@ -147,6 +147,9 @@ def _add_train(g: argparse._SubParsersAction) -> None:
     t.add_argument("--max-steps", type=_positive_int, default=None)
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     t.add_argument(
+        "--overwrite", action="store_true", help="replace the model already in OUT (not --resume)"
+    )
+    t.add_argument(
         "--head-lr-scale",
         type=_float_in(0.0, 10.0, "scale", True),
         default=0.1,
@@ -327,6 +330,13 @@ def _raise_terminated(signum: int, frame: object) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from picker.detection.train import TrainOptions, train
+    from picker.errors import OutputError
+
+    if (Path(args.out) / "model.pt").exists() and not (args.resume or args.overwrite):
+        raise OutputError(
+            f"--out {args.out}: holds a trained model (model.pt); give --resume to continue "
+            "its run or --overwrite to replace it"
+        )
 
     opts = TrainOptions(
         epochs=args.epochs,

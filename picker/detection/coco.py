@@ -67,6 +67,12 @@ def _images(doc: dict[str, Any], path: Path) -> dict[int, ImageRecord]:
         p = root / name
         if not p.exists() and (root / "images" / name).exists():
             p = root / "images" / name
+        if not p.is_file():  # found now, not at step 5000 of a training run
+            raise DatasetError(
+                path,
+                f"image {name!r} not found in {root} or {root / 'images'}",
+                key=f"{where}.file_name",
+            )
         w, h = check_size(path, im.get("width"), im.get("height"), f"{where}.width/height")
         images[image_id] = ImageRecord(path=p, width=w, height=h)
     return images
@@ -105,9 +111,10 @@ def read_coco(path: str | Path) -> LabelledSet:
 
     Raises:
         DatasetError: unreadable JSON, a missing field or one of the wrong type, an image
-            size that is not positive, a repeated image id, an annotation of an unknown
-            image or category, or a box that is not finite, empty or outside its image
-            (the message names file, image or annotation, field and value).
+            file that is not there, an image size that is not positive, a repeated image
+            id, an annotation of an unknown image or category, or a box that is not
+            finite, empty or outside its image (the message names file, image or
+            annotation, field and value).
     """
     path = Path(path)
     doc = _read_doc(path)

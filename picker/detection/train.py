@@ -31,6 +31,7 @@ from picker.detection.card import (
     write_card,
 )
 from picker.detection.data import LabelledSet, check_classes, load_datasets
+from picker.detection.errors import ModelCardError
 from picker.detection.evaluate import evaluate, predict_records
 from picker.detection.model import (
     ModelConfig,
@@ -112,6 +113,7 @@ def train(
 
     Raises:
         DatasetError: unreadable data, or (resuming) data with classes the model lacks.
+        ModelCardError: ``resume`` without a checkpoint in ``out``.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,7 +122,9 @@ def train(
     data = load_datasets(data_paths)
     ckpt_path = out / CHECKPOINT
     ckpt = None
-    if resume and ckpt_path.is_file():
+    if resume and not ckpt_path.is_file():  # else it would start afresh over the weights there
+        raise ModelCardError(ckpt_path, "no checkpoint to resume from")
+    if resume:
         ckpt = read_torch_file(ckpt_path, "picker detector checkpoint")
         cfg = ModelConfig.from_dict(ckpt["config"])
         check_classes(data, cfg.classes, data_paths[0])

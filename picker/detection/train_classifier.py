@@ -204,6 +204,9 @@ def train_classifier(
     """
     model_dir = Path(model_dir)
     card = read_card(model_dir)
+    ckpt_path = model_dir / CHECKPOINT
+    if resume and not ckpt_path.is_file():  # before the crops are cut
+        raise ModelCardError(ckpt_path, "no checkpoint to resume from")
     classes = tuple(card["classes"])
     data = load_datasets(data_paths)
     check_classes(data, classes, data_paths[0])
@@ -215,9 +218,8 @@ def train_classifier(
     train_set, val_set = collect(data, cfg, progress=opts.progress)
     if len(train_set.labels) == 0:
         raise DatasetError(data_paths[0], "no labelled (not ignored) boxes to train on")
-    ckpt_path = model_dir / CHECKPOINT
     step, seconds, history = 0, 0.0, []
-    if resume and ckpt_path.is_file():
+    if resume:
         step, seconds, history, command = _resume(ckpt_path, model, optim, command)
     stop = opts.steps if opts.max_steps is None else min(opts.steps, opts.max_steps)
     bar = Progress(stop, "classifier", unit="step", start=step) if opts.progress else None
