@@ -130,3 +130,50 @@ def test_two_bins_of_one_name_are_refused_by_name() -> None:
 
     with pytest.raises(ConfigError, match="two bins are named 'bin A'"):
         Table.from_scene(_scene_with_bins(rename))
+
+
+class _FarMislabel:
+    """The truth, except that block ``bid`` reads as ``label`` until the arm aligns on it
+    (a detector wrong from the survey poses, right up close)."""
+
+    def __init__(self, rig, bid: int, label: str) -> None:
+        self.rig, self.bid, self.label, self.close = rig, bid, label, False
+
+    def detect(self, frame):
+        from picker.detection.detector import Detection
+
+        truth = self.rig.camera.last_truth
+        out = []
+        for b in truth.in_view() if truth is not None else []:
+            if b.box_px is None or b.held:
+                continue
+            label = self.label if b.id == self.bid and not self.close else b.label
+            out.append(Detection(tuple(float(v) for v in b.box_px), label, 1.0))
+        return out
+
+    # the listener half: close range from ALIGN on, far again on a new survey
+    def transition(self, t, src, event, dst, reason) -> None:
+        if dst in ("ALIGN", "HOME", "SELECT"):
+            self.close = dst == "ALIGN"
+
+    def frame(self, frame, rig) -> None: ...
+    def detections(self, frame, dets) -> None: ...
+    def alignment(self, block, result) -> None: ...
+
+
+def test_a_block_of_another_class_up_close_is_not_requested() -> None:
+    """``--only cat``: a fish the survey took for a cat is seen as a fish when aligned on:
+    ``not_requested`` (not a failure), the cats placed, exit 0."""
+    from picker.task.launch import run_task
+
+    rig = make_rig(None, 7)
+    fish = next(b for b in rig.world.blocks if b.label == "fish")
+    table = Table.from_scene(rig.scene)
+    det = _FarMislabel(rig, fish.id, "cat")
+    res = run_task(rig, table, make_request(table, None, "cat", None), det, listener=det)
+    r = res.report
+    up_close = [b for b in r.blocks if "at close range it is a fish" in b.reason]
+    assert len(up_close) == 1 and up_close[0].outcome == "not_requested", r.table()
+    cats = [b for b in rig.world.blocks if b.label == "cat"]
+    assert all(b.in_bin == "cat bin" for b in cats) and fish.in_bin is None
+    assert res.exit_code == 0, r.table()

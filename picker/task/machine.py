@@ -238,6 +238,7 @@ class PickAndPlace(StateMachine):
             unwanted = self._confirm_class(r)
             if unwanted is not None:
                 self._fail(unwanted)
+                b.outcome = "not_requested"  # another class up close: not a failure
                 return E.FAILED
             b.final_rms_px = r.final_error_px
             self._aligned = r
