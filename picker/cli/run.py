@@ -53,7 +53,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--arm", help="arm description in hardware/ (sim/HIL; default: the scene's)")
     p.add_argument("--sort", metavar="CLASS=BIN,...", help="where each class goes")
     p.add_argument("--only", metavar="CLASS", help="pick only blocks of this class")
-    p.add_argument("--count", type=positive_int, help="stop after this many blocks placed")
+    p.add_argument(
+        "--count",
+        type=positive_int,
+        help="stop after this many blocks placed (with --resume, those placed before count)",
+    )
     p.add_argument(
         "--detector",
         default="blocks",
