@@ -289,7 +289,13 @@ def calibrate_intrinsics(
     std_d = {n: float(s) for n, s in zip(names, std[: len(names)], strict=True)}
     if fix_aspect:
         std_d["fx"] = std_d["fy"] * K[0, 0] / K[1, 1]
-    camera = CameraModel(K, dist, size[0], size[1])
+    try:
+        camera = CameraModel(K, dist, size[0], size[1])
+    except ValueError as e:  # degenerate views: calibrateCamera's answer is no camera
+        raise PickerError(
+            f"the views give no sound camera ({e}): too few or too alike views, or the "
+            "wrong --size/--square; nothing written"
+        ) from None
     return IntrinsicsResult(
         camera=camera,
         rms_px=rms,

@@ -18,7 +18,8 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from picker.camera.model import CameraModel, model_problem, shape_str
+from picker.camera.checks import model_problem, shape_str
+from picker.camera.model import CameraModel
 from picker.config.yamlfile import StrictLoader, read_text
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text

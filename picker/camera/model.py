@@ -34,57 +34,14 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["DIST_SIZES", "CameraModel", "model_problem", "shape_str"]
+from picker.camera.checks import DIST_SIZES, model_problem, shape_str
 
-#: Distortion vector lengths the model supports: plumb_bob and rational.
-DIST_SIZES = (5, 8)
+__all__ = ["DIST_SIZES", "CameraModel", "model_problem", "shape_str"]
 
 _NEWTON_ITERS = 30
 # Accept a Newton solution only if it reproduces the pixel this closely (normalized units,
 # i.e. ~1e-7 px): far below the 1e-6 the servo loop needs, far above float64 noise.
 _NORMALIZE_TOL = 1e-10
-
-
-def model_problem(
-    K: np.ndarray, dist: np.ndarray, width: int, height: int
-) -> tuple[str, str] | None:
-    """First problem with a camera's parameters as ``(key, problem)``, or None if it is sound.
-
-    Keys are the file keys, so :func:`load_camera` can name them.
-    """
-    for key, value in (("image_width", width), ("image_height", height)):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer):
-            return key, f"must be an integer number of pixels, got {value!r}"
-        if value <= 0:
-            return key, f"must be positive, got {value}"
-    if K.shape != (3, 3):
-        return "camera_matrix", f"must be 3x3, got shape {shape_str(K.shape)}"
-    if not np.all(np.isfinite(K)):
-        return "camera_matrix", "contains non-finite values (nan or inf)"
-    if dist.ndim != 1 or dist.size not in DIST_SIZES:
-        return (
-            "distortion_coefficients",
-            f"must have 5 values (plumb_bob) or 8 (rational), got {dist.size}",
-        )
-    if not np.all(np.isfinite(dist)):
-        return "distortion_coefficients", "contains non-finite values (nan or inf)"
-    if K[0, 0] <= 0 or K[1, 1] <= 0:
-        return "camera_matrix", f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}"
-    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-        return "camera_matrix", "must be upper triangular with last row [0, 0, 1]"
-    cx, cy = K[0, 2], K[1, 2]
-    if not (0 <= cx <= width and 0 <= cy <= height):
-        return (
-            "camera_matrix",
-            f"principal point ({cx:g}, {cy:g}) is outside the {width}x{height} image "
-            "(inconsistent with image size)",
-        )
-    return None
-
-
-def shape_str(shape: tuple[int, ...]) -> str:
-    """``"3x3"``: an array shape as messages write it."""
-    return "x".join(str(s) for s in shape) if shape else "scalar"
 
 
 @dataclass(frozen=True, eq=False)
