@@ -78,3 +78,19 @@ def test_check_damaged_image_gives_no_native_message(tmp_path: Path, capfd) -> N
     cap = capfd.readouterr()
     assert cap.err == ""
     assert "unreadable (libpng error:" in cap.out
+
+
+@pytest.mark.parametrize(
+    ("values", "hint"),
+    [
+        ("[100.0, -20.0, 300.0, 0, 0, 1.5]", "translations are in metres"),
+        ("[0.1, 0.2, 0.3, 0, 0, 90]", "not degrees"),
+    ],
+)
+def test_pose_in_other_units_is_refused(tmp_path: Path, values: str, hint: str) -> None:
+    """A pose exported in mm or degrees (a 1000x or 57x error) is named as such, instead of
+    ending as a hand-eye refusal that blames the pairing."""
+    path = tmp_path / "rPe1.yaml"
+    path.write_text(f"data: {values}\n")
+    with pytest.raises(ConfigError, match=hint):
+        load_pose_file(path)

@@ -121,7 +121,28 @@ def load_pose_file(path: str | Path) -> np.ndarray:
     bad = [f"{n} = {x}" for n, x in zip(_POSE_NAMES, v, strict=True) if not math.isfinite(x)]
     if bad:
         raise ConfigError(path, f"pose values must be finite numbers: {', '.join(bad)}", key="data")
+    reach = float(np.linalg.norm(v[:3]))
+    if reach > MAX_FLANGE_REACH_M:
+        raise ConfigError(
+            path,
+            f"the flange is {reach:g} m from the base: translations are in metres "
+            f"(300 mm is 0.3; at most {MAX_FLANGE_REACH_M:g} m)",
+            key="data",
+        )
+    angle = float(np.linalg.norm(v[3:]))
+    if angle > 2 * math.pi:
+        raise ConfigError(
+            path,
+            f"the rotation (tux tuy tuz) turns {angle:g} rad: theta-u is in radians, not "
+            "degrees (90 deg is 1.5708)",
+            key="data",
+        )
     return pose_from_vector(v)
+
+
+#: A flange pose file's translation beyond this [m] is in other units (mm): even large
+#: industrial arms reach less.
+MAX_FLANGE_REACH_M = 10.0
 
 
 _POSE_NAMES = ("tx", "ty", "tz", "tux", "tuy", "tuz")
