@@ -69,3 +69,22 @@ def test_frames_off_the_flange_chain_are_refused(frame: str) -> None:
 def test_has_wrist_roll(name: str, rolls: bool) -> None:
     arm = _arm(name)
     assert arm.has_wrist_roll is rolls
+
+
+def test_a_bad_mount_file_is_named_with_its_key(tmp_path: Path) -> None:
+    """The fault is in the mount file, so the message names it (and the key), not the URDF."""
+    from picker.calibration.mount import calibrated_model
+    from picker.errors import ConfigError
+
+    mount = tmp_path / "camera_mount.yaml"
+    body = "translation_m: [0.03, 0, 0.035]\nrotation_thetau_rad: [0, 0, 0]\n"
+    mount.write_text("parent: wrist_roll_link\nframe: gripper_finger_link\n" + body)
+    with pytest.raises(ConfigError) as e:
+        calibrated_model(_arm("arm5"), mount)
+    assert e.value.path == str(mount) and e.value.key == "frame"
+    assert "'gripper_finger_link'" in str(e.value) and "arm5.urdf" in str(e.value)
+    mount.write_text("parent: flange\nframe: camera\n" + body)
+    with pytest.raises(ConfigError) as e:
+        calibrated_model(_arm("arm5"), mount)
+    assert e.value.path == str(mount) and e.value.key == "parent"
+    assert "hangs from 'wrist_roll_link' in arm5.urdf" in str(e.value)

@@ -94,20 +94,31 @@ def load_mount(path: str | Path) -> CameraMount:
     )
 
 
-def apply_mount(model: ArmModel, mount: CameraMount) -> ArmModel:
+def apply_mount(model: ArmModel, mount: CameraMount, source: str | Path | None = None) -> ArmModel:
     """The model with the calibrated mount in place of the URDF's.
 
+    Args:
+        source: the mount's file, which messages name (default: the URDF).
+
     Raises:
-        ConfigError: the mount's parent is not the link the frame hangs from in this URDF.
+        ConfigError: the mount's frame is not a fixed frame on the arm's chain (key
+            ``frame``), or its parent is not the link the frame hangs from in this URDF
+            (key ``parent``).
     """
+    where = source if source is not None else model.urdf
+    arm = f"{model.urdf.name}"
     if not model.has_frame(mount.frame):
-        raise ConfigError(model.urdf, f"no frame {mount.frame!r} for the camera mount")
-    actual = model.mount_parent(mount.frame)
+        raise ConfigError(where, f"{arm} has no frame {mount.frame!r} to mount", key="frame")
+    try:
+        actual = model.mount_parent(mount.frame)
+    except ConfigError as e:
+        raise ConfigError(where, f"{e.problem} (in {arm})", key="frame") from None
     if actual != mount.parent:
         raise ConfigError(
-            model.urdf,
+            where,
             f"camera mount is relative to {mount.parent!r} but {mount.frame!r} hangs from "
-            f"{actual!r} in this arm",
+            f"{actual!r} in {arm}",
+            key="parent",
         )
     return model.with_mount(mount.frame, mount.T_parent_frame)
 
@@ -133,4 +144,4 @@ def calibrated_model(model: ArmModel, path: str | Path | None = None) -> ArmMode
         if not default.is_file():
             return model
         path = default
-    return apply_mount(model, load_mount(path))
+    return apply_mount(model, load_mount(path), path)
