@@ -124,3 +124,9 @@ def test_a_board_too_big_for_the_view_says_so(capsys) -> None:
     msg = run_error([*argv, "--quiet"], capsys)
     assert "no pose of the simulated arm sees the whole chessboard 30x30" in msg
     assert "0.59 m across" in msg and "smaller --size or --square" in msg
+
+
+@pytest.mark.parametrize("extra", [["--parent", "flange"], ["--poses", "."]])
+def test_images_only_options_with_sim_are_refused_not_ignored(extra: list[str], capsys) -> None:
+    msg = run_error(["calibrate", "hand-eye", "--sim", *extra], capsys)
+    assert f"{extra[0]} is for --images" in msg

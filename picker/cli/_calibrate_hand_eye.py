@@ -147,11 +147,27 @@ def _board_poses(views: HandEyeViews, max_rms: float, log) -> tuple[list, list[f
     return T_board, rms
 
 
+def _check_sources(args: argparse.Namespace) -> None:
+    """Options that only --images uses are refused with --sim/--live, not ignored: there
+    the arm's URDF names the parent link and its kinematics give the flange poses."""
+    from picker.errors import PickerError
+
+    if args.sim or args.live:
+        mode = "--sim" if args.sim else "--live"
+        given = [o for o, v in (("--parent", args.parent), ("--poses", args.poses)) if v]
+        if given:
+            raise PickerError(
+                f"{' and '.join(given)} {'are' if len(given) > 1 else 'is'} for --images: with "
+                f"{mode} the arm's URDF names the parent link and its kinematics give the poses"
+            )
+
+
 def cmd_hand_eye(args: argparse.Namespace) -> int:
     from picker.calibration import hand_eye as he
     from picker.calibration.mount import CameraMount, save_mount
     from picker.calibration.report import format_hand_eye
 
+    _check_sources(args)
     check_outputs(args)
     board = board_from_args(args, sim=args.sim)
     log = progress_log(args)
