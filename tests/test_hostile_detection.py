@@ -161,6 +161,15 @@ def test_a_damaged_coco_file_names_file_item_field_and_value(case: str, tmp_path
         ({"images": [], "categories": [], "annotations": 5}, "annotations: expected a list"),
         ({"images": [], "categories": [], "info": 5}, "info: expected an object"),
         ({"images": [5], "categories": []}, "images[0]: expected an object"),
+        ({"images": [], "categories": [{"id": 1, "name": " "}]}, "categories[0]: an empty name"),
+        (
+            {"images": [], "categories": [{"id": 1, "name": "cat"}, {"id": 2, "name": "cat"}]},
+            "categories[1]: id 2 or name 'cat' given twice",
+        ),
+        (
+            {"images": [], "categories": [{"id": 1, "name": "cat"}, {"id": 1, "name": "dog"}]},
+            "given twice",
+        ),
         ({"images": [], "categories": [], "annotations": ["x"]}, "expected an object"),
         (
             {
@@ -471,3 +480,21 @@ def test_train_classifier_resume_needs_a_checkpoint(
     line = _one_line_error(capsys, main(["detector", "train-classifier", *args]))
     assert "checkpoint_classifier.pt: no checkpoint to resume from" in line
     assert (folder / "classifier.pt").read_bytes() == before
+
+
+def test_labels_for_another_image_size_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Boxes are in the pixels of the declared size: labels made at 640x480 for files
+    stored at 320x240 are off by a factor of two."""
+    box = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [100, 100, 120, 120], "iscrowd": 0}
+    d = _coco_doc(tmp_path, [box])  # the file is 320 x 240
+    doc = json.loads((d / "annotations.json").read_text())
+    doc["images"][0].update(width=640, height=480)
+    (d / "annotations.json").write_text(json.dumps(doc))
+    rc = main(["detector", "eval", "--weights", str(SHIPPED), "--data", str(d)])
+    line = _one_line_error(capsys, rc)
+    assert (
+        f"{d / 'images' / 'x.jpg'}: the file is 320 x 240 px but its labels are for 640 x 480"
+        in line
+    )

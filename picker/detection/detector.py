@@ -31,7 +31,7 @@ from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.evaluate import Prediction, evaluate, write_worst
 from picker.detection.inference import Boxes, agnostic_detections
 from picker.detection.model import ModelConfig, build_model
-from picker.detection.tensors import read_image, to_tensor
+from picker.detection.tensors import read_image, read_record, to_tensor
 from picker.detection.train_classifier import CLASSIFIER, load_classifier
 from picker.errors import OutputError
 from picker.fileio import check_folder
@@ -199,7 +199,7 @@ def evaluate_weights(
             data_paths[0],
             "no boxes that count (all ignored or none): its mAP would be no figure to record",
         )
-    preds = [det.hypotheses(read_image(rec.path)) for rec in data.images]
+    preds = [det.hypotheses(read_record(rec)) for rec in data.images]
     res = evaluate(data, preds, det.classes)
     res["data"] = ", ".join(str(p) for p in data_paths)
     res["class_views"] = class_views if det.classifier is not None else None

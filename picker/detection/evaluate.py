@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from picker.detection.data import ImageRecord, LabelledSet
-from picker.detection.tensors import read_image, to_tensor
+from picker.detection.tensors import read_record, to_tensor
 
 
 @dataclass
@@ -47,7 +47,7 @@ def predict_records(
         chunk = records[i : i + batch]
         tensors, scales = [], []
         for rec in chunk:
-            t, sx, sy = to_tensor(read_image(rec.path), input_size)
+            t, sx, sy = to_tensor(read_record(rec), input_size)
             tensors.append(t)
             scales.append((sx, sy))
         for res, (sx, sy) in zip(model(tensors), scales, strict=True):
@@ -260,7 +260,7 @@ def write_worst(
     paths: list[Path] = []
     for rank, (_, i) in enumerate(scored[:k]):
         rec = data.images[i]
-        img = read_image(rec.path)
+        img = read_record(rec)
         empty = Prediction(np.zeros((0, 4)), [], np.zeros(0))
         pair = np.hstack([draw(img, rec, empty, thr), draw(img, None, preds[i], thr)])
         ok, buf = cv2.imencode(".png", pair)

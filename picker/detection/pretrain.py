@@ -26,7 +26,7 @@ from picker.detection.data import LabelledSet, load_datasets
 from picker.detection.evaluate import iou_matrix
 from picker.detection.model import BN_MOMENTUM, ModelConfig
 from picker.detection.progress import Progress
-from picker.detection.tensors import read_image
+from picker.detection.tensors import read_record
 from picker.fileio import atomic_write_bytes, check_destination
 
 CROP = 64  # px, network input side
@@ -58,7 +58,7 @@ def extract_crops(
     index = {c: i + 1 for i, c in enumerate(data.classes)}
     crops, labels = [], []
     for rec in data.images:
-        img = read_image(rec.path)
+        img = read_record(rec)
         h, w = img.shape[:2]
         padded = cv2_pad(img, 200)
         boxes = np.array([a.box for a in rec.annotations], float).reshape(-1, 4)

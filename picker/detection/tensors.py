@@ -47,6 +47,24 @@ def read_image(path: str | Path) -> np.ndarray:
     return img
 
 
+def read_record(rec: ImageRecord) -> np.ndarray:
+    """:func:`read_image` of a labelled image, refused where the file's size is not the
+    size its labels were made for (boxes are in those pixels: a set labelled at 640x480
+    whose files were stored at 320x240 would train on boxes twice too large).
+
+    Raises:
+        DatasetError: as :func:`read_image`, or the sizes differ.
+    """
+    img = read_image(rec.path)
+    h, w = img.shape[:2]
+    if (w, h) != (rec.width, rec.height):
+        raise DatasetError(
+            rec.path,
+            f"the file is {w} x {h} px but its labels are for {rec.width} x {rec.height}",
+        )
+    return img
+
+
 def _decode_quietly(data: bytes) -> tuple[np.ndarray | None, str]:
     """(decoded image or None, the decoders' last complaint on stderr, or "").
 
@@ -98,7 +116,7 @@ def record_tensors(
 
     Target: ``boxes`` N x 4 float (input px), ``labels`` (N,) int64, 1-based into classes.
     """
-    img = read_image(rec.path)
+    img = read_record(rec)
     t, sx, sy = to_tensor(img, input_size)
     index = {c: i + 1 for i, c in enumerate(classes)}
     boxes, labels = [], []

@@ -41,7 +41,7 @@ from picker.detection.classifier import (
 from picker.detection.data import LabelledSet, check_classes, load_datasets
 from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.progress import Progress
-from picker.detection.tensors import read_image
+from picker.detection.tensors import read_record
 from picker.detection.train import lr_factor
 from picker.detection.train_card import hardware_name
 from picker.fileio import atomic_write_bytes
@@ -91,7 +91,7 @@ def collect(
             bar.update(1)
         if not anns:
             continue
-        img = read_image(rec.path)
+        img = read_record(rec)
         regions, boxes, labels = parts[int(i % every == every - 1)]
         for a in anns:
             region, rbox = box_region(img, np.array(a.box, float), cfg)
