@@ -118,11 +118,14 @@ def read_coco(path: str | Path) -> LabelledSet:
     """
     path = Path(path)
     doc = _read_doc(path)
-    cats = {}
+    cats: dict[int, str] = {}
     for i, c in enumerate(_need(doc, "categories", list, path, "")):
-        cats[_need(c, "id", int, path, f"categories[{i}]")] = str(
-            _need(c, "name", str, path, f"categories[{i}]")
-        )
+        cat_id = _need(c, "id", int, path, f"categories[{i}]")
+        name = _need(c, "name", str, path, f"categories[{i}]").strip()
+        if not name or cat_id in cats or name in cats.values():
+            what = "an empty name" if not name else f"id {cat_id} or name {name!r} given twice"
+            raise DatasetError(path, what, key=f"categories[{i}]")
+        cats[cat_id] = name
     images = _images(doc, path)
     anns = _need(doc, "annotations", list, path, "") if "annotations" in doc else []
     for i, a in enumerate(anns):
