@@ -97,3 +97,19 @@ def test_a_missing_servo_is_still_named_within_a_bounded_time(
         f"servo {sid} ({name}): READ present_position: {TIMEOUT_TEXT} after {w} ms; retry {k} of 3"
         for k, w in ((1, 34), (2, 66), (3, 130))
     ]
+
+
+def test_waiting_for_a_status_packet_leaves_the_cpu_free() -> None:
+    """The SDK polls the port until a status packet is complete; with a zero read timeout
+    that loop spun, holding a core and the interpreter lock, and so starved the emulated
+    bus's thread (and the other HIL run) on a loaded machine: the answers it waited for
+    came later still. The wait now sleeps in ``select`` between bytes."""
+    with ServoBusEmulator(ARM4) as emu, DynamixelArm(ARM4, port=emu.port, latency_ms=100.0) as arm:
+        reg = emu.servos[1].table["present_position"]
+        emu.delay_status(0.1, count=1)
+        wall, cpu = time.monotonic(), time.thread_time()
+        arm.bus.read(1, reg)
+        wall, cpu = time.monotonic() - wall, time.thread_time() - cpu
+    assert wall >= 0.1 and arm.stats.timeouts == 0
+    assert cpu < 0.1 * wall, f"{cpu * 1e3:.1f} ms of CPU in a {wall * 1e3:.0f} ms wait"
+

@@ -35,6 +35,9 @@ SDK_BAUDS = (
     1152000, 2000000, 2500000, 3000000, 3500000, 4000000,
 )  # fmt: skip
 
+#: Longest wait of one read of the port [s] (see :meth:`LatencyPortHandler.readPort`).
+READ_WAIT_S = 0.001
+
 #: The SDK's own USB latency allowance (``dynamixel_sdk.port_handler.LATENCY_TIMER``), in ms.
 SDK_LATENCY_MS = 16.0
 
@@ -157,12 +160,27 @@ class LatencyPortHandler(PortHandler):
             self.closePort()
         extra = {} if "://" in self.port_name else {"exclusive": True}
         self.ser = serial.serial_for_url(
-            self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS, timeout=0, **extra
+            self.port_name,
+            baudrate=self.baudrate,
+            bytesize=serial.EIGHTBITS,
+            timeout=READ_WAIT_S,
+            **extra,
         )
         self.is_open = True
         self.ser.reset_input_buffer()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
         return True
+
+    def readPort(self, length: int) -> bytes:  # noqa: N802 (SDK name)
+        """Up to ``length`` bytes, waiting at most :data:`READ_WAIT_S` for them.
+
+        The SDK polls this in a loop until a status packet is complete or its timeout
+        runs out; with a zero read timeout that loop spins, holding the interpreter lock
+        and a core. On a loaded host the spin starved whoever has to answer: the emulated
+        bus's thread in the same process, another process on the same cores. Waiting in
+        ``select`` frees both, and returns as soon as bytes arrive.
+        """
+        return self.ser.read(length)
 
     def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 (SDK name)
         self.packet_start_time = self.getCurrentTime()
