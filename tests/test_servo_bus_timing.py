@@ -113,3 +113,16 @@ def test_waiting_for_a_status_packet_leaves_the_cpu_free() -> None:
     assert wall >= 0.1 and arm.stats.timeouts == 0
     assert cpu < 0.1 * wall, f"{cpu * 1e3:.1f} ms of CPU in a {wall * 1e3:.0f} ms wait"
 
+
+def test_an_emulator_slower_than_real_time_still_answers_in_time() -> None:
+    """On a loaded machine a motion step can take longer than the 5 ms it models (two HIL
+    runs on 2 busy cores: ~4 ms of CPU a step, with the simulated arm following). The
+    emulator then fell ever further behind, catching up 400 steps before each answer, and
+    every status packet came too late: the run FAULTed and no stop got through. Now it
+    crosses the gap in one step and answers."""
+    with ServoBusEmulator(ARM4) as emu:
+        emu.on_step = lambda _ticks: time.sleep(0.008)  # each 5 ms step takes 8 ms
+        with DynamixelArm(ARM4, port=emu.port) as arm:  # the SDK's 34 ms status timeout
+            for _ in range(10):
+                arm.read_positions()
+            assert arm.stats.failures == 0

@@ -50,6 +50,11 @@ STAT_KEYS = (
 #: Steps taken one by one when the emulator catches up with its clock; a longer gap is
 #: first crossed in one step (the motion model is exact for constant-speed motion).
 _MAX_SUBSTEPS = 400
+#: The same on a real-time clock. Time spent catching up there is time not answering: a
+#: host too loaded to step in real time (a step of 5 ms can cost 4 ms of CPU) fell ever
+#: further behind, and every status packet came too late. Behind by more than this, the
+#: motion is stepped coarser rather than late.
+_MAX_SUBSTEPS_REALTIME = 2
 
 
 class ServoBusEmulator:
@@ -126,6 +131,7 @@ class ServoBusEmulator:
             self._link = LocalLink(self)
         self._restore_timer: threading.Timer | None = None
         subscribe = getattr(self.clock, "subscribe", None)
+        self._stepped = subscribe is not None  # a stepped clock: no hurry to catch up
         if subscribe is not None:
             subscribe(self.advance)  # a stepped clock: move as its time passes
 
@@ -258,10 +264,10 @@ class ServoBusEmulator:
             if n <= 0:
                 self._t_model = min(self._t_model, now)
                 return
-            k = n
-            if k > _MAX_SUBSTEPS:
-                self.step((k - _MAX_SUBSTEPS) * STEP_PERIOD_S)
-                k = _MAX_SUBSTEPS
+            k, most = n, _MAX_SUBSTEPS if self._stepped else _MAX_SUBSTEPS_REALTIME
+            if k > most:
+                self.step((k - most) * STEP_PERIOD_S)
+                k = most
             for _ in range(k):
                 self.step(STEP_PERIOD_S)
             self._t_model += n * STEP_PERIOD_S
