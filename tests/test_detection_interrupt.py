@@ -65,3 +65,36 @@ def test_a_stopped_render_ends_at_once_with_a_readable_partial_set(
     listed = {Path(im.path).name for im in data.images}
     assert listed == {f.name for f in (out / "images").iterdir()}  # no unlabelled files
     assert f"{len(data)} of {N} images kept" in err
+
+
+@pytest.mark.realtime
+def test_sigterm_during_training_exits_143_without_a_traceback(tmp_path: Path) -> None:
+    """SIGTERM's default ended training with no word (exit -15); now it ends as Ctrl-C
+    does: exit 143 and one line (checkpoints are written atomically, so --resume works)."""
+    import cv2
+    import numpy as np
+
+    d = tmp_path / "set"
+    (d / "images").mkdir(parents=True)
+    cv2.imwrite(str(d / "images" / "x.png"), np.full((48, 64, 3), 90, np.uint8))
+    doc = {
+        "images": [{"id": 1, "file_name": "x.png", "width": 64, "height": 48}],
+        "annotations": [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [9, 9, 30, 30]}],
+        "categories": [{"id": 1, "name": "cat"}],
+    }
+    (d / "annotations.json").write_text(json.dumps(doc))
+    cmd = ["detector", "train", "--data", str(d), "--out", str(tmp_path / "m")]
+    cmd += ["--epochs", "100000", "--batch-size", "1", "--val-fraction", "0"]
+    p = subprocess.Popen(
+        [sys.executable, "-m", "picker", *cmd],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )  # fmt: skip
+    assert p.stderr is not None
+    for line in p.stderr:  # the bar's first line: it is training
+        if line.startswith("train ["):
+            break
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err[-2000:]
+    assert "Traceback" not in err and "picker: terminated (SIGTERM)" in err

@@ -6,12 +6,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
 from picker.cli import group
+from picker.task.interrupts import sigterm_raises
 
 
 def _positive_int(s: str) -> int:
@@ -293,20 +293,11 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         print(f"previous annotations kept as {bak}", file=sys.stderr)
 
     # SIGTERM (``timeout``, ``systemctl stop``) stops the render as Ctrl-C does: workers
-    # terminated, a readable partial set; exit 143 (128 + 15) rather than 130.
-    previous = signal.signal(signal.SIGTERM, _raise_terminated)
-    try:
+    # terminated, a readable partial set; main exits 143 (Ctrl-C: 130).
+    with sigterm_raises():
         data = render_dataset(
             scene, args.n, args.seed, args.out, args.workers, image_size=args.image_size
         )
-    except _Terminated:
-        print("picker: terminated", file=sys.stderr)
-        return 128 + signal.SIGTERM
-    except KeyboardInterrupt:
-        print("picker: interrupted", file=sys.stderr)
-        return 128 + signal.SIGINT
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     boxes = sum(len(im.annotations) for im in data.images)
     print(f"wrote {len(data)} images, {boxes} boxes, classes {list(data.classes)} -> {args.out}")
     return 0
@@ -318,14 +309,6 @@ def _scene_path(scene: str | None) -> Path:
     from picker.paths import default_scene_path, resolve
 
     return default_scene_path() if scene is None else resolve(scene, "sim")
-
-
-class _Terminated(BaseException):
-    """SIGTERM arrived (a BaseException, so no ``except Exception`` on the way eats it)."""
-
-
-def _raise_terminated(signum: int, frame: object) -> None:
-    raise _Terminated
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -354,7 +337,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         cls_weight=args.cls_weight,
         box_positive_fraction=args.box_positive_fraction,
     )
-    card = train(args.data, args.out, opts, resume=args.resume)
+    with sigterm_raises():  # checkpoints are atomic: exit 143, --resume continues
+        card = train(args.data, args.out, opts, resume=args.resume)
     print(json.dumps({"out": args.out, "validation": card.get("validation")}))
     return 0
 
@@ -374,7 +358,8 @@ def cmd_train_classifier(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
     )
     command = shlex.join(["picker", *sys.argv[1:]])
-    report = train_classifier(args.data, args.model, opts, resume=args.resume, command=command)
+    with sigterm_raises():
+        report = train_classifier(args.data, args.model, opts, resume=args.resume, command=command)
     print(json.dumps({k: v for k, v in report.items() if k != "history"}))
     return 0
 
@@ -393,7 +378,9 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
         init=args.init,
     )
     command = shlex.join(["picker", *sys.argv[1:]])
-    print(json.dumps(pretrain(args.data, args.out, opts, command)))
+    with sigterm_raises():
+        report = pretrain(args.data, args.out, opts, command)
+    print(json.dumps(report))
     return 0
 
 
@@ -403,9 +390,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from picker.detection.detector import evaluate_weights
 
     torch.set_num_threads(args.threads)
-    res = evaluate_weights(
-        args.weights, args.data, out=args.out, record=args.record, class_views=args.class_views
-    )
+    with sigterm_raises():
+        res = evaluate_weights(
+            args.weights, args.data, out=args.out, record=args.record, class_views=args.class_views
+        )
     if args.json:
         print(json.dumps(res))
         return 0
