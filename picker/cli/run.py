@@ -176,13 +176,16 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     try:
         # run_task holds the rig in a `with` from here on: on_stop on every way out
         rig = _open_rig(args, scene, models)
-        kw = {"listener": listener, "figures": figures, "context": context}
         if args.resume:
             res = launch.resume_task(
-                rig, table, request, args.resume, detector, save_to=args.report, **kw
-            )
+                rig, table, request, args.resume, detector, listener=listener,
+                figures=figures, context=context, save_to=args.report,
+            )  # fmt: skip
         else:
-            res = launch.run_task(rig, table, request, detector, report_path=args.report, **kw)
+            res = launch.run_task(
+                rig, table, request, detector, listener=listener, figures=figures,
+                context=context, report_path=args.report,
+            )  # fmt: skip
     finally:
         guard.disarm()  # the arm is stopped: the report and recording are written whatever
         recording = listener.close() if listener is not None else None

@@ -8,6 +8,7 @@ is found before a port opens; :func:`run_task` holds it in a ``with`` until the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,8 +97,32 @@ def run_task(
             :func:`resume_task` can continue the run however it ends; None: not written.
         context: the run's backend, scene, seed and arm, for a later resume to check.
     """
-    with rig:
-        return _run(rig, table, request, detector, cfg, listener, figures, report_path, context)
+    return closed_after(
+        rig,
+        lambda: _run(rig, table, request, detector, cfg, listener, figures, report_path, context),
+    )
+
+
+def closed_after(rig: Rig, work: Callable[[], RunResult]) -> RunResult:
+    """``work()`` on the open rig, then the rig closed (stopped as ``on_stop`` says), as
+    ``with rig:`` does, except that a rig that cannot close after the task has reported
+    does not lose the report: with the port lost, the stop cannot be sent, and that is
+    added to the report (its reason, if it had none) and the exit code becomes FAULT's.
+    """
+    try:
+        result = work()
+    except BaseException as e:
+        rig.__exit__(type(e), e, e.__traceback__)
+        raise
+    try:
+        rig.close()
+    except PickerError as e:
+        rep = result.report
+        rep.events.append(f"closing the rig failed: {e}")
+        rep.reason = rep.reason or f"closing the rig failed: {e}"
+        if result.exit_code in (EXIT_OK, EXIT_INCOMPLETE):
+            result = RunResult(rep, EXIT_FAULT)
+    return result
 
 
 def resume_task(
@@ -132,7 +157,8 @@ def resume_task(
         ConfigError: the report cannot be read.
         PickerError: it was made by another run, or has no world for a simulated rig.
     """
-    with rig:
+
+    def work() -> RunResult:
         earlier = check_resume(report_path, context)
         if restore_world and isinstance(rig, WorldSource):
             if earlier.world is None:
@@ -144,6 +170,8 @@ def resume_task(
             rig, table, request, detector, cfg, listener, figures,
             report_path if save_to is None else save_to, context, earlier,
         )  # fmt: skip
+
+    return closed_after(rig, work)
 
 
 def check_resume(report_path: str | Path, context: RunContext | None) -> resume.EarlierRun:
@@ -168,13 +196,13 @@ def _run(
     det = load_detector(detector, rig) if isinstance(detector, str) else detector
     if figures is not None:
         figures.mkdir(parents=True, exist_ok=True)
-    kw = {"listener": listener, "figures": figures}
     if earlier is None:
-        task = PickAndPlace(rig, det, table, request, cfg, **kw)
+        task = PickAndPlace(rig, det, table, request, cfg, listener=listener, figures=figures)
     else:
         task = resume.ResumedPickAndPlace(
-            rig, det, table, request, cfg, earlier=earlier.placed, **kw
-        )
+            rig, det, table, request, cfg, listener=listener, figures=figures,
+            earlier=earlier.placed,
+        )  # fmt: skip
         task.report.events.append(
             f"resumed from {earlier.path} ({len(earlier.placed)} block(s) placed before)"
         )
