@@ -130,3 +130,12 @@ def test_a_board_too_big_for_the_view_says_so(capsys) -> None:
 def test_images_only_options_with_sim_are_refused_not_ignored(extra: list[str], capsys) -> None:
     msg = run_error(["calibrate", "hand-eye", "--sim", *extra], capsys)
     assert f"{extra[0]} is for --images" in msg
+
+
+def test_sim_result_over_the_simulators_own_camera_is_refused(capsys) -> None:
+    from picker.paths import sim_camera_path
+
+    before = sim_camera_path().read_bytes()
+    msg = run_error(["calibrate", "camera", "--sim", "--out", str(sim_camera_path())], capsys)
+    assert "the simulator's true camera" in msg
+    assert sim_camera_path().read_bytes() == before

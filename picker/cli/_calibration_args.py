@@ -44,6 +44,10 @@ def check_outputs(args: argparse.Namespace) -> None:
     }
     if getattr(args, "live", False) or getattr(args, "sim", False):
         inputs["--device"] = getattr(args, "device", None) if args.live else None
+    if getattr(args, "sim", False):
+        from picker.paths import sim_camera_path
+
+        inputs["the simulator's true camera"] = sim_camera_path()  # what --sim renders with
     if args.out:
         check_destination(args.out, (".yaml", ".yml"), what="--out")
         check_not_an_input(args.out, "--out", inputs)
