@@ -407,6 +407,8 @@ def test_a_decoder_complaint_about_a_decoded_image_refuses_it(tmp_path: Path) ->
         (["train-classifier", "--data", "d", "--model", "m", "--lr", "-2e-3"], "--lr"),
         (["pretrain", "--data", "d", "--out", "o.pt", "--threads", "100000"], "--threads"),
         (["eval", "--weights", "m", "--data", "d", "--threads", "0"], "--threads: expected 1"),
+        (["train", "--data", "d", "--out", "o", "--batch-size", "1000000000"], "--batch-size"),
+        (["train-classifier", "--data", "d", "--model", "m", "--batch-size", "0"], "--batch"),
     ],
 )
 def test_numbers_at_the_extremes_are_refused_by_the_parser(
@@ -498,3 +500,15 @@ def test_labels_for_another_image_size_are_refused(
         f"{d / 'images' / 'x.jpg'}: the file is 320 x 240 px but its labels are for 640 x 480"
         in line
     )
+
+
+def test_pretrain_on_fewer_crops_than_a_batch_is_an_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """It was numpy's "Cannot take a larger sample than population" traceback."""
+    box = {"id": 1, "image_id": 1, "category_id": 1, "bbox": [10, 10, 60, 60], "iscrowd": 0}
+    d = _coco_doc(tmp_path, [box])
+    args = ["--data", str(d), "--out", str(tmp_path / "p.pt"), "--steps", "1"]
+    line = _one_line_error(capsys, main(["detector", "pretrain", *args]))
+    assert "1 labelled boxes give 2 training crops, fewer than a batch of 64" in line
+    assert not (tmp_path / "p.pt").exists()

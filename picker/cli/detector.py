@@ -62,6 +62,7 @@ def _float_in(lo: float, hi: float, name: str, open_lo: bool = False) -> Callabl
 SEED = _int_in(0, 2**32 - 1, "seed")  # numpy's generators take no negative seed
 THREADS = _int_in(1, 256, "threads")
 LR = _float_in(0.0, 1.0, "learning rate", open_lo=True)
+BATCH = _int_in(1, 4096, "batch size")  # a batch is drawn at once: 10**9 would not fit
 
 
 def _image_size(s: str) -> tuple[int, int]:
@@ -135,7 +136,7 @@ def _add_train(g: argparse._SubParsersAction) -> None:
     t.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
     t.add_argument("--out", required=True, help="model folder, e.g. models/NAME")
     t.add_argument("--epochs", type=_positive_int, default=10)
-    t.add_argument("--batch-size", type=_positive_int, default=4)
+    t.add_argument("--batch-size", type=BATCH, default=4)
     t.add_argument("--lr", type=LR, default=2e-3)
     t.add_argument("--seed", type=SEED, default=0)
     t.add_argument(
@@ -182,7 +183,7 @@ def _add_pretrain(g: argparse._SubParsersAction) -> None:
     q.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
     q.add_argument("--out", required=True, help="weights file to write")
     q.add_argument("--steps", type=_positive_int, default=600)
-    q.add_argument("--batch-size", type=_positive_int, default=64)
+    q.add_argument("--batch-size", type=BATCH, default=64)
     q.add_argument("--lr", type=LR, default=2e-3)
     q.add_argument("--seed", type=SEED, default=0)
     q.add_argument("--threads", type=THREADS, default=1)
@@ -204,7 +205,7 @@ def _add_train_classifier(g: argparse._SubParsersAction) -> None:
     c.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
     c.add_argument("--model", required=True, help="detector folder (models/NAME)")
     c.add_argument("--steps", type=_positive_int, default=4000, help="(%(default)s)")
-    c.add_argument("--batch-size", type=_positive_int, default=128, help="(%(default)s)")
+    c.add_argument("--batch-size", type=BATCH, default=128, help="(%(default)s)")
     c.add_argument("--lr", type=LR, default=2e-3, help="peak learning rate (%(default)s)")
     c.add_argument("--seed", type=SEED, default=0)
     c.add_argument("--eval-every", type=_positive_int, default=500, help="steps")
@@ -267,7 +268,7 @@ def _add_bench_detector(bench: argparse._SubParsersAction) -> None:
         ),
     )
     b.add_argument("--weights", default="models/blocks")
-    b.add_argument("--frames", type=_positive_int, default=40)
+    b.add_argument("--frames", type=_int_in(1, 100_000, "frames"), default=40)
     b.add_argument("--threads", type=THREADS, default=1)
     b.add_argument("--seed", type=SEED, default=0)
     b.set_defaults(func=cmd_bench_detector)

@@ -23,6 +23,7 @@ from torchvision.models import mobilenet_v3_small
 
 from picker.detection.card import check_state, read_torch_file
 from picker.detection.data import LabelledSet, load_datasets
+from picker.detection.errors import DatasetError
 from picker.detection.evaluate import iou_matrix
 from picker.detection.model import BN_MOMENTUM, ModelConfig
 from picker.detection.progress import Progress
@@ -77,6 +78,8 @@ def extract_crops(
                 continue
             crops.append(_cut(padded, cx + 200, cy + 200, s * 1.25))
             labels.append(0)
+    if not crops:
+        return np.zeros((0, _PAD, _PAD, 3), np.uint8), np.zeros(0, np.int64)
     return np.stack(crops), np.array(labels, np.int64)
 
 
@@ -143,6 +146,9 @@ def pretrain(
     Returns:
         {"steps", "train_accuracy" (last 50 steps), "val_accuracy" (held-back 10 %),
         "crops", "seconds"}.
+
+    Raises:
+        DatasetError: no labelled box, or fewer training crops than a batch.
     """
     import time
 
@@ -154,6 +160,12 @@ def pretrain(
     n = len(labels)
     val = np.arange(n) % 10 == 9
     tr_idx, va_idx = np.flatnonzero(~val), np.flatnonzero(val)
+    if not (labels > 0).any() or len(tr_idx) < opts.batch_size:  # batches draw without repeats
+        raise DatasetError(
+            data_paths[0],
+            f"{int((labels > 0).sum())} labelled boxes give {len(tr_idx)} training crops, "
+            f"fewer than a batch of {opts.batch_size} (--batch-size)",
+        )
     model = BackboneClassifier(len(data.classes))
     if opts.init:
         init = Path(opts.init)
