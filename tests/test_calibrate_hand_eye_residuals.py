@@ -91,3 +91,14 @@ def test_limits_are_the_cli_defaults() -> None:
 
     args = build_parser().parse_args(["calibrate", "hand-eye", "--sim"])
     assert (args.max_residual_deg, args.max_residual_mm) == (MAX_PAIR_ROT_DEG, MAX_PAIR_MM)
+
+
+def test_two_files_of_one_number_are_refused() -> None:
+    """Two pose files numbered 1 (rPe1.yaml, pose1.yaml) silently kept the last; two images
+    numbered 1 were both given the one pose."""
+    from picker.calibration.hand_eye import pair_by_number
+
+    with pytest.raises(HandEyeError, match="two pose files are numbered 1: rPe1.yaml and pose1"):
+        pair_by_number(["img1.png", "img2.png"], ["rPe1.yaml", "pose1.yaml", "rPe2.yaml"])
+    with pytest.raises(HandEyeError, match="two images are numbered 1: img1.png and left1.png"):
+        pair_by_number(["img1.png", "left1.png"], ["rPe1.yaml", "rPe2.yaml"])

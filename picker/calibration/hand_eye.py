@@ -163,7 +163,8 @@ def pair_by_number(images: Sequence[str], poses: Sequence[str]) -> list[tuple[st
     """Pair image and pose file names by the last number in each (``img3.png`` -> ``rPe3.yaml``).
 
     Raises:
-        HandEyeError: fewer poses than images, or names that do not pair (listed).
+        HandEyeError: fewer poses than images, names that do not pair (listed), or two
+            images or two pose files of one number (which would share a pose).
     """
     if len(poses) < len(images):
         raise HandEyeError(
@@ -173,8 +174,17 @@ def pair_by_number(images: Sequence[str], poses: Sequence[str]) -> list[tuple[st
     by_num: dict[int, str] = {}
     for p in poses:
         n = _number(p)
+        if n is not None and n in by_num:
+            raise HandEyeError(f"two pose files are numbered {n}: {by_num[n]} and {p}")
         if n is not None:
             by_num[n] = p
+    seen: dict[int, str] = {}
+    for im in images:
+        n = _number(im)
+        if n is not None and n in seen:
+            raise HandEyeError(f"two images are numbered {n}: {seen[n]} and {im}")
+        if n is not None:
+            seen[n] = im
     pairs, unpaired = [], []
     for im in images:
         n = _number(im)
