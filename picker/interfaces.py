@@ -10,6 +10,7 @@ raise the same errors (:mod:`picker.errors`: ``ArmNotEnabledError``, ``ServoAlar
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, Self, runtime_checkable
@@ -233,7 +234,12 @@ def wait_until_arrived(
 
     Raises:
         MotionTimeoutError: naming the joint furthest from its target.
+        ValueError: ``timeout`` or ``tol`` not a finite number >= 0 (a NaN timeout never
+            ran out, a NaN or negative tolerance was never met).
     """
+    for name, v in (("timeout", timeout), ("tol", tol)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"move_to: {name} must be a finite number >= 0, got {v}")
     target = np.asarray(target, dtype=float)
     t0 = clock.now()
     while True:

@@ -100,6 +100,15 @@ class TestContract:
         assert q.shape == (rig.model.nq,)
         np.testing.assert_allclose(q, rig.q_home, atol=2e-3)
 
+    def test_a_nan_gripper_opening_is_refused_alike(self, backend: Backend) -> None:
+        arm = backend.rig.arm
+        arm.set_gripper(0.02)
+        with pytest.raises(ValueError, match="gripper opening"):
+            arm.set_gripper(float("nan"))
+        assert arm.read_gripper().goal == pytest.approx(0.02, abs=1e-3)
+        with pytest.raises(ValueError, match="finite number >= 0"):
+            arm.move_to(backend.rig.q_home, timeout=float("nan"))
+
     def test_commands_before_enable_raise_the_same_error(self, backend: Backend) -> None:
         arm = backend.rig.arm
         arm.disable()

@@ -77,3 +77,24 @@ def test_both_arms_wait_with_the_one_rule(module: str, monkeypatch) -> None:
         rig.arm.move_to(rig.q_home, timeout=0.5, tol=0.02)
     assert len(seen) == 1
     assert (seen[0]["timeout"], seen[0]["tol"]) == (0.5, 0.02)
+
+
+@pytest.mark.parametrize(
+    ("timeout", "tol"), [(float("nan"), 0.01), (1.0, float("nan")), (1.0, -0.01), (-1.0, 0.01)]
+)
+def test_a_timeout_or_tolerance_that_could_never_end_the_wait_is_refused(
+    timeout: float, tol: float
+) -> None:
+    """A NaN timeout never ran out (the wait was endless); a NaN or negative tolerance
+    was never met."""
+    clock = SimClock()
+    calls: list[int] = []
+
+    def sample() -> tuple[np.ndarray, bool]:
+        calls.append(1)
+        assert len(calls) < 100, "the wait did not end"
+        return np.array([0.0, 0.0]), False
+
+    with pytest.raises(ValueError, match="finite number >= 0"):
+        wait_until_arrived(sample, np.array([0.5, 0.0]), NAMES, clock, timeout=timeout, tol=tol)
+    assert calls == []

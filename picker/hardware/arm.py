@@ -25,6 +25,8 @@ to get anywhere, so it is off by default.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -121,7 +123,13 @@ class DynamixelArm(ArmSession):
         self._run_cycle(self._goals())
 
     def set_gripper(self, opening: float) -> None:
-        """Set the gripper's opening [m] (clamped to its range) and run one cycle."""
+        """Set the gripper's opening [m] (clamped to its range) and run one cycle.
+
+        Raises:
+            ValueError: ``opening`` is NaN (infinities clamp).
+        """
+        if math.isnan(opening):
+            raise ValueError(f"gripper opening must be a number, got {opening}")
         g = self.servo_map.gripper
         lo, hi = g.limit_ticks()
         self._gripper_ticks = min(max(g.opening_to_ticks(opening), lo), hi)

@@ -143,7 +143,13 @@ class SimArm:
         self._goal = np.where(goal < self._lo, goal + tick, goal)
 
     def set_gripper(self, opening: float) -> None:
-        """Set the gripper's goal opening between the fingers [m] (clamped to its range)."""
+        """Set the gripper's goal opening between the fingers [m] (clamped to its range).
+
+        Raises:
+            ValueError: ``opening`` is NaN (infinities clamp, as on the real arm).
+        """
+        if math.isnan(opening):
+            raise ValueError(f"gripper opening must be a number, got {opening}")
         self._advance()
         self._check_can_move("moving the gripper")
         self._opening_goal = float(np.clip(opening, 0.0, self.servo_map.gripper.max_opening))
