@@ -512,3 +512,20 @@ def test_pretrain_on_fewer_crops_than_a_batch_is_an_error(
     line = _one_line_error(capsys, main(["detector", "pretrain", *args]))
     assert "1 labelled boxes give 2 training crops, fewer than a batch of 64" in line
     assert not (tmp_path / "p.pt").exists()
+
+
+@pytest.mark.parametrize("images", [0, 1])
+def test_train_on_a_set_without_labelled_boxes_is_an_error(
+    images: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """No image was an IndexError traceback; images without boxes trained a detector of
+    nothing."""
+    d = _coco_doc(tmp_path, [])
+    if images == 0:
+        (d / "annotations.json").write_text(
+            json.dumps({"images": [], "categories": [{"id": 1, "name": "cat"}]})
+        )
+    args = ["--data", str(d), "--out", str(tmp_path / "m"), "--max-steps", "1"]
+    line = _one_line_error(capsys, main(["detector", "train", *args]))
+    assert f"{images} images, no labelled box to train on" in line
+    assert not (tmp_path / "m" / "model.pt").exists()

@@ -31,7 +31,7 @@ from picker.detection.card import (
     write_card,
 )
 from picker.detection.data import LabelledSet, check_classes, load_datasets
-from picker.detection.errors import ModelCardError
+from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.evaluate import evaluate, predict_records
 from picker.detection.model import (
     ModelConfig,
@@ -112,20 +112,20 @@ def train(
         The model card (dict), with the last validation figures.
 
     Raises:
-        DatasetError: unreadable data, or (resuming) data with classes the model lacks.
+        DatasetError: unreadable data, no labelled box in it, or (resuming) data with
+            classes the model lacks.
         ModelCardError: ``resume`` without a checkpoint in ``out``.
     """
     out = Path(out)
+    ckpt_path = out / CHECKPOINT
+    if resume and not ckpt_path.is_file():  # else it would start afresh over the weights there
+        raise ModelCardError(ckpt_path, "no checkpoint to resume from")
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(opts.threads)
     device = torch.device(opts.device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    data = load_datasets(data_paths)
-    ckpt_path = out / CHECKPOINT
-    ckpt = None
-    if resume and not ckpt_path.is_file():  # else it would start afresh over the weights there
-        raise ModelCardError(ckpt_path, "no checkpoint to resume from")
-    if resume:
-        ckpt = read_torch_file(ckpt_path, "picker detector checkpoint")
+    data = _training_data(data_paths)
+    ckpt = read_torch_file(ckpt_path, "picker detector checkpoint") if resume else None
+    if ckpt is not None:
         cfg = ModelConfig.from_dict(ckpt["config"])
         check_classes(data, cfg.classes, data_paths[0])
     else:
@@ -179,6 +179,14 @@ def train(
     card = read_card(out) if (out / "model.json").is_file() else card
     card["loss_history"] = {"first": losses[:20], "last": losses[-20:]}
     return card
+
+
+def _training_data(data_paths: list[str | Path]) -> LabelledSet:
+    """The merged datasets, refused without a labelled box (there is nothing to learn)."""
+    data = load_datasets(data_paths)
+    if not any(not a.ignore for im in data.images for a in im.annotations):
+        raise DatasetError(data_paths[0], f"{len(data)} images, no labelled box to train on")
+    return data
 
 
 def _start(
@@ -270,8 +278,6 @@ def _init_from(model, cfg: ModelConfig, path: str, reset_head: bool) -> dict | N
     Raises:
         ModelCardError: the weights are of other classes or input size.
     """
-    from picker.detection.errors import ModelCardError
-
     p = Path(path)
     if p.is_dir():
         p = p / WEIGHTS
