@@ -97,3 +97,22 @@ class TestInjector:
             assert p.servo_id in {j.id for j in rig.servo_map.joints}
         with pytest.raises(ValueError, match="unknown fault"):
             FaultPlan.draw("gremlins", rig, rng)
+
+
+def test_lost_port_on_hil_ends_in_a_report_not_a_traceback(tmp_path) -> None:
+    """The USB adapter unplugged mid-run: FAULT naming the port, the rig's close (which
+    cannot send the stop) does not lose the report, and a new rig on a new port works."""
+    from picker.rigs.hil import make_hil_rig
+    from picker.task.launch import EXIT_FAULT, run_task
+
+    rig = make_hil_rig(None, 1)
+    table = Table.from_scene(rig.scene)
+    inj = FaultInjector(rig, FaultPlan("port_lost", 1, 2.0, 1))
+    res = run_task(
+        rig, table, make_request(table, None, None, None), "truth", listener=inj,
+        report_path=tmp_path / "r.json",
+    )  # fmt: skip
+    assert inj.fired_in == "SURVEY"
+    assert res.report.state == "FAULT" and res.exit_code == EXIT_FAULT
+    assert "lost" in res.report.reason and rig.emulator.port in res.report.reason
+    assert (tmp_path / "r.json").exists()

@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+
 from picker.clock import SimClock
 from picker.errors import PickerError
 from picker.sim.arm import SimArm
@@ -29,6 +31,7 @@ class FaultDrills(Protocol):
     def freeze_camera(self, on: bool = True) -> None: ...
     def cover_fiducials(self, on: bool = True) -> None: ...
     def clear(self) -> None: ...
+    def watch_joints(self, fn: Callable[[np.ndarray], None]) -> None: ...
 
 
 @runtime_checkable
@@ -71,6 +74,11 @@ class SimDrills(_CameraDrills):
         for _, servo_id in due:
             self.arm.inject_alarm(servo_id, "overload")
 
+    def watch_joints(self, fn: Callable[[np.ndarray], None]) -> None:
+        """Call ``fn(q)`` with the arm's true joint angles [rad] after every step of the
+        sim clock (a witness of where the arm really went, for benchmarks)."""
+        self.clock.subscribe(lambda: fn(self.arm.q_true))
+
     def drop_port(self, seconds: float) -> None:
         raise PickerError("the in-process simulated arm has no serial port to lose (use --hil)")
 
@@ -96,9 +104,26 @@ class HilDrills(_CameraDrills):
     """
 
     def __init__(
-        self, emulator: ServoBusEmulator, release_held: Callable[[], None], camera: SimCamera
+        self,
+        emulator: ServoBusEmulator,
+        release_held: Callable[[], None],
+        camera: SimCamera,
+        joint_angles: Callable[[], np.ndarray],
     ) -> None:
         self.emulator, self._release_held, self.camera = emulator, release_held, camera
+        self._joint_angles = joint_angles
+
+    def watch_joints(self, fn: Callable[[np.ndarray], None]) -> None:
+        """Call ``fn(q)`` with the joint angles the emulated servos are at [rad] after
+        every motion step of the emulator (a witness of where the servos went)."""
+        inner = self.emulator.on_step
+
+        def on_step(ticks: dict[int, int]) -> None:
+            if inner is not None:
+                inner(ticks)
+            fn(self._joint_angles())
+
+        self.emulator.on_step = on_step
 
     def servo_alarm(self, servo_id: int, after_s: float) -> None:
         """The servo's own overload protection trips ``after_s`` seconds from now: the

@@ -95,6 +95,11 @@ class EmulatedJoints:
         past = (ticks - stop) * (g.closed_ticks - g.open_ticks) > 0
         return stop if past else None
 
+    def joint_angles(self) -> np.ndarray:
+        """The joint angles the emulated servos are at [rad] (a copy)."""
+        with self.lock:
+            return self.q.copy()
+
     def release_held(self) -> None:
         """The held block falls from the fingers to the table (fault drill; nothing when
         the fingers are empty)."""
@@ -141,7 +146,9 @@ class HilRig:
     @property
     def drills(self) -> HilDrills:
         """Faults on the emulated bus, camera and grasp (:mod:`picker.rigs.drills`)."""
-        return HilDrills(self.emulator, self.joints.release_held, self.camera)
+        return HilDrills(
+            self.emulator, self.joints.release_held, self.camera, self.joints.joint_angles
+        )
 
     def close(self) -> None:
         """Stop the arm (as its servo map's ``on_stop`` says), close the port and camera,
