@@ -126,3 +126,40 @@ def test_an_emulator_slower_than_real_time_still_answers_in_time() -> None:
             for _ in range(10):
                 arm.read_positions()
             assert arm.stats.failures == 0
+
+
+@MAPS
+def test_a_stale_packet_without_data_taken_by_ping_is_retried(servo_map, monkeypatch) -> None:
+    """Under load a ping's late status (no data) could be read as the answer to the SDK's
+    model-number read that follows it (Protocol 1.0): the SDK then raised IndexError out of
+    the driver (a traceback at open). It is a corrupt answer, retried."""
+    from picker.clock import SimClock
+
+    clock = SimClock()
+    with ServoBusEmulator(servo_map, clock=clock, transport="local") as emu:
+        arm = DynamixelArm(servo_map, port=emu.port, clock=clock)
+        ph = arm.bus.ph
+        stale = {"left": 1}
+        read_tx_rx, tx_rx_packet = ph.readTxRx, ph.txRxPacket
+
+        def short_read(port, dxl_id, address, length):  # P1: the model number's READ
+            if stale["left"]:
+                stale["left"] -= 1
+                read_tx_rx(port, dxl_id, address, length)
+                return [], 0, 0  # COMM_SUCCESS, but the data of a PING's status: none
+            return read_tx_rx(port, dxl_id, address, length)
+
+        def short_packet(port, txpacket):  # P2: the model number is in the PING's answer
+            rx, result, error = tx_rx_packet(port, txpacket)
+            if stale["left"]:
+                stale["left"] -= 1
+                return rx[:8], result, error  # a status packet cut before its data
+            return rx, result, error
+
+        arm.bus.open()
+        if arm.protocol < 2:
+            monkeypatch.setattr(ph, "readTxRx", short_read)
+        else:
+            monkeypatch.setattr(ph, "txRxPacket", short_packet)
+        assert arm.bus.ping(1) == emu.servos[1].read("model_number")
+        assert stale["left"] == 0 and arm.stats.corrupt == 1 and arm.stats.retries == 1

@@ -105,13 +105,21 @@ class DynamixelBus(BusPort):
         Raises:
             ServoBusError: no (valid) answer.
         """
+
+        def send() -> tuple[Any, int, int]:
+            try:
+                return self.ph.ping(self._port(), servo_id)
+            except IndexError:
+                # The SDK indexes the model number out of the answer it took (P1 reads it
+                # in a second transaction): a late status packet without data, taken for
+                # that answer, ends there. It is a corrupt answer: retried.
+                return 0, COMM_RX_CORRUPT, 0
+
         saved = self.retries
         if retries is not None:
             self.retries = retries
         try:
-            return int(
-                self._transact(servo_id, "PING", lambda: self.ph.ping(self._port(), servo_id))
-            )
+            return int(self._transact(servo_id, "PING", send))
         finally:
             self.retries = saved
 
