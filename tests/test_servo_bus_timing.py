@@ -23,6 +23,9 @@ from picker.sim.servo_bus import ServoBusEmulator
 ARM4 = load_servo_map(data_path("hardware", "arm4.toml"))  # MX-28, Protocol 1.0
 ARM5 = load_servo_map(data_path("hardware", "arm5.toml"))  # MX-28(2.0), Protocol 2.0
 MAPS = pytest.mark.parametrize("servo_map", [ARM4, ARM5], ids=["arm4-P1", "arm5-P2"])
+
+# Lateness is real time on the pty (the SDK's own 34 ms window, to be overrun on purpose).
+pytestmark = pytest.mark.realtime
 TIMEOUT_TEXT = "[TxRxResult] There is no status packet!"
 
 
@@ -122,7 +125,8 @@ def test_an_emulator_slower_than_real_time_still_answers_in_time() -> None:
     crosses the gap in one step and answers."""
     with ServoBusEmulator(ARM4) as emu:
         emu.on_step = lambda _ticks: time.sleep(0.008)  # each 5 ms step takes 8 ms
-        with DynamixelArm(ARM4, port=emu.port) as arm:  # the SDK's 34 ms status timeout
+        # An 82 ms status timeout: catching up 400 steps took 3 s; 2 take 16 ms.
+        with DynamixelArm(ARM4, port=emu.port, latency_ms=40.0) as arm:
             for _ in range(10):
                 arm.read_positions()
             assert arm.stats.failures == 0
