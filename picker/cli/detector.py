@@ -5,74 +5,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 from picker.cli import group
+from picker.cli._detector_args import (
+    BATCH,
+    LR,
+    SEED,
+    THREADS,
+    float_in,
+    image_size,
+    int_in,
+    positive_int,
+)
 from picker.task.interrupts import sigterm_raises
-
-
-def _positive_int(s: str) -> int:
-    v = int(s)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s}")
-    return v
-
-
-def _int_in(lo: int, hi: int, name: str) -> Callable[[str], int]:
-    """An argparse type: an integer in [lo, hi]."""
-
-    def parse(s: str) -> int:
-        try:
-            v = int(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {s!r}") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"expected {lo} to {hi}, got {s}")
-        return v
-
-    parse.__name__ = name
-    return parse
-
-
-def _float_in(lo: float, hi: float, name: str, open_lo: bool = False) -> Callable[[str], float]:
-    """An argparse type: a finite number in [lo, hi] (in (lo, hi] with ``open_lo``).
-
-    ``float()`` takes "nan", "inf" and "1e400"; NaN passes no range check by comparison,
-    so finiteness is checked first.
-    """
-
-    def parse(s: str) -> float:
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-        low_ok = v > lo if open_lo else v >= lo
-        if not math.isfinite(v) or not low_ok or v > hi:
-            span = f"{'(' if open_lo else '['}{lo:g}, {hi:g}]"
-            raise argparse.ArgumentTypeError(f"expected a finite number in {span}, got {s}")
-        return v
-
-    parse.__name__ = name
-    return parse
-
-
-SEED = _int_in(0, 2**32 - 1, "seed")  # numpy's generators take no negative seed
-THREADS = _int_in(1, 256, "threads")
-LR = _float_in(0.0, 1.0, "learning rate", open_lo=True)
-BATCH = _int_in(1, 4096, "batch size")  # a batch is drawn at once: 10**9 would not fit
-
-
-def _image_size(s: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in s.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH such as 640x480, got {s!r}") from None
-    if not (16 <= w <= 4096 and 16 <= h <= 4096):
-        raise argparse.ArgumentTypeError(f"expected sides of 16-4096 px, got {s!r}")
-    return w, h
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -99,7 +46,7 @@ def _add_dataset(g: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--scene", default=None, help="scene file (default: sim/default.toml)")
     p.add_argument(
-        "--n", type=_int_in(1, 10_000_000, "count"), default=3000, help="images (%(default)s)"
+        "--n", type=int_in(1, 10_000_000, "count"), default=3000, help="images (%(default)s)"
     )
     p.add_argument("--seed", type=SEED, default=0, help="dataset seed (%(default)s)")
     p.add_argument("--out", required=True, help="dataset folder (missing or empty)")
@@ -109,11 +56,11 @@ def _add_dataset(g: argparse._SubParsersAction) -> None:
         help="replace the set in a non-empty --out (annotations.json kept as .bak)",
     )
     p.add_argument(
-        "--workers", type=_int_in(1, 64, "workers"), default=1, help="processes (%(default)s)"
+        "--workers", type=int_in(1, 64, "workers"), default=1, help="processes (%(default)s)"
     )
     p.add_argument(
         "--image-size",
-        type=_image_size,
+        type=image_size,
         default=None,
         metavar="WxH",
         help="stored image size, px (default: the scene's detector.image_size)",
@@ -135,24 +82,24 @@ def _add_train(g: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
     t.add_argument("--out", required=True, help="model folder, e.g. models/NAME")
-    t.add_argument("--epochs", type=_positive_int, default=10)
+    t.add_argument("--epochs", type=positive_int, default=10)
     t.add_argument("--batch-size", type=BATCH, default=4)
     t.add_argument("--lr", type=LR, default=2e-3)
     t.add_argument("--seed", type=SEED, default=0)
     t.add_argument(
-        "--val-fraction", type=_float_in(0.0, 0.5, "fraction"), default=0.05, help="0: none"
+        "--val-fraction", type=float_in(0.0, 0.5, "fraction"), default=0.05, help="0: none"
     )
-    t.add_argument("--eval-every", type=_positive_int, default=250, help="steps")
+    t.add_argument("--eval-every", type=positive_int, default=250, help="steps")
     t.add_argument("--threads", type=THREADS, default=1, help="CPU threads (%(default)s)")
     t.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
-    t.add_argument("--max-steps", type=_positive_int, default=None)
+    t.add_argument("--max-steps", type=positive_int, default=None)
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     t.add_argument(
         "--overwrite", action="store_true", help="replace the model already in OUT (not --resume)"
     )
     t.add_argument(
         "--head-lr-scale",
-        type=_float_in(0.0, 10.0, "scale", True),
+        type=float_in(0.0, 10.0, "scale", True),
         default=0.1,
         help="box head lr / lr",
     )
@@ -162,13 +109,13 @@ def _add_train(g: argparse._SubParsersAction) -> None:
     )
     t.add_argument(
         "--cls-weight",
-        type=_float_in(0.0, 100.0, "weight"),
+        type=float_in(0.0, 100.0, "weight"),
         default=1.0,
         help="box classifier loss weight",
     )
     t.add_argument(
         "--box-positive-fraction",
-        type=_float_in(0.0, 1.0, "fraction", True),
+        type=float_in(0.0, 1.0, "fraction", True),
         default=0.25,
         help="block share of head RoIs",
     )
@@ -182,7 +129,7 @@ def _add_pretrain(g: argparse._SubParsersAction) -> None:
     )
     q.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
     q.add_argument("--out", required=True, help="weights file to write")
-    q.add_argument("--steps", type=_positive_int, default=600)
+    q.add_argument("--steps", type=positive_int, default=600)
     q.add_argument("--batch-size", type=BATCH, default=64)
     q.add_argument("--lr", type=LR, default=2e-3)
     q.add_argument("--seed", type=SEED, default=0)
@@ -204,13 +151,13 @@ def _add_train_classifier(g: argparse._SubParsersAction) -> None:
     )
     c.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
     c.add_argument("--model", required=True, help="detector folder (models/NAME)")
-    c.add_argument("--steps", type=_positive_int, default=4000, help="(%(default)s)")
+    c.add_argument("--steps", type=positive_int, default=4000, help="(%(default)s)")
     c.add_argument("--batch-size", type=BATCH, default=128, help="(%(default)s)")
     c.add_argument("--lr", type=LR, default=2e-3, help="peak learning rate (%(default)s)")
     c.add_argument("--seed", type=SEED, default=0)
-    c.add_argument("--eval-every", type=_positive_int, default=500, help="steps")
+    c.add_argument("--eval-every", type=positive_int, default=500, help="steps")
     c.add_argument("--threads", type=THREADS, default=1, help="CPU threads (%(default)s)")
-    c.add_argument("--max-steps", type=_positive_int, default=None, help="stop early")
+    c.add_argument("--max-steps", type=positive_int, default=None, help="stop early")
     c.add_argument("--resume", action="store_true", help="continue from the checkpoint")
     c.set_defaults(func=cmd_train_classifier)
 
@@ -248,7 +195,7 @@ def _add_predict(g: argparse._SubParsersAction) -> None:
     r.add_argument("--out", required=True, help="folder for the drawn images")
     r.add_argument(
         "--score",
-        type=_float_in(0.0, 1.0, "score"),
+        type=float_in(0.0, 1.0, "score"),
         default=0.5,
         help="score threshold (%(default)s)",
     )
@@ -268,7 +215,7 @@ def _add_bench_detector(bench: argparse._SubParsersAction) -> None:
         ),
     )
     b.add_argument("--weights", default="models/blocks")
-    b.add_argument("--frames", type=_int_in(1, 100_000, "frames"), default=40)
+    b.add_argument("--frames", type=int_in(1, 100_000, "frames"), default=40)
     b.add_argument("--threads", type=THREADS, default=1)
     b.add_argument("--seed", type=SEED, default=0)
     b.set_defaults(func=cmd_bench_detector)
