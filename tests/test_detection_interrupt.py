@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -48,9 +49,10 @@ def test_a_stopped_render_ends_at_once_with_a_readable_partial_set(
     out = tmp_path / "data"
     p = _start(out)
     deadline = time.monotonic() + 60
-    while len(list((out / "images").glob("*.jpg"))) < 2:  # the workers are rendering
+    while len(list((out / "images").glob("*.jpg"))) < 4:  # the workers are rendering
         assert p.poll() is None and time.monotonic() < deadline, p.communicate()[1][-2000:]
         time.sleep(0.05)
+    time.sleep(1.0)  # a file is written before its labels reach the parent: let some arrive
     t0 = time.monotonic()
     os.killpg(p.pid, sig) if group else p.send_signal(sig)
     _, err = p.communicate(timeout=30)
@@ -91,10 +93,16 @@ def test_sigterm_during_training_exits_143_without_a_traceback(tmp_path: Path) -
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )  # fmt: skip
     assert p.stderr is not None
-    for line in p.stderr:  # the bar's first line: it is training
-        if line.startswith("train ["):
-            break
+    lines: list[str] = []  # read on a thread: nothing is lost in a reader's buffer
+    reader = threading.Thread(target=lambda: lines.extend(p.stderr), daemon=True)  # type: ignore[arg-type]
+    reader.start()
+    deadline = time.monotonic() + 120
+    while not any(ln.startswith("train [") for ln in lines):  # the bar's first line
+        assert p.poll() is None and time.monotonic() < deadline, "".join(lines)[-2000:]
+        time.sleep(0.05)
     p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=60)
+    p.wait(timeout=60)
+    reader.join(timeout=10)
+    err = "".join(lines)
     assert p.returncode == 143, err[-2000:]
-    assert "Traceback" not in err and "picker: terminated (SIGTERM)" in err
+    assert "Traceback" not in err and "picker: terminated (SIGTERM)" in err, err[-2000:]
