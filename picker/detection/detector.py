@@ -244,8 +244,7 @@ def predict_files(
         drawn_from[drawn] = p
     det = Detector.load(weights, score_threshold=score)
     results = []
-    for p in images:
-        p = Path(p)
+    for p in map(Path, images):
         img = read_image(p)
         dets = det.detect(img)
         pred = Prediction(

@@ -164,7 +164,7 @@ def train(
         due_eval = step % opts.eval_every == 0 or step == stop
         if due_eval:
             last_eval = _validate(model, train_set, val_set, cfg, opts, device) or last_eval
-            if bar and len(val_set):
+            if bar and last_eval is not None and len(val_set):
                 bar.stream.write(
                     f"\nstep {step}: val mAP@0.5 {last_eval['map50']} mAP@[.5:.95] "
                     f"{last_eval['map50_95']} class accuracy {last_eval['class_accuracy']}\n"

@@ -218,7 +218,7 @@ def train_classifier(
     train_set, val_set = collect(data, cfg, progress=opts.progress)
     if len(train_set.labels) == 0:
         raise DatasetError(data_paths[0], "no labelled (not ignored) boxes to train on")
-    step, seconds, history = 0, 0.0, []
+    step, seconds, history = 0, 0.0, list[dict[str, Any]]()
     if resume:
         step, seconds, history, command = _resume(ckpt_path, model, optim, command)
     stop = opts.steps if opts.max_steps is None else min(opts.steps, opts.max_steps)
