@@ -22,7 +22,7 @@ import numpy as np
 
 from picker.camera import CameraModel
 from picker.errors import UnreachableError
-from picker.fiducials import FiducialConfig, extract_blobs, group_squares
+from picker.fiducials import FiducialConfig, find_squares
 from picker.interfaces import Arm, Clock, Frame, GripperState
 from picker.kinematics import ArmModel
 from picker.task.feasibility import tool_yaw
@@ -129,7 +129,7 @@ def look_closer(
         return T_grasp
     frame = read()
     q = arm.read_positions()
-    squares = group_squares(extract_blobs(frame.image, fiducials, camera=camera), fiducials)
+    squares = find_squares(frame.image, fiducials, camera)
     if not squares:
         return T_grasp
     try:
