@@ -17,7 +17,6 @@ Usage (an illustration, not run)::
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +26,7 @@ import torch
 from picker.detection.card import check_card, load_weights, read_card, write_card
 from picker.detection.classifier import CropClassifier
 from picker.detection.data import check_classes, load_datasets
+from picker.detection.detection import Detection
 from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.evaluate import Prediction, evaluate, write_worst
 from picker.detection.inference import Boxes, agnostic_detections
@@ -41,15 +41,6 @@ from picker.paths import resolve
 EVAL_MIN_SCORE = 0.01
 #: Symmetries of each crop the class stage averages over (see ``CropClassifier.probabilities``).
 CLASS_VIEWS = 8
-
-
-@dataclass(frozen=True)
-class Detection:
-    """One detected block: ``box_px`` (x0, y0, x1, y1) in frame pixels, class, score 0-1."""
-
-    box_px: tuple[float, float, float, float]
-    label: str
-    score: float
 
 
 class Detector:

@@ -7,7 +7,7 @@ it is the upper bound the trained detector is measured against.
 
 from __future__ import annotations
 
-from picker.detection.detector import Detection
+from picker.detection.detection import Detection
 from picker.interfaces import Frame, TruthSource
 
 

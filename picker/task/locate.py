@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.detection.detector import Detection
+from picker.detection.detection import Detection
 from picker.fiducials import Corners, FiducialConfig, find_squares
 from picker.kinematics import ArmModel
 from picker.visual_servo.depth import square_pose

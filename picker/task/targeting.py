@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.detection.detector import Detection
+from picker.detection.detection import Detection
 from picker.fiducials import Corners
 from picker.kinematics import ArmModel
 from picker.task.bins import slot
