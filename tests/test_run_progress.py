@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from picker.task.progress import describe, show_progress
 from picker.task.report import BlockReport, RunReport
 
@@ -79,3 +81,18 @@ def test_graph_and_option_typos_do_not_import_torch(tmp_path: Path) -> None:
     assert not mods, mods
     rc, mods = _modules_after(["run", "--cuont", "2"], tmp_path)
     assert rc == 2 and not mods, mods
+
+
+@pytest.mark.parametrize("quiet", [True, False])
+def test_quiet_silences_the_drivers_retry_warnings(quiet: bool) -> None:
+    """--quiet: only the report; a warning of the bus driver (a retried read) is not
+    printed by Python's last-resort handler either. Without it the warning shows. (A child
+    process: pytest's own log capture would stand in for the last-resort handler.)"""
+    code = (
+        "import logging; from picker.cli.run import configure_logging; "
+        f"configure_logging({quiet}, False); "
+        "logging.getLogger('picker.hardware.bus').warning('servo 1: retry 1 of 3')"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert ("retry 1 of 3" in r.stderr) is not quiet, r.stderr

@@ -162,11 +162,7 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     if args.resume:
         launch.check_resume(args.resume, context)
     detector = args.detector if args.detector == "truth" else launch.load_detector(args.detector)
-    if not args.quiet:
-        from picker.task.progress import show_progress
-
-        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-        show_progress(json_lines=args.log_json)
+    configure_logging(args.quiet, args.log_json)
     listener = None
     if args.rerun_save:
         from picker.viz.task_log import TaskRecorder
@@ -197,6 +193,19 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     _say_written(res.report.figures, figures, recording, out)
     print(f"wrote the report {args.report} (--resume {args.report} continues the run)", file=out)
     return res.exit_code
+
+
+def configure_logging(quiet: bool, json_lines: bool) -> None:
+    """Progress on stderr (readable, or JSON lines), or with ``quiet`` nothing at all: not
+    even the driver's retry warnings, which Python would otherwise print by itself."""
+    if quiet:
+        logging.getLogger("picker").addHandler(logging.NullHandler())
+        logging.getLogger("picker").propagate = False
+        return
+    from picker.task.progress import show_progress
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    show_progress(json_lines=json_lines)
 
 
 def _say_written(figures: list[str], folder: Path | None, recording: Path | None, out) -> None:
