@@ -96,3 +96,16 @@ def test_quiet_silences_the_drivers_retry_warnings(quiet: bool) -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert ("retry 1 of 3" in r.stderr) is not quiet, r.stderr
+
+
+def test_the_task_and_the_truth_detector_import_no_torch() -> None:
+    """--detector truth runs the whole task without the network: nothing on its path
+    imports torch (the Detection record lives apart from the detector)."""
+    code = (
+        "import sys, picker.task.launch, picker.task.machine, picker.task.resume, "
+        "picker.rigs.sim, picker.rigs.hil, picker.rigs.truth_detector; "
+        "print('torch' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"
