@@ -170,7 +170,7 @@ class SynthRenderer:
         self._scenes: dict[int, Scene] = {}
         # sensor pixel -> ideal-canvas pixel (the renderer's own distortion map), and the
         # canvas region the sensor sees (the sensor's border mapped into the canvas)
-        self._mx, self._my = cv2.convertMaps(self.renderer._map1, self.renderer._map2, cv2.CV_32FC1)
+        self._mx, self._my = self.renderer.sensor_to_canvas
         cw, ch = self.renderer.canvas_size
         self._mask = np.zeros((ch, cw), np.uint8)
         # Sensor pixels past the lens model's fold see no ray of the model (the renderer

@@ -153,6 +153,13 @@ class Renderer:
 
     # -- geometry -----------------------------------------------------------------------
 
+    @property
+    def sensor_to_canvas(self) -> tuple[np.ndarray, np.ndarray]:
+        """The lens map: for each sensor pixel (H x W), where on the ideal canvas it looks
+        (x, y float32 maps), exactly as the renderer warps: its fixed-point map (1/32 px)."""
+        mx, my = cv2.convertMaps(self._map1, self._map2, cv2.CV_32FC1)
+        return mx, my
+
     def ideal_px(self, P_c: np.ndarray) -> np.ndarray:
         """Camera-frame points (N x 3) to ideal-canvas pixels (N x 2), where props draw."""
         p = P_c @ self.K_ideal.T
