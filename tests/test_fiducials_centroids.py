@@ -210,7 +210,7 @@ class TestFindSquares:
         aligner = Aligner(
             None, None, None, model, cam,  # type: ignore[arg-type]  # acquire reads none
             max_velocity=np.ones(n), tick_rad=np.full(n, 1e-3), fiducials=cfg,
-            config=AlignConfig(undistort_centroids=False),
+            config=AlignConfig(square_side=0.021, undistort_centroids=False),
         )  # fmt: skip
         sq = aligner.acquire(Frame(img, 0.0, 0))
         np.testing.assert_array_equal(sq.corners_px, find_squares(img, cfg, cam)[0].corners_px)

@@ -16,7 +16,7 @@ from picker.errors import ConfigError
 from picker.fiducials import order_corners
 from picker.geometry import inv_T, transform_points
 from picker.rigs.sim import make_rig
-from picker.visual_servo.align import AlignOutcome
+from picker.visual_servo.align import AlignConfig, Aligner, AlignOutcome
 from picker.visual_servo.depth import square_object_points
 from picker.visual_servo.desired import desired_features
 from picker.visual_servo.teach import load_taught
@@ -38,6 +38,15 @@ def inset_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 class TestSquareSideFromTheScene:
     """The loop's fiducial square comes from the scene, never from a default."""
+
+    def test_no_default_square(self) -> None:
+        """AlignConfig() assumed the default scene's 30 mm blocks; now the caller says."""
+        with pytest.raises(TypeError, match="square_side"):
+            AlignConfig()  # type: ignore[call-arg]
+        assert AlignConfig(square_side=0.019).square_side == 0.019
+        rig = make_rig(None, 0)
+        with pytest.raises(TypeError, match="config"):
+            Aligner.from_rig(rig)  # type: ignore[call-arg]
 
     def test_align_config_reads_the_scene(self, inset_scene: Path) -> None:
         assert align_config().square_side == pytest.approx(SIDE, abs=1e-12)
@@ -225,7 +234,6 @@ def test_plan_follows_the_wrist_roll(monkeypatch: pytest.MonkeyPatch, rolls: boo
     """s* is planned yaw-free exactly when the model has no wrist roll (ArmModel's own
     answer, not a joint count): arm5 told it has none plans as a 4-joint arm does."""
     from picker.kinematics import ArmModel
-    from picker.visual_servo.align import Aligner
     from picker.visual_servo.features import normalized_from_pixels
 
     rig = make_rig(None, 0, arm="arm5")

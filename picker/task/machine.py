@@ -210,7 +210,7 @@ class PickAndPlace(StateMachine):
         b.attempts += 1
         cfg = AlignConfig(
             square_side=self.table.square_side,
-            lost_frames_max=max(1, round(self.cfg.reacquire_s / AlignConfig().dt)),
+            lost_frames_max=max(1, round(self.cfg.reacquire_s / AlignConfig.dt)),
             tol_px=self.cfg.align_tol_px,
         )
         aligner = Aligner.from_rig(

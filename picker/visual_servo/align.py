@@ -28,9 +28,9 @@ s* is planned from the square's estimated pose when the block is acquired, and p
 once more when the error first falls under ``replan_px``: the estimate from close up and
 nearly overhead is better than from the survey pose.
 
-The servo phase runs IBVS by default; ``AlignConfig(law="pbvs")`` runs joint-space PBVS on
-``s = (c*t_c, theta u)`` from the square's estimated pose instead (``L = [[c*R_c, 0], [0,
-I]]``, the same limits and damping). The component is built one way, from a rig
+The servo phase runs IBVS by default; ``law="pbvs"`` in :class:`AlignConfig` runs joint-space
+PBVS on ``s = (c*t_c, theta u)`` from the square's estimated pose instead (``L = [[c*R_c, 0],
+[0, I]]``, the same limits and damping). The component is built one way, from a rig
 (:meth:`Aligner.from_rig`), works on every backend, and paces itself by the camera: a
 camera whose ``read()`` waits for the next frame (``paced``) sets the loop's rhythm, a
 simulated one is read after sleeping ``dt`` on the clock. It never adds noise and never
@@ -104,7 +104,7 @@ class Aligner:
         camera_model: the controller's camera model (its belief of the intrinsics).
         max_velocity: (n,) joint velocity limits [rad/s] (from the servo map).
         tick_rad: (n,) encoder tick of each joint [rad] (from the servo map).
-        config: loop parameters.
+        config: loop parameters, with the block's fiducial square.
         fiducials: fiducial extraction thresholds (default ``calibration/fiducials.toml``).
         measure: maps each cycle's measured corners (4 x 2 px) to what the controller sees;
             the identity by default (benchmarks add sensor noise here).
@@ -121,14 +121,14 @@ class Aligner:
         *,
         max_velocity: np.ndarray,
         tick_rad: np.ndarray,
-        config: AlignConfig | None = None,
+        config: AlignConfig,
         fiducials: FiducialConfig | None = None,
         measure: Callable[[np.ndarray], np.ndarray] | None = None,
         on_frame: Callable[[Frame], None] | None = None,
     ) -> None:
         self.arm, self.camera, self.clock = arm, camera, clock
         self.model, self.camera_model = model, camera_model
-        self.cfg = config or AlignConfig()
+        self.cfg = config
         self.fcfg = fiducials or load_config()
         self.side = self.cfg.square_side
         self.qdot_max = self.cfg.qdot_fraction * np.asarray(max_velocity, float)
@@ -142,7 +142,7 @@ class Aligner:
     def from_rig(
         cls,
         rig: Rig,
-        config: AlignConfig | None = None,
+        config: AlignConfig,
         *,
         fiducials: FiducialConfig | None = None,
         measure: Callable[[np.ndarray], np.ndarray] | None = None,

@@ -35,8 +35,9 @@ class AlignConfig:
 
     ``law`` picks the servo phase's law: ``"ibvs"`` (joint-space IBVS on the four points) or
     ``"pbvs"`` (joint-space PBVS on ``(c*t_c, theta u)`` from the square's estimated pose).
-    ``square_side`` is the block's fiducial square (default: the default scene's 30 mm
-    blocks with 6 mm fiducials 1.5 mm in from the edges).
+    ``square_side`` is the block's fiducial square, the distance between adjacent fiducial
+    centres [m]: required, from the caller's scene or table (:func:`fiducial_square_side`),
+    never a default that would pretend to know the block.
     """
 
     height: float = 0.20  # camera above the block's top face at s* [m]
@@ -48,7 +49,7 @@ class AlignConfig:
     )
     law: str = "ibvs"
     interaction: str = "mean"
-    square_side: float = fiducial_square_side(0.030, 0.006, 0.0015)
+    square_side: float = field(kw_only=True)
     tol_px: float = 0.5  # RMS feature error that counts as aligned
     hold_frames: int = 5  # ... for this many consecutive frames
     timeout_s: float = 10.0
