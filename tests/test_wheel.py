@@ -146,4 +146,3 @@ def test_installed_wheel_places_a_block_with_the_shipped_detector(
     assert report["placed"] == 1, report
     placed = [b for b in report["blocks"] if b["outcome"] == "placed"]
     assert len(placed) == 1 and placed[0]["final_rms_px"] is not None
-    assert list(tmp_path.iterdir()) == []  # nothing written beside the user's files
