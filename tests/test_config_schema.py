@@ -132,3 +132,15 @@ def test_table_errors_name_the_key(doc: dict[str, Any], key: str, problem: str) 
 def test_did_you_mean_only_when_close() -> None:
     assert did_you_mean("sidee", ["side", "count"]) == " (did you mean 'side'?)"
     assert did_you_mean("zzz", ["side", "count"]) == ""
+
+
+def test_one_name_per_table() -> None:
+    """The schema of a TOML table is TableSchema; Table is only the task's view of the
+    table (picker.task.config.Table), so the two never meet under one name."""
+    import picker.config
+    import picker.config.schema
+
+    assert not hasattr(picker.config, "Table") and not hasattr(picker.config.schema, "Table")
+    from picker.task.config import Table
+
+    assert not issubclass(Table, Field)

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from picker.calibration.hand_eye import pose_from_vector, pose_to_vector
-from picker.config import Num, Seq, Str, Table
+from picker.config import Num, Seq, Str, TableSchema
 from picker.config.yamlfile import read_yaml
 from picker.errors import ConfigError
 from picker.fileio import atomic_write_text
@@ -64,7 +64,7 @@ def save_mount(mount: CameraMount, path: str | Path, comment: str = "") -> Path 
 
 
 #: A mount file's keys; others (provenance: residuals, views) are kept as ``info``.
-MOUNT_SCHEMA = Table(
+MOUNT_SCHEMA = TableSchema(
     {
         "parent": Str(),
         "frame": Str(default="camera"),

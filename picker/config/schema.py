@@ -281,11 +281,6 @@ class TableSchema(Field):
         return out
 
 
-#: The old name (it clashed with :class:`picker.task.config.Table`); removed once the
-#: remaining readers (scene, servo map, camera mount) say TableSchema.
-Table = TableSchema
-
-
 class Tables(Field):
     """An array of tables ``[[key]]``, each checked against ``table``; returns a tuple.
 

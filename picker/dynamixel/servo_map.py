@@ -41,7 +41,17 @@ from pathlib import Path
 
 import numpy as np
 
-from picker.config import Field, Int, Num, Pair, Str, Table, Tables, config_error, load_toml
+from picker.config import (
+    Field,
+    Int,
+    Num,
+    Pair,
+    Str,
+    Tables,
+    TableSchema,
+    config_error,
+    load_toml,
+)
 from picker.dynamixel.control_table import (
     ACCELERATION_LIMIT_REGISTERS,
     VELOCITY_LIMIT_REGISTERS,
@@ -224,9 +234,9 @@ def _servo_label(key: str, i: int, raw: dict) -> str:
 
 
 #: The servo map's declaration; rules between keys (encoder range, IDs) are in the loader.
-SERVO_MAP_SCHEMA = Table(
+SERVO_MAP_SCHEMA = TableSchema(
     {
-        "arm": Table(
+        "arm": TableSchema(
             {
                 "name": Str(),
                 "urdf": Str(),
@@ -234,8 +244,8 @@ SERVO_MAP_SCHEMA = Table(
                 "on_stop": Str(choices=("hold", "disable"), default="hold"),
             }
         ),
-        "joint": Tables(Table(_servo_fields(False)), min_len=1, label=_servo_label),
-        "gripper": Table(_servo_fields(True)),
+        "joint": Tables(TableSchema(_servo_fields(False)), min_len=1, label=_servo_label),
+        "gripper": TableSchema(_servo_fields(True)),
     }
 )
 

@@ -23,8 +23,8 @@ from picker.config import (
     Pair,
     Seq,
     Str,
-    Table,
     Tables,
+    TableSchema,
     config_error,
     load_toml,
 )
@@ -101,17 +101,17 @@ _PAIR_M = Pair(Num(ge=-_M, le=_M))
 _LIGHT = LightingSpec()
 
 #: The scene file's declaration (lengths in m, angles in degrees, colours RGB 0-255).
-SCENE_SCHEMA = Table(
+SCENE_SCHEMA = TableSchema(
     {
-        "arm": Table({"description": Str(default="arm4")}, default={}),
-        "table": Table(
+        "arm": TableSchema({"description": Str(default="arm4")}, default={}),
+        "table": TableSchema(
             {
                 "size": Pair(Num(gt=0, le=_M), ordered=False, default=(0.7, 0.7)),
                 "color": Color(default=(222, 216, 205)),
             },
             default={},
         ),
-        "blocks": Table(
+        "blocks": TableSchema(
             {
                 "count": OneOf(
                     Int(ge=0, le=_MAX_BLOCKS), Pair(Int(ge=0, le=_MAX_BLOCKS)), default=(3, 5)
@@ -133,7 +133,7 @@ SCENE_SCHEMA = Table(
             }
         ),
         "bin": Tables(
-            Table(
+            TableSchema(
                 {
                     "name": Str(default=None),
                     "label": Str(),
@@ -145,7 +145,7 @@ SCENE_SCHEMA = Table(
             ),
             default=(),
         ),
-        "survey": Table(
+        "survey": TableSchema(
             {
                 "cover": Bool(default=False),
                 "height": Num(gt=0, le=1, default=0.25),
@@ -153,7 +153,7 @@ SCENE_SCHEMA = Table(
             },
             default={},
         ),
-        "lighting": Table(
+        "lighting": TableSchema(
             {
                 "intensity": Pair(Num(ge=0, le=10), default=_LIGHT.intensity),
                 "color_jitter": Num(ge=0, le=1, default=_LIGHT.color_jitter),
