@@ -41,17 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from picker.config import (
-    Field,
-    Int,
-    Num,
-    Pair,
-    Str,
-    Tables,
-    TableSchema,
-    config_error,
-    load_toml,
-)
+from picker.config import Field, Int, Num, Pair, Str, Tables, TableSchema, config_error, load_toml
 from picker.dynamixel.control_table import (
     ACCELERATION_LIMIT_REGISTERS,
     VELOCITY_LIMIT_REGISTERS,
