@@ -1,5 +1,5 @@
 """The code base's shape: layers point one way (import-linter contracts in pyproject.toml),
-and modules stay small."""
+modules and functions stay small, default paths have one place, squares one finder."""
 
 from __future__ import annotations
 
@@ -38,14 +38,48 @@ def test_a_broken_layer_fails(tmp_path: Path) -> None:
     assert "picker.cli" in r.stdout and "BROKEN" in r.stdout
 
 
+MAX_MODULE_LINES = 400
+MAX_FUNCTION_LINES = 80
+
+
 def test_modules_stay_small() -> None:
-    """One concept per file: no module of the package over about 400 lines."""
+    """One concept per file: no module of the package over 400 lines."""
     big = {
         str(p.relative_to(ROOT)): n
-        for p in (ROOT / "picker").rglob("*.py")
-        if (n := len(p.read_text().splitlines())) > 450
+        for p in sorted((ROOT / "picker").rglob("*.py"))
+        if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES
     }
-    assert not big, f"modules over 450 lines: {big}"
+    assert not big, f"modules over {MAX_MODULE_LINES} lines: {big}"
+
+
+def long_functions(source: str, limit: int = MAX_FUNCTION_LINES) -> dict[str, int]:
+    """Functions and methods (nested ones too) longer than ``limit`` lines, from the
+    ``def`` line (decorators not counted) to the last line, docstring included."""
+    out = {}
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            n = node.end_lineno - node.lineno + 1  # type: ignore[operator]
+            if n > limit:
+                out[f"{node.name}:{node.lineno}"] = n
+    return out
+
+
+def test_long_functions_are_measured() -> None:
+    body = "\n".join(f"    x{i} = {i}" for i in range(80))
+    assert long_functions(f"def f():\n{body}\n") == {"f:1": 81}
+    assert long_functions(f"def f():\n{body}\n", limit=81) == {}
+    method = "class C:\n    @property\n    def m(self):\n" + body.replace("    ", "        ")
+    assert long_functions(method + "\n") == {"m:3": 81}
+
+
+def test_functions_stay_short() -> None:
+    """One job per function: none in the package over 80 lines."""
+    long = {
+        f"{p.relative_to(ROOT)}:{name}": n
+        for p in sorted((ROOT / "picker").rglob("*.py"))
+        for name, n in long_functions(p.read_text()).items()
+    }
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines: {long}"
 
 
 DEFAULT_PATH_NAMES = {
