@@ -118,3 +118,17 @@ def test_default_paths_have_one_place() -> None:
         if n.value in DEFAULT_PATH_NAMES
     ]
     assert not found, "default paths named outside picker/paths.py:\n" + "\n".join(found)
+
+
+def test_squares_are_found_one_way() -> None:
+    """Outside picker.fiducials squares are found only by find_squares (one undistortion
+    policy): nothing else groups blobs into squares itself."""
+    calls = [
+        f"{p.relative_to(ROOT)}:{n.lineno}"
+        for p in sorted((ROOT / "picker").rglob("*.py"))
+        if "fiducials" not in p.relative_to(ROOT / "picker").parts
+        for n in ast.walk(ast.parse(p.read_text()))
+        if isinstance(n, ast.Call)
+        and getattr(n.func, "id", getattr(n.func, "attr", None)) == "group_squares"
+    ]
+    assert not calls, f"group_squares called outside picker.fiducials: {calls}"
