@@ -228,7 +228,7 @@ def _bins(
 ) -> tuple[BinSpec, ...]:
     """The bins, each labelled with a class of the scene; one name each; a ``capacity`` no
     more than its floor holds side by side (the task plans fewer slots if blocks turn)."""
-    bins = []
+    bins: list[BinSpec] = []
     for i, b in enumerate(docs):
         most = math.floor(b["size"][0] / side) * math.floor(b["size"][1] / side)
         if b["capacity"] is not None and b["capacity"] > most:
