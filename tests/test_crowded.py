@@ -12,7 +12,7 @@ import pytest
 
 from picker.bench.pick import stacked_blocks
 from picker.camera import load_camera
-from picker.paths import data_path
+from picker.paths import data_path, default_scene_path
 from picker.poses import camera_down
 from picker.sim.scene import load_scene, reach_radius
 from picker.sim.world import block_outline, block_pose, make_world, squares_apart
@@ -134,3 +134,57 @@ def test_a_block_the_camera_cannot_look_down_on_is_infeasible(arm: str, ok: bool
     assert f.ok is ok, f.reason
     if not ok:
         assert f.reason.startswith("camera pose above the block out of reach")
+
+
+class _MissesOneBlock:
+    """The ground-truth detector, blind to the block nearest ``xy`` while any other block
+    is still on the table (as the shipped detector misses a block among touching ones)."""
+
+    def __init__(self, rig, xy) -> None:
+        from picker.rigs.truth_detector import TruthDetector
+
+        self.inner, self.rig, self.xy = TruthDetector(rig.camera), rig, np.asarray(xy)
+        self.hidden = min(
+            rig.world.blocks, key=lambda b: float(np.linalg.norm(b.T_world_block[:2, 3] - xy))
+        )
+
+    def detect(self, frame):
+        dets = self.inner.detect(frame)
+        others = [b for b in self.rig.world.blocks if b is not self.hidden and b.in_bin is None]
+        if not others:
+            return dets
+        truth = self.rig.camera.last_truth
+        hid = [t for t in truth.in_view() if t.id == self.hidden.id]
+        if not hid:
+            return dets
+        x0, y0, x1, y1 = hid[0].box_px
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        return [
+            d for d in dets
+            if not (d.box_px[0] <= cx <= d.box_px[2] and d.box_px[1] <= cy <= d.box_px[3])
+        ]  # fmt: skip
+
+
+def test_a_block_missed_among_its_neighbours_is_found_by_surveying_again() -> None:
+    """[survey] again: once the planned blocks are placed the table is surveyed once more,
+    and the block the detector missed while its neighbours stood there is placed."""
+    from dataclasses import replace
+
+    from picker.rigs.sim import make_rig
+    from picker.sim.scene import load_scene
+    from picker.task.config import Table
+    from picker.task.launch import make_request
+    from picker.task.machine import PickAndPlace
+
+    base = load_scene(default_scene_path())
+    scene = replace(base, survey=replace(base.survey, again=1))
+    rig = make_rig(scene, 1)
+    det = _MissesOneBlock(rig, rig.world.blocks[0].T_world_block[:2, 3])
+    table = Table.from_scene(scene)
+    assert table.survey_again == 1
+    task = PickAndPlace(rig, det, table, make_request(table, None, None, None))
+    report = task.run()
+    assert report.state == "DONE", report.table()
+    assert det.hidden.in_bin is not None  # placed, after the second survey
+    bins = {b.label: b.name for b in scene.bins}
+    assert all(b.in_bin == bins[b.label] for b in rig.world.blocks), report.table()

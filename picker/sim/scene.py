@@ -65,6 +65,10 @@ class SurveySpec:
     cover: bool = False
     height: float = 0.25  # camera above the table [m]
     overlap: float = 0.25  # share of a view's footprint shared with its neighbours
+    # Surveys of the table after the planned blocks run out, while blocks were placed since
+    # the last one: on a crowded table a block hidden among its neighbours (the detector
+    # misses touching blocks) shows once they are gone.
+    again: int = 0
 
 
 @dataclass(frozen=True)
@@ -150,6 +154,7 @@ SCENE_SCHEMA = TableSchema(
                 "cover": Bool(default=False),
                 "height": Num(gt=0, le=1, default=0.25),
                 "overlap": Num(ge=0, lt=1, default=0.25),
+                "again": Int(ge=0, le=5, default=0),
             },
             default={},
         ),

@@ -115,6 +115,7 @@ class Table:
     classes: tuple[str, ...]
     bins: tuple[BinPlace, ...]
     survey_cover: SurveyCover | None = None  # views that cover the blocks (picker.task.survey)
+    survey_again: int = 0  # surveys after the queue runs out (the scene's [survey] again)
 
     @staticmethod
     def from_scene(scene: object) -> Table:
@@ -142,6 +143,7 @@ class Table:
                 for b in s.bins  # type: ignore[attr-defined]
             ),
             survey_cover=cover_from_scene(s),
+            survey_again=int(s.survey.again),  # type: ignore[attr-defined]
         )
 
     def bin(self, name: str) -> BinPlace:

@@ -19,6 +19,7 @@ import numpy as np
 from picker.errors import UnreachableError
 from picker.fiducials import load_config
 from picker.interfaces import Frame, Rig
+from picker.task.alignment import near_enough, save_figure, task_align_config
 from picker.task.bins import place_yaw
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import tool_yaw
@@ -36,11 +37,10 @@ from picker.task.plan import new_name, plan_blocks
 from picker.task.report import BlockReport, RunReport
 from picker.task.runner import BlockDetector, StateMachine, TaskListener
 from picker.task.states import Event, State
-from picker.task.survey import survey_poses
+from picker.task.survey import survey_again, survey_poses
 from picker.task.targeting import bin_slot, choose_near, grasp_pose, label_at
 from picker.task.watchdog import FreshFrames
 from picker.visual_servo.align import (
-    AlignConfig,
     Aligner,
     AlignError,
     AlignOutcome,
@@ -107,6 +107,8 @@ class PickAndPlace(StateMachine):
         self._last_frame: Frame | None = None
         self._filled: dict[str, int] = {}  # blocks placed per bin
         self._holding = False
+        self._looks_again = 0  # surveys after the queue ran out
+        self._placed_at_plan = 0  # blocks placed when the last survey was planned
 
     def _read(self) -> Frame:
         frame = self.camera.read()
@@ -164,6 +166,7 @@ class PickAndPlace(StateMachine):
         return E.SURVEYED
 
     def _plan(self) -> None:
+        self._placed_at_plan = self.report.placed
         q0 = self._q()
         n = len(self._survey_qs or ())
         self._queue = plan_blocks(
@@ -180,6 +183,12 @@ class PickAndPlace(StateMachine):
                 self._current = b
                 self._why = f"{b.name} at ({b.xy[0]:.3f}, {b.xy[1]:.3f}) m -> {b.bin}"
                 return E.NEXT
+        placed = self.report.placed
+        again = self.table.survey_again - self._looks_again
+        if survey_again(again, placed - self._placed_at_plan, placed, self.request.count):
+            self._looks_again += 1
+            self._why = "the planned blocks are handled: surveying the table again"
+            return E.LOOK_AGAIN
         self._why = "every requested block handled"
         return E.NONE_LEFT
 
@@ -208,14 +217,9 @@ class PickAndPlace(StateMachine):
         b = self._current
         assert b is not None
         b.attempts += 1
-        cfg = AlignConfig(
-            square_side=self.table.square_side,
-            lost_frames_max=max(1, round(self.cfg.reacquire_s / AlignConfig.dt)),
-            tol_px=self.cfg.align_tol_px,
-        )
         aligner = Aligner.from_rig(
-            self.rig, cfg, fiducials=self.fiducials, measure=self.measure,
-            on_frame=self._on_align_frame, camera=self.camera,
+            self.rig, task_align_config(self.table, self.cfg), fiducials=self.fiducials,
+            measure=self.measure, on_frame=self._on_align_frame, camera=self.camera,
         )  # fmt: skip
         try:
             choose = choose_near(
@@ -226,13 +230,11 @@ class PickAndPlace(StateMachine):
             return self._align_lost(str(e))
         if self.listener is not None:
             self.listener.alignment(b.name, r)
+        tol = self.cfg.align_tol_px
         if self.figures is not None:
-            from picker.viz.align_plot import save_alignment_png
-
-            out = self.figures / f"align_{b.name}_{b.attempts}.png"
-            self.report.figures.append(str(save_alignment_png(r, out, self.cfg.align_tol_px)))
-        near = r.outcome is AlignOutcome.TIMEOUT and r.final_error_px <= 2 * self.cfg.align_tol_px
-        if near:  # the grasp needs a millimetre, not the last tenth of a pixel
+            self.report.figures.append(save_figure(self.figures, b.name, b.attempts, r, tol))
+        near = near_enough(r, tol)
+        if near:
             self.report.events.append(f"{b.name}: aligned to {r.final_error_px:.2f} px (timeout)")
         if r.outcome is AlignOutcome.ALIGNED or near:
             unwanted = self._confirm_class(r)

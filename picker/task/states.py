@@ -35,6 +35,7 @@ class Event(Enum):
     SURVEYED = "all poses surveyed"
     NEXT = "next block"
     NONE_LEFT = "no block left"
+    LOOK_AGAIN = "blocks placed: survey again"
     SKIP = "block skipped"
     LOST = "fiducials lost"
     RETRY = "retry"
@@ -54,6 +55,7 @@ TRANSITIONS: dict[tuple[State, Event], State] = {
     (S.DETECT, E.SURVEYED): S.SELECT,
     (S.SELECT, E.NEXT): S.APPROACH,
     (S.SELECT, E.NONE_LEFT): S.DONE,
+    (S.SELECT, E.LOOK_AGAIN): S.HOME,
     (S.APPROACH, E.OK): S.ALIGN,
     (S.APPROACH, E.SKIP): S.SELECT,
     (S.ALIGN, E.OK): S.GRASP,

@@ -135,3 +135,22 @@ def cover_from_scene(scene: object) -> SurveyCover | None:
         max(math.atan2(c[1], c[0]) for c in corners),
     )
     return SurveyCover(tuple(r), tuple(bearing), spec.height, spec.overlap)
+
+
+def survey_again(left: int, placed_since: int, placed: int, count: int | None) -> bool:
+    """Whether to survey the table once more after the planned blocks ran out.
+
+    Yes while surveys are ``left`` (the scene's ``[survey] again`` less those done), blocks
+    were placed since the last survey, and the request is not met (``--count``): on a
+    crowded table the detector misses some blocks that touch their neighbours, and a block
+    missed so shows once they are gone.
+
+    Example:
+        >>> survey_again(left=2, placed_since=5, placed=5, count=None)
+        True
+        >>> survey_again(left=2, placed_since=0, placed=5, count=None)  # nothing changed
+        False
+        >>> survey_again(left=1, placed_since=1, placed=3, count=3)  # request met
+        False
+    """
+    return left > 0 and placed_since > 0 and (count is None or placed < count)
