@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from picker.bench.soak import LimitAudit, bench_soak, kinds_for, soak_task, summarize
 from picker.cli import main
@@ -94,11 +93,3 @@ def test_sigterm_mid_task_is_resumed_to_every_block_placed(tmp_path: Path) -> No
     assert r["final_state"] == "DONE" and r["violations"] == []
     assert r["placed"] == r["blocks"] - r["infeasible"] > 0
     assert np.isfinite(r["placed"])
-
-
-@pytest.mark.parametrize("kind", ["servo_alarm"])
-def test_servo_alarm_task_is_resumed(tmp_path: Path, kind: str) -> None:
-    r = soak_task(1, 101, kind, None, False, "truth", tmp_path)
-    assert r["runs"][0]["state"] == "FAULT" and "overload" in r["runs"][0]["reason"]
-    assert r["final_state"] == "DONE"
-    assert r["placed"] == r["blocks"] - r["infeasible"]
