@@ -29,17 +29,21 @@ import traceback
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from picker.bench.faults import FAULT_KINDS, FaultInjector, FaultPlan
 from picker.kinematics import ArmModel
 from picker.paths import default_scene_path
-from picker.rigs.drills import Drillable
 from picker.sim.scene import Scene, load_scene
 from picker.task.config import Table, TaskConfig
 from picker.task.interrupts import sigterm_raises
 from picker.task.launch import load_detector, make_request
+
+if TYPE_CHECKING:
+    from picker.rigs.hil import HilRig
+    from picker.rigs.sim import SimRig
 
 
 class LimitAudit:
@@ -73,7 +77,7 @@ def _scene(base: Scene, rng: np.random.Generator) -> Scene:
     return replace(base, block_count=(6, 6), classes=classes)
 
 
-def _open_rig(scene: Scene, seed: int, arm: str | None, hil: bool):
+def _open_rig(scene: Scene, seed: int, arm: str | None, hil: bool) -> SimRig | HilRig:
     if hil:
         from picker.rigs.hil import make_hil_rig
 
@@ -116,7 +120,6 @@ def soak_task(
     for run in range(max_resumes + 1):
         # the soak's rigs are not miscalibrated: the controller's model is the true arm
         audit = LimitAudit(rig.model, cfg.table_margin)
-        assert isinstance(rig, Drillable)
         rig.drills.watch_joints(audit)
         with sigterm_raises():
             if not resumed:

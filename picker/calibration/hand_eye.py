@@ -378,7 +378,7 @@ def _check_residuals(
     off_diag = ~np.eye(len(names), dtype=bool)
     median_deg = np.array([np.median(r[m]) for r, m in zip(rot, off_diag, strict=True)])
     median_mm = np.array([np.median(t[m]) for t, m in zip(trans, off_diag, strict=True)])
-    out = [names[i] for i in np.flatnonzero((median_deg > max_deg) | (median_mm > max_mm))]
+    out = [names[int(i)] for i in np.flatnonzero((median_deg > max_deg) | (median_mm > max_mm))]
     who = (
         f"views out of line with the rest: {', '.join(out)}"
         if out and len(out) < len(names)

@@ -179,7 +179,7 @@ def detect_views(
         records.append(rec)
         if progress is not None:
             progress(i, rec)
-    found = [sz for r, sz in zip(records, sizes, strict=True) if r.detection is not None]
+    found = [sz for r, sz in zip(records, sizes, strict=True) if r.detection is not None and sz]
     size = expect_size or common_size(sizes, found)
     if expect_size is None and size is not None:
         for rec, sz in zip(records, sizes, strict=True):

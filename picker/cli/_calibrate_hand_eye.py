@@ -12,6 +12,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,10 @@ from picker.cli._calibration_args import (
 from picker.cli.hw import add_arm_args, open_arm
 from picker.cli.options import int_range, positive_float, seed
 
+if TYPE_CHECKING:
+    from picker.calibration.boards import BoardDetection
+    from picker.camera import CameraModel
+
 #: The most views a --sim capture collects (see picker.cli.calibrate.MAX_VIEWS).
 MAX_VIEWS = 500
 
@@ -33,9 +38,9 @@ class HandEyeViews:
     """What the views give: each one's name, board detection and flange pose, the camera
     that saw them, the mount's parent link, and (simulator) the true mount to compare."""
 
-    camera: object  # CameraModel
+    camera: CameraModel
     names: list[str]
-    detections: list[object]  # BoardDetection
+    detections: list[BoardDetection | None]
     T_flange: list[np.ndarray]
     parent: str
     reference: np.ndarray | None = None
