@@ -116,3 +116,22 @@ def test_lost_port_on_hil_ends_in_a_report_not_a_traceback(tmp_path) -> None:
     assert res.report.state == "FAULT" and res.exit_code == EXIT_FAULT
     assert "lost" in res.report.reason and rig.emulator.port in res.report.reason
     assert (tmp_path / "r.json").exists()
+
+
+@pytest.mark.parametrize("hil", [False, True])
+def test_watch_joints_sees_where_the_arm_really_goes(hil: bool) -> None:
+    """The soak's witness: the true joint angles at every step of the move, ending at the
+    goal (sim: the sim clock's steps; HIL: the emulated servos' motion steps)."""
+    from picker.rigs.hil import make_hil_rig
+
+    rig = make_hil_rig(None, 1) if hil else make_rig(None, 1)
+    with rig:
+        seen: list[np.ndarray] = []
+        rig.drills.watch_joints(lambda q: seen.append(np.array(q)))
+        q = rig.q_home.copy()
+        q[0] += 0.3
+        rig.arm.move_to(q, timeout=5.0)
+        assert len(seen) > 10
+        waist = [s[0] for s in seen]
+        assert min(waist) < rig.q_home[0] + 0.1 and max(waist) > q[0] - 0.02
+        np.testing.assert_allclose(seen[-1], q, atol=0.02)
