@@ -67,7 +67,7 @@ def stacked_blocks(world: World) -> set[int]:
     return out
 
 
-def _trial_scene(base: Scene, rng: np.random.Generator, default: bool) -> Scene:
+def trial_scene(base: Scene, rng: np.random.Generator, default: bool = True) -> Scene:
     """The default scene cut to 3 random classes x 2 blocks, or the given scene as it is."""
     if not default:
         return base
@@ -81,7 +81,7 @@ def run_pick_trial(
     """One sorting task; returns its scores (see the module docstring)."""
     base = load_scene(scene or default_scene_path())
     rng = np.random.default_rng(seed + 7_000_001)
-    scene_ = _trial_scene(base, rng, scene is None)
+    scene_ = trial_scene(base, rng, scene is None)
     t_wall = time.perf_counter()
     rig = _rig(scene_, seed, arm, hil, rng)
     with rig:

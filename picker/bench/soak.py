@@ -27,19 +27,21 @@ import tempfile
 import time
 import traceback
 from collections import Counter
-from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from picker.bench.faults import FAULT_KINDS, FaultInjector, FaultPlan
+from picker.bench.pick import trial_scene
+from picker.errors import ConfigError
 from picker.kinematics import ArmModel
 from picker.paths import default_scene_path
 from picker.sim.scene import Scene, load_scene
 from picker.task.config import Table, TaskConfig
 from picker.task.interrupts import sigterm_raises
 from picker.task.launch import load_detector, make_request
+from picker.task.resume import load_run_report
 
 if TYPE_CHECKING:
     from picker.rigs.hil import HilRig
@@ -72,11 +74,6 @@ class LimitAudit:
                 self.violations.append(f"{frame} {z * 1000:.1f} mm above the table")
 
 
-def _scene(base: Scene, rng: np.random.Generator) -> Scene:
-    classes = tuple(str(c) for c in rng.choice(base.classes, 3, replace=False))
-    return replace(base, block_count=(6, 6), classes=classes)
-
-
 def _open_rig(scene: Scene, seed: int, arm: str | None, hil: bool) -> SimRig | HilRig:
     if hil:
         from picker.rigs.hil import make_hil_rig
@@ -87,11 +84,13 @@ def _open_rig(scene: Scene, seed: int, arm: str | None, hil: bool) -> SimRig | H
     return make_rig(scene, seed, arm=arm)
 
 
-def _read_report(path: Path) -> dict | None:
+def _report_lost(path: Path) -> bool:
+    """The run left no report that ``--resume`` can read."""
     try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
+        load_run_report(path)
+    except ConfigError:
+        return True
+    return False
 
 
 def _placed_on_truth(rig, scene: Scene) -> tuple[int, int]:
@@ -109,7 +108,7 @@ def soak_task(
     from picker.task.launch import resume_task, run_task
 
     rng = np.random.default_rng(seed + 9_000_017)
-    scene = _scene(load_scene(default_scene_path()), rng)
+    scene = trial_scene(load_scene(default_scene_path()), rng)
     table = Table.from_scene(scene)
     request = make_request(table, None, None, None)
     report_path = work / f"task_{i:03d}.json"
@@ -137,7 +136,7 @@ def soak_task(
         infeasible = sum(b.outcome == "infeasible" for b in rep.blocks)
         if rep.state == "DONE" and not any(b.outcome == "failed" for b in rep.blocks):
             break
-        if _read_report(report_path) is None:
+        if _report_lost(report_path):
             out["lost_report"] = True
             break
         if run == max_resumes:
