@@ -131,3 +131,16 @@ positive_int = int_range(1)
 positive_int.__doc__ = "An integer >= 1."
 seed = int_range(0, _SEED_MAX, what="a seed: an integer in 0..2**63-1")
 seed.__doc__ = "A random seed: an integer in 0..2**63-1."
+
+
+def add_task_bench_options(p: argparse.ArgumentParser, what: str, default: int) -> None:
+    """The options every whole-task bench shares (``bench pick``, ``bench soak``):
+    ``--trials``/``--tasks`` (named ``what``), ``--seed``, ``--arm``, ``--hil``, ``--detector``.
+    """
+    p.add_argument(
+        f"--{what}", type=positive_int, default=default, help="tasks (default: %(default)s)"
+    )
+    p.add_argument("--seed", type=seed, default=0, help="first table's seed")
+    p.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
+    p.add_argument("--hil", action="store_true", help="through the real driver and emulated bus")
+    p.add_argument("--detector", default="blocks", help="model folder, or 'truth'")

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from picker.cli.options import positive_int, seed
+from picker.cli.options import add_task_bench_options, positive_int, seed
 from picker.errors import PickerError
 from picker.fileio import check_destination, check_folder
 from picker.interfaces import Rig
@@ -111,11 +111,7 @@ def _register_bench(bench: argparse._SubParsersAction) -> None:
             "noise as in `bench align`, the shipped detector; scored on the simulator's truth."
         ),
     )
-    b.add_argument("--trials", type=positive_int, default=30, help="tasks (default: %(default)s)")
-    b.add_argument("--seed", type=seed, default=0, help="first table's seed")
-    b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
-    b.add_argument("--hil", action="store_true", help="through the real driver and emulated bus")
-    b.add_argument("--detector", default="blocks", help="model folder, or 'truth'")
+    add_task_bench_options(b, "trials", 30)
     b.add_argument(
         "--scene", metavar="FILE", help="that scene's tables as drawn (e.g. sim/crowded.toml)"
     )

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from picker.cli.options import positive_int, seed
+from picker.cli.options import add_task_bench_options
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -24,11 +24,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "table margin at every step. Progress on stderr; one JSON object on stdout."
         ),
     )
-    b.add_argument("--tasks", type=positive_int, default=50, help="tasks (default: %(default)s)")
-    b.add_argument("--seed", type=seed, default=0, help="first table's seed")
-    b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
-    b.add_argument("--hil", action="store_true", help="through the real driver and emulated bus")
-    b.add_argument("--detector", default="blocks", help="model folder, or 'truth'")
+    add_task_bench_options(b, "tasks", 50)
     b.add_argument(
         "--log", metavar="FILE.jsonl", help="one JSON line per finished task (for --resume)"
     )
