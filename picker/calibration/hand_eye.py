@@ -154,6 +154,18 @@ def _flatten(v: object) -> list:
     return [v]
 
 
+def _numbered(files: Sequence[str], what: str) -> dict[int, str]:
+    """The numbered files by their number; two with one number are an error naming both."""
+    out: dict[int, str] = {}
+    for f in files:
+        n = _number(f)
+        if n is not None and n in out:
+            raise HandEyeError(f"two {what} are numbered {n}: {out[n]} and {f}")
+        if n is not None:
+            out[n] = f
+    return out
+
+
 def _number(name: str) -> int | None:
     m = re.findall(r"\d+", Path(name).stem)
     return int(m[-1]) if m else None
@@ -171,20 +183,8 @@ def pair_by_number(images: Sequence[str], poses: Sequence[str]) -> list[tuple[st
             f"fewer poses ({len(poses)}) than images ({len(images)}): every image needs the "
             "flange pose it was taken from"
         )
-    by_num: dict[int, str] = {}
-    for p in poses:
-        n = _number(p)
-        if n is not None and n in by_num:
-            raise HandEyeError(f"two pose files are numbered {n}: {by_num[n]} and {p}")
-        if n is not None:
-            by_num[n] = p
-    seen: dict[int, str] = {}
-    for im in images:
-        n = _number(im)
-        if n is not None and n in seen:
-            raise HandEyeError(f"two images are numbered {n}: {seen[n]} and {im}")
-        if n is not None:
-            seen[n] = im
+    by_num = _numbered(poses, "pose files")
+    _numbered(images, "images")
     pairs, unpaired = [], []
     for im in images:
         n = _number(im)
