@@ -34,10 +34,11 @@ def sdk_latency_allowance(monkeypatch: pytest.MonkeyPatch) -> None:
 
     The SDK waits 2 x LATENCY_TIMER + 2 ms (34 ms) for a status packet, sized for a USB
     adapter's 16 ms latency. Here the SDK's busy-wait loop and the emulator's thread share
-    the CPU and the GIL; on a loaded machine an answer can take longer than that. 40 ms
-    (an 82 ms timeout) keeps the tests' timeout paths short but not flaky.
+    the CPU and the GIL; on a loaded machine an answer can take longer than that. 100 ms
+    (a 202 ms timeout): at 40 ms a P2 Sync Read of five servos still timed out once in a
+    clean-clone ``make test`` with nothing else running.
     """
-    monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 40)
+    monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 100)
 
 
 @pytest.fixture(scope="module")
