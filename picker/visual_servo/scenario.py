@@ -32,8 +32,10 @@ from picker.config import (
 from picker.geometry import inv_T, make_T, transform_points
 from picker.visual_servo.gains import AdaptiveGain, ConstantGain, Gain
 from picker.visual_servo.interaction import INTERACTION_CHOICES
+from picker.visual_servo.law_registry import LAW_NAMES
+from picker.visual_servo.target_motion import TargetMotion
 
-__all__ = ["DEPTH_SOURCES", "SCENARIO_SCHEMA", "Scenario", "load_scenario"]
+__all__ = ["DEPTH_SOURCES", "SCENARIO_SCHEMA", "Scenario", "load_scenario", "square_side"]
 
 #: Values of ``[law] depth``: the depths used with the current features.
 DEPTH_SOURCES: tuple[str, ...] = ("true", "desired", "fixed")
@@ -63,6 +65,12 @@ class Scenario:
         max_linear: linear speed limit per component [m/s] (inf: none).
         max_angular: angular speed limit per component [rad/s] (inf: none).
         stop_error_norm: converged when ``||s - s*|| <=`` this, in the units of K.
+        law: the control law's name (:data:`~picker.visual_servo.law_registry.LAW_NAMES`).
+        ki: the integral law's mu [1/s^2].
+        integral_on_px: the integral law switches on under this RMS error [px].
+        kalman_accel: the Kalman law's feature-acceleration density [(1/s^2)^2 s].
+        kalman_meas_px: the Kalman law's measurement sigma [px].
+        target: how the scene points move (a still target by default).
     """
 
     path: Path
@@ -81,9 +89,20 @@ class Scenario:
     max_linear: float
     max_angular: float
     stop_error_norm: float
+    law: str = "ibvs"
+    ki: float = 1.5
+    integral_on_px: float = 0.0
+    kalman_accel: float = 1.0
+    kalman_meas_px: float = 0.3
+    target: TargetMotion = TargetMotion()
 
 
 _POS = Num(gt=0)
+
+
+def _positive(default: float) -> Num:
+    return Num(gt=0, default=default)
+
 
 #: The scenario file's declaration (see ``docs/servo_scenarios.md``).
 SCENARIO_SCHEMA = TableSchema(
@@ -113,6 +132,11 @@ SCENARIO_SCHEMA = TableSchema(
         ),
         "law": TableSchema(
             {
+                "name": Str(choices=LAW_NAMES, default=LAW_NAMES[0]),
+                "ki": Num(ge=0, default=1.5),
+                "integral_on_px": Num(ge=0, default=0.0),
+                "kalman_accel": _positive(1.0),
+                "kalman_meas_px": _positive(0.3),
                 "interaction": Str(choices=tuple(INTERACTION_CHOICES), default="current"),
                 "depth": Str(choices=DEPTH_SOURCES, default="true"),
                 "Z": Num(gt=0, default=None),
@@ -131,6 +155,16 @@ SCENARIO_SCHEMA = TableSchema(
             }
         ),
         "stop": TableSchema({"error_norm": _POS}),
+        "target": TableSchema(
+            {
+                "velocity": Seq(
+                    Num(), min_len=3, max_len=3, what="[ux, uy, uz]", default=(0.0,) * 3
+                ),
+                "rate": Num(default=0.0),
+                "centre": Seq(Num(), min_len=2, max_len=2, what="[cx, cy]", default=(0.0, 0.0)),
+            },
+            default={},
+        ),
     }
 )
 
@@ -177,7 +211,13 @@ def load_scenario(path: str | Path) -> Scenario:
         if isinstance(g, dict)
         else ConstantGain(g)
     )
+    if law["name"] == "pbvs" and square_side(pts) is None:
+        raise config_error(
+            path, "law.name", "'pbvs' needs a scene of 4 points forming a square (its pose "
+            "is estimated from them, in the order they go round it)"
+        )  # fmt: skip
     sim = doc["sim"]
+    tg = doc["target"]
     return Scenario(
         path=path,
         camera=camera,
@@ -195,6 +235,12 @@ def load_scenario(path: str | Path) -> Scenario:
         max_linear=sim["max_linear"],
         max_angular=sim["max_angular"],
         stop_error_norm=doc["stop"]["error_norm"],
+        law=law["name"],
+        ki=law["ki"],
+        integral_on_px=law["integral_on_px"],
+        kalman_accel=law["kalman_accel"],
+        kalman_meas_px=law["kalman_meas_px"],
+        target=TargetMotion(tuple(tg["velocity"]), tg["rate"], tuple(tg["centre"])),
     )
 
 
@@ -231,6 +277,20 @@ def _desired(
     if desired["Z"] is not None:
         Z_star = _depths(path, desired["Z"], n)
     return desired_px, None, Z_star
+
+
+def square_side(points: F64) -> float | None:
+    """The side [m] of the square the 4 scene points go round in order, or None when they do
+    not form one (within 1e-6 m): PBVS estimates the square's pose from its side."""
+    if points.shape[0] != 4:
+        return None
+    sides = np.linalg.norm(points - np.roll(points, -1, axis=0), axis=1)
+    diagonals = np.linalg.norm(points[:2] - points[2:], axis=1)
+    side = float(sides.mean())
+    square = np.allclose(sides, side, atol=1e-6) and np.allclose(
+        diagonals, side * 2**0.5, atol=1e-6
+    )
+    return side if square and side > 0 else None
 
 
 def _law_depths(

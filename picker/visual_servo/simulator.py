@@ -1,11 +1,18 @@
 """Free-flying 6-DOF camera simulator, like ViSP's ``vpSimulatorCamera`` and the IBVS class
 of Corke's machine-vision toolbox: no arm, the camera follows the commanded twist exactly.
 
-Each control step measures the scene points through the camera model (project to distorted
-pixels, then back to normalized features as the real pipeline does), computes the IBVS twist,
-saturates it, and moves the camera by the exact exponential map over dt::
+Each control step moves the target to its place at t (:class:`~picker.visual_servo.
+target_motion.TargetMotion`; still by default), measures the scene points through the camera
+model (project to distorted pixels, then back to normalized features as the real pipeline
+does), asks the law (any :class:`~picker.visual_servo.servo_law.ServoLaw`: the scenario's
+``[law] name`` or one given) for the twist, saturated, and moves the camera by the exact
+exponential map over dt::
 
     T_world_camera <- T_world_camera @ exp(v dt)      (v in the camera frame)
+
+The law's measured velocity is the twist applied over the last period (the camera follows it
+exactly). With a still target the run stops at the stop threshold; a moving one is tracked
+for ``max_steps`` (``converged`` then says the last error was within the threshold).
 
 Example:
     >>> from picker.paths import data_path
@@ -26,9 +33,9 @@ from numpy.typing import ArrayLike
 from picker.arrays import F64
 from picker.geometry import exp_twist, inv_T, theta_u, transform_points
 from picker.visual_servo.features import PointFeatures
-from picker.visual_servo.interaction import estimate_interaction
-from picker.visual_servo.laws import ibvs_twist, saturate_twist
-from picker.visual_servo.scenario import Scenario, load_scenario
+from picker.visual_servo.law_registry import make_law
+from picker.visual_servo.scenario import Scenario, load_scenario, square_side
+from picker.visual_servo.servo_law import CameraActuation, LawSettings, ServoLaw
 
 __all__ = ["FreeFlyingCamera", "ServoSimulation", "Step", "Summary", "load_scenario"]
 
@@ -125,18 +132,32 @@ class Summary:
         }
 
 
+def scenario_law(scenario: Scenario, name: str | None = None) -> ServoLaw:
+    """The law ``name`` (default: the scenario's ``[law] name``) with the scenario's settings
+    (pixel thresholds converted with its focal length fx), on a free camera."""
+    sc = scenario
+    fx = float(sc.camera.K[0, 0])
+    settings = LawSettings(
+        gain=sc.gain, interaction=sc.interaction, square_side=square_side(sc.points_world),
+        ki=sc.ki, integral_on_below=sc.integral_on_px / fx, kalman_accel=sc.kalman_accel,
+        kalman_meas=sc.kalman_meas_px / fx,
+    )  # fmt: skip
+    return make_law(name or sc.law, settings, CameraActuation(sc.dt, sc.max_linear, sc.max_angular))
+
+
 class ServoSimulation:
-    """Runs a scenario's IBVS law on a :class:`FreeFlyingCamera`.
+    """Runs a scenario's law (or ``law``: a name or a law object) on a :class:`FreeFlyingCamera`.
 
     Iterate :meth:`steps` for the trajectory (then read :attr:`summary`), or call :meth:`run`.
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, law: str | ServoLaw | None = None) -> None:
         self.scenario = scenario
         self.camera = FreeFlyingCamera(scenario.T_world_camera_start)
         self.desired = PointFeatures.from_pixels(
             scenario.camera, scenario.desired_px, scenario.Z_desired
         )
+        self.law = law if isinstance(law, ServoLaw) else scenario_law(scenario, law)
         self.summary: Summary | None = None
 
     def _depths(self, P_c: F64) -> F64:
@@ -153,13 +174,16 @@ class ServoSimulation:
         """Run the loop, yielding each step; sets and returns :attr:`summary` at the end."""
         sc = self.scenario
         cam = sc.camera
-        s_star = self.desired.s
+        tracking = sc.target.moving
+        self.law.reset(self.desired)
+        v = np.zeros(6)
         left_image = False
         reason = "max_steps"
         k = 0
         err = float("nan")
         while True:
-            P_c = self.camera.points_in_camera(sc.points_world)
+            P_w = sc.target.points(sc.points_world, k * sc.dt) if tracking else sc.points_world
+            P_c = self.camera.points_in_camera(P_w)
             if not np.all(P_c[:, 2] > 0):
                 reason = "point_behind_camera"
                 break
@@ -169,21 +193,18 @@ class ServoSimulation:
                 break
             left_image |= not bool(np.all(cam.in_image(uv)))
             err = float(np.linalg.norm(uv - sc.desired_px))
-            if err <= sc.stop_error_norm:
+            if err <= sc.stop_error_norm and not tracking:
                 reason = "converged"
                 break
             if k >= sc.max_steps:
                 break
-            current = PointFeatures.from_pixels(cam, uv)
-            L_hat = estimate_interaction(
-                sc.interaction, current.xy, self._depths(P_c), self.desired.xy, self.desired.Z
-            )
-            v = ibvs_twist(L_hat, current.s - s_star, sc.gain)
-            v = saturate_twist(v, sc.max_linear, sc.max_angular)
+            current = PointFeatures.from_pixels(cam, uv, self._depths(P_c))
+            v = self.law.command(current, np.zeros(0), v)
             yield Step(k, k * sc.dt, v, err, uv, self.camera.T_world_camera.copy())
             self.camera.apply(v, sc.dt)
             k += 1
-        self.summary = self._summarize(reason == "converged", k, err, reason, left_image)
+        converged = reason == "converged" or (tracking and err <= sc.stop_error_norm)
+        self.summary = self._summarize(converged, k, err, reason, left_image)
         return self.summary
 
     def run(self) -> Summary:
