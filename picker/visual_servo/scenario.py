@@ -92,8 +92,8 @@ class Scenario:
     law: str = "ibvs"
     ki: float = 1.5
     integral_on_px: float = 0.0
-    kalman_accel: float = 1.0
-    kalman_meas_px: float = 0.3
+    kalman_accel: float = 0.01
+    kalman_meas_px: float = 1.0
     target: TargetMotion = TargetMotion()
 
 
@@ -135,8 +135,8 @@ SCENARIO_SCHEMA = TableSchema(
                 "name": Str(choices=LAW_NAMES, default=LAW_NAMES[0]),
                 "ki": Num(ge=0, default=1.5),
                 "integral_on_px": Num(ge=0, default=0.0),
-                "kalman_accel": _positive(1.0),
-                "kalman_meas_px": _positive(0.3),
+                "kalman_accel": _positive(0.01),
+                "kalman_meas_px": _positive(1.0),
                 "interaction": Str(choices=tuple(INTERACTION_CHOICES), default="current"),
                 "depth": Str(choices=DEPTH_SOURCES, default="true"),
                 "Z": Num(gt=0, default=None),

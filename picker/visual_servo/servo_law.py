@@ -155,5 +155,5 @@ class LawSettings:
     integral_on_below: float = 0.0
     settle_ratio: float = 0.25
     integral_max: float = math.inf
-    kalman_accel: float = 1.0
-    kalman_meas: float = 5e-4
+    kalman_accel: float = 0.01
+    kalman_meas: float = 1.5e-3

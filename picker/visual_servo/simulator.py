@@ -23,7 +23,7 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from picker.arrays import F64
+from picker.errors import PickerError
 from picker.geometry import exp_twist, inv_T, theta_u, transform_points
 from picker.visual_servo.features import PointFeatures
 from picker.visual_servo.law_registry import make_law
@@ -142,22 +143,35 @@ def scenario_law(scenario: Scenario, name: str | None = None) -> ServoLaw:
         ki=sc.ki, integral_on_below=sc.integral_on_px / fx, kalman_accel=sc.kalman_accel,
         kalman_meas=sc.kalman_meas_px / fx,
     )  # fmt: skip
-    return make_law(name or sc.law, settings, CameraActuation(sc.dt, sc.max_linear, sc.max_angular))
+    name = name or sc.law
+    try:
+        return make_law(name, settings, CameraActuation(sc.dt, sc.max_linear, sc.max_angular))
+    except ValueError as e:  # e.g. pbvs on a scene that is not a square
+        raise PickerError(f"{sc.path}: law {name!r}: {e}") from None
 
 
 class ServoSimulation:
     """Runs a scenario's law (or ``law``: a name or a law object) on a :class:`FreeFlyingCamera`.
 
+    ``measure`` maps the true pixels (N x 2) to what the law sees (e.g. adds noise); the
+    errors recorded and the stop rule stay on the true pixels.
+
     Iterate :meth:`steps` for the trajectory (then read :attr:`summary`), or call :meth:`run`.
     """
 
-    def __init__(self, scenario: Scenario, law: str | ServoLaw | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        law: str | ServoLaw | None = None,
+        measure: Callable[[F64], F64] | None = None,
+    ) -> None:
         self.scenario = scenario
         self.camera = FreeFlyingCamera(scenario.T_world_camera_start)
         self.desired = PointFeatures.from_pixels(
             scenario.camera, scenario.desired_px, scenario.Z_desired
         )
         self.law = law if isinstance(law, ServoLaw) else scenario_law(scenario, law)
+        self.measure = measure
         self.summary: Summary | None = None
 
     def _depths(self, P_c: F64) -> F64:
@@ -198,7 +212,8 @@ class ServoSimulation:
                 break
             if k >= sc.max_steps:
                 break
-            current = PointFeatures.from_pixels(cam, uv, self._depths(P_c))
+            seen = uv if self.measure is None else self.measure(uv)
+            current = PointFeatures.from_pixels(cam, seen, self._depths(P_c))
             v = self.law.command(current, np.zeros(0), v)
             yield Step(k, k * sc.dt, v, err, uv, self.camera.T_world_camera.copy())
             self.camera.apply(v, sc.dt)
