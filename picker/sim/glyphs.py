@@ -1,38 +1,96 @@
-"""Procedural animal silhouettes for the blocks' top faces: the detector's classes.
+"""Procedural glyphs for the blocks' top faces, drawn from the shapes in ``sim/glyphs.toml``.
 
-Each glyph is drawn into a square texture as filled shapes in a unit box ([-1, 1]^2, y down),
-so the same function serves any texture size. The shapes are deliberately distinct in
-outline (ears, fins, wings) so that a detector must learn shape, not colour.
+A scene's class without a photo (``[blocks.faces]``) is painted with the glyph of its name.
+Each glyph is a list of filled shapes in a unit box ([-1, 1]^2, y down), so the same
+description serves any texture size; the names and shapes are data, not code.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-Draw = Callable[[np.ndarray, tuple[int, int, int]], None]
+from picker.config import Num, Pair, Seq, TableSchema, config_error, load_toml
+from picker.paths import data_path
+
+__all__ = ["Shape", "draw_glyph", "glyph_names", "load_glyphs"]
+
 _SHIFT = 4  # fixed-point bits for sub-pixel shape coordinates
+_UNIT = Num(ge=-2.0, le=2.0)  # unit-box coordinates, with room for shapes that overhang
+_SHAPE = TableSchema(
+    {
+        "ellipse": Seq(_UNIT, length=4, default=None),
+        "angle": Num(ge=-360.0, le=360.0, default=0.0),
+        "polygon": Seq(Pair(_UNIT, ordered=False), min_len=3, default=None),
+        "hole": Seq(_UNIT, length=3, default=None),
+    }
+)
 
 
-def _pts(img: np.ndarray, xy: list[tuple[float, float]]) -> np.ndarray:
+@dataclass(frozen=True)
+class Shape:
+    """One filled shape of a glyph: ``kind`` "ellipse" (x, y, half-width, half-height),
+    "polygon" (x0, y0, x1, y1, ...) or "hole" (x, y, r), in unit-box coordinates."""
+
+    kind: str
+    values: tuple[float, ...]
+    angle: float = 0.0  # deg, ellipses only
+
+
+def _shape(path: Path, key: str, doc: dict) -> Shape:
+    given = [k for k in ("ellipse", "polygon", "hole") if doc[k] is not None]
+    if len(given) != 1:
+        raise config_error(path, key, f"expected one of ellipse, polygon or hole, got {given}")
+    kind = given[0]
+    values = doc[kind]
+    if kind == "polygon":
+        values = tuple(v for xy in values for v in xy)
+    return Shape(kind, tuple(values), doc["angle"])
+
+
+@lru_cache(maxsize=8)
+def load_glyphs(path: Path | None = None) -> dict[str, tuple[Shape, ...]]:
+    """The glyph library: name -> its shapes, in drawing order (default ``sim/glyphs.toml``).
+
+    Raises:
+        ConfigError: naming the file, the glyph and shape, and the problem.
+    """
+    path = path or data_path("sim", "glyphs.toml")
+    doc = load_toml(path, TableSchema({}, open=True), "glyph file")
+    glyphs = {}
+    for name, shapes in doc.items():
+        checked = Seq(_SHAPE, min_len=1).check(shapes, path, name)
+        glyphs[name] = tuple(_shape(path, f"{name}[{i}]", s) for i, s in enumerate(checked))
+    return glyphs
+
+
+def glyph_names() -> tuple[str, ...]:
+    """The shipped glyphs' names, sorted."""
+    return tuple(sorted(load_glyphs()))
+
+
+def _fixed(img: np.ndarray, x: float, y: float) -> tuple[int, int]:
     s = img.shape[0] / 2.0
-    return (np.array([[(x + 1) * s, (y + 1) * s] for x, y in xy]) * (1 << _SHIFT)).astype(np.int32)
+    return int((x + 1) * s * (1 << _SHIFT)), int((y + 1) * s * (1 << _SHIFT))
 
 
-def _poly(img: np.ndarray, color: tuple[int, int, int], xy: list[tuple[float, float]]) -> None:
-    cv2.fillPoly(img, [_pts(img, xy)], color, cv2.LINE_AA, _SHIFT)
-
-
-def _ellipse(img, color, c, axes, angle=0.0) -> None:
+def _ellipse(img, color, c, axes, angle: float = 0.0) -> None:
     s = img.shape[0] / 2.0
-    center = (int((c[0] + 1) * s * (1 << _SHIFT)), int((c[1] + 1) * s * (1 << _SHIFT)))
     ax = (int(axes[0] * s * (1 << _SHIFT)), int(axes[1] * s * (1 << _SHIFT)))
-    cv2.ellipse(img, center, ax, angle, 0, 360, color, -1, cv2.LINE_AA, _SHIFT)
+    cv2.ellipse(img, _fixed(img, *c), ax, angle, 0, 360, color, -1, cv2.LINE_AA, _SHIFT)
 
 
-def _hole(img: np.ndarray, c, r: float) -> None:
+def _polygon(img: np.ndarray, color: tuple[int, int, int], xy: np.ndarray) -> None:
+    s = img.shape[0] / 2.0
+    pts = ((xy + 1) * s * (1 << _SHIFT)).astype(np.int32)
+    cv2.fillPoly(img, [pts], color, cv2.LINE_AA, _SHIFT)
+
+
+def _hole(img: np.ndarray, c: tuple[float, float], r: float) -> None:
     # The wood shows through (eyes): paint with the texture's own colour at that spot.
     s = img.shape[0] / 2.0
     px = (int((c[0] + 1) * s), int((c[1] + 1) * s))
@@ -40,46 +98,13 @@ def _hole(img: np.ndarray, c, r: float) -> None:
     _ellipse(img, bg, c, (r, r))
 
 
-def draw_cat(img: np.ndarray, color: tuple[int, int, int]) -> None:
-    """Sitting cat seen from the front: round head with two pointed ears on a pear body."""
-    _ellipse(img, color, (0.0, 0.25), (0.38, 0.42))  # body
-    _ellipse(img, color, (0.0, -0.28), (0.27, 0.24))  # head
-    _poly(img, color, [(-0.27, -0.35), (-0.22, -0.62), (-0.06, -0.45)])  # ears
-    _poly(img, color, [(0.27, -0.35), (0.22, -0.62), (0.06, -0.45)])
-    _poly(img, color, [(0.3, 0.55), (0.62, 0.35), (0.66, 0.42), (0.36, 0.64)])  # tail
-
-
-def draw_fish(img: np.ndarray, color: tuple[int, int, int]) -> None:
-    """Fish in profile: lens-shaped body, forked tail, dorsal fin."""
-    _ellipse(img, color, (-0.1, 0.0), (0.48, 0.26))
-    _poly(img, color, [(0.3, 0.0), (0.65, -0.3), (0.55, 0.0), (0.65, 0.3)])
-    _poly(img, color, [(-0.25, -0.2), (0.0, -0.42), (0.12, -0.2)])
-    _hole(img, (-0.35, -0.05), 0.05)
-
-
-def draw_bird(img: np.ndarray, color: tuple[int, int, int]) -> None:
-    """Bird in flight: small body, two swept wings, beak and tail."""
-    _ellipse(img, color, (0.0, 0.1), (0.32, 0.14), angle=-10)
-    _poly(img, color, [(-0.1, 0.0), (-0.55, -0.55), (-0.05, -0.25), (0.15, 0.0)])  # wing
-    _poly(img, color, [(0.0, 0.05), (0.35, -0.6), (0.25, -0.15), (0.2, 0.05)])  # far wing
-    _ellipse(img, color, (-0.35, 0.05), (0.13, 0.11))  # head
-    _poly(img, color, [(-0.46, 0.0), (-0.64, 0.06), (-0.46, 0.11)])  # beak
-    _poly(img, color, [(0.28, 0.1), (0.62, 0.0), (0.6, 0.3)])  # tail
-
-
-def draw_turtle(img: np.ndarray, color: tuple[int, int, int]) -> None:
-    """Turtle from above: domed shell, four legs, head and a short tail."""
-    _ellipse(img, color, (0.0, 0.0), (0.36, 0.3))
-    for sx in (-1, 1):
-        for sy in (-1, 1):
-            _ellipse(img, color, (0.3 * sx, 0.3 * sy), (0.1, 0.12), angle=30 * sx * sy)
-    _ellipse(img, color, (-0.5, 0.0), (0.13, 0.1))
-    _poly(img, color, [(0.34, -0.05), (0.55, 0.0), (0.34, 0.05)])
-
-
-GLYPHS: dict[str, Draw] = {
-    "cat": draw_cat,
-    "fish": draw_fish,
-    "bird": draw_bird,
-    "turtle": draw_turtle,
-}
+def draw_glyph(name: str, img: np.ndarray, color: tuple[int, int, int]) -> None:
+    """Draw the glyph ``name`` of the shipped library into the square image ``img``."""
+    for sh in load_glyphs()[name]:
+        v = sh.values
+        if sh.kind == "ellipse":
+            _ellipse(img, color, (v[0], v[1]), (v[2], v[3]), sh.angle)
+        elif sh.kind == "polygon":
+            _polygon(img, color, np.array(v).reshape(-1, 2))
+        else:
+            _hole(img, (v[0], v[1]), v[2])
