@@ -60,7 +60,8 @@ def _scene(tmp_path: Path, old: str, new: str) -> Path:
         (
             'classes = ["cat", "fish", "bird", "turtle"]',
             'classes = ["cat", "dragon"]',
-            r"blocks.classes: expected one of \['bird', 'cat', 'fish', 'turtle'\], got 'dragon'",
+            r"blocks.classes: expected a class with a photo in \[blocks.faces\] or one of the "
+            r"procedural glyphs \['bird', 'cat', 'fish', 'turtle'\], got 'dragon'",
         ),
         ('label = "cat"', 'label = "cow"', r"bin\[0\].label"),
         ("side = 0.03 ", "side = 0.01 ", "do not fit"),

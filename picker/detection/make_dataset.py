@@ -44,7 +44,7 @@ def _init(scene_path: str, rand: Randomisation, out: str, worker: bool = True) -
         # and be replaced by the pool, rendering on.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     cv2.setNumThreads(1)
-    _WORKER = SynthRenderer(load_scene(scene_path), rand)
+    _WORKER = SynthRenderer(load_scene(scene_path, warn=not worker), rand)  # parent warned
     _OUT = Path(out)
 
 
@@ -166,6 +166,8 @@ def render_dataset(
         "command": command or shlex.join(["picker", *sys.argv[1:]]),
         "python": platform.python_version(),
     }
+    if sc.faces:  # the photos the classes were painted from (a card shows what it learnt)
+        info["faces"] = dict(sc.faces)
     try:
         if workers <= 1:
             _init(str(scene_path), rand, str(out), worker=False)

@@ -237,7 +237,9 @@ class Renderer:
             fill_exact(canvas, quad, red)
 
     def _warp_top(self, canvas: np.ndarray, block: Block, top_px: np.ndarray, shade: float) -> None:
-        tex = block_top(block.label, block.texture_seed, block.paint_bgr, block.glyph_fraction)
+        tex = block_top(
+            block.label, block.texture_seed, block.paint_bgr, block.glyph_fraction, block.face
+        )
         n = TOP_TEXTURE_PX - 1
         # Texel-centre corners matching corners_block()[:4] = (+x,+y) (-x,+y) (-x,-y) (+x,-y):
         # texel columns run along the block's -y, rows along -x (seen from above, x up).

@@ -26,10 +26,12 @@ from picker.config import (
     Tables,
     TableSchema,
     config_error,
+    did_you_mean,
     load_toml,
 )
 from picker.paths import data_path, default_scene_path  # noqa: F401 (re-exported)
-from picker.sim.glyphs import GLYPHS
+from picker.sim.faces import read_faces
+from picker.sim.glyphs import glyph_names
 
 BGR = tuple[int, int, int]
 
@@ -94,6 +96,12 @@ class Scene:
     region_bearing: tuple[float, float] | None = None
     packing: str = "circles"  # min_gap between circumscribed circles, or between "squares"
     survey: SurveySpec = field(default_factory=lambda: SurveySpec())
+    #: (class, photo file) for the classes painted from a photo (``[blocks.faces]``)
+    faces: tuple[tuple[str, str], ...] = ()
+
+    def face_of(self, label: str) -> str | None:
+        """The photo file of a class's top face, or None: its procedural glyph."""
+        return next((f for c, f in self.faces if c == label), None)
 
 
 def _bgr(rgb: tuple[int, int, int]) -> BGR:
@@ -121,9 +129,9 @@ SCENE_SCHEMA = TableSchema(
                     Int(ge=0, le=_MAX_BLOCKS), Pair(Int(ge=0, le=_MAX_BLOCKS)), default=(3, 5)
                 ),
                 "side": Num(gt=0, le=0.5, default=0.03),
-                "classes": Seq(
-                    Str(choices=tuple(sorted(GLYPHS))), min_len=1, unique=True, default=None
-                ),
+                # Checked in load_scene: each class has a photo or a procedural glyph.
+                "classes": Seq(Str(), min_len=1, unique=True, default=None),
+                "faces": TableSchema({}, open=True, default={}),
                 "fiducial_side": Num(gt=0, le=0.5, default=0.006),
                 "fiducial_inset": Num(ge=0, le=0.5, default=0.0015),
                 "fiducial_color": Color(default=(200, 20, 25)),
@@ -174,8 +182,12 @@ SCENE_SCHEMA = TableSchema(
 )
 
 
-def load_scene(path: str | Path) -> Scene:
+def load_scene(path: str | Path, *, warn: bool = True) -> Scene:
     """Load and validate a scene file.
+
+    The classes are ``blocks.classes``; without it, the classes of ``[blocks.faces]`` (in
+    the file's order), or else every procedural glyph of ``sim/glyphs.toml`` (sorted).
+    ``warn`` False: no warning on stderr (a photo that is not square), for render workers.
 
     Raises:
         ConfigError: naming the file, the key and the problem.
@@ -193,7 +205,9 @@ def load_scene(path: str | Path) -> Scene:
     count = blocks["count"]
     if isinstance(count, int):
         count = (count, count)
-    classes = blocks["classes"] or tuple(sorted(GLYPHS))
+    classes = blocks["classes"] or tuple(blocks["faces"]) or glyph_names()
+    faces = read_faces(path, blocks["faces"], classes, warn=warn)
+    _check_glyphs(path, classes, faces)
     side, fid, inset = blocks["side"], blocks["fiducial_side"], blocks["fiducial_inset"]
     if 2 * (fid + inset) >= side:
         raise config_error(
@@ -223,9 +237,23 @@ def load_scene(path: str | Path) -> Scene:
         else (math.radians(bearing[0]), math.radians(bearing[1])),
         packing=blocks["packing"],
         survey=SurveySpec(**doc["survey"]),
+        faces=tuple((c, str(faces[c])) for c in classes if c in faces),
     )
     check_layout(scene)
     return scene
+
+
+def _check_glyphs(path: Path, classes: tuple[str, ...], faces: dict[str, Path]) -> None:
+    """Every class without a photo names a procedural glyph."""
+    glyphs = glyph_names()
+    for c in classes:
+        if c not in faces and c not in glyphs:
+            raise config_error(
+                path,
+                "blocks.classes",
+                f"expected a class with a photo in [blocks.faces] or one of the procedural "
+                f"glyphs {list(glyphs)}, got {c!r}{did_you_mean(c, glyphs)}",
+            )
 
 
 def _bins(

@@ -1,4 +1,5 @@
-"""Procedural textures: wood for the blocks (with the class glyph painted on), and the table."""
+"""Textures: wood for the blocks (with the class glyph painted on, or the class's photo in
+its place), and the table."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from picker.sim.glyphs import GLYPHS
+from picker.sim.faces import face_texture
+from picker.sim.glyphs import draw_glyph
 from picker.sim.scene import BinSpec
 
 TOP_TEXTURE_PX = 160  # top-face texture side; ~0.2 mm per texel for a 30 mm cube
@@ -28,20 +30,28 @@ def wood(size: int, seed: int) -> np.ndarray:
 
 @lru_cache(maxsize=256)
 def block_top(
-    label: str, seed: int, paint_bgr: tuple[int, int, int], glyph_fraction: float
+    label: str,
+    seed: int,
+    paint_bgr: tuple[int, int, int],
+    glyph_fraction: float,
+    face: str | None = None,
 ) -> np.ndarray:
-    """Top face of a block: wood with the class glyph painted in the central square.
+    """Top face of a block: wood with the class glyph painted in the central square, or,
+    where the scene gives the class a photo (``face``, a file), that photo over the whole face.
 
     ``glyph_fraction`` is the glyph box's side as a fraction of the face. The fiducials are
     not in the texture: the renderer draws them as exact polygons, for sub-pixel centroids.
+    A photo is the block as it is: no random flip (its turns come from the block's yaw).
     """
+    if face is not None:
+        return face_texture(face, TOP_TEXTURE_PX)
     tex = wood(TOP_TEXTURE_PX, seed)
     g = int(round(TOP_TEXTURE_PX * glyph_fraction))
     o = (TOP_TEXTURE_PX - g) // 2
     roi = np.ascontiguousarray(tex[o : o + g, o : o + g])
     rng = np.random.default_rng(seed + 1)
-    # A small random turn and flip: the toy's animals are not all printed the same way up.
-    GLYPHS[label](roi, paint_bgr)
+    # A random flip: a toy's glyphs are not all printed the same way round.
+    draw_glyph(label, roi, paint_bgr)
     if rng.random() < 0.5:
         roi = roi[:, ::-1]
     tex[o : o + g, o : o + g] = roi

@@ -34,6 +34,9 @@ class Block:
     paint_bgr: tuple[int, int, int]
     texture_seed: int
     fiducial_color_bgr: tuple[int, int, int] = (25, 20, 200)
+    #: the photo of its top face (a file; the scene's ``[blocks.faces]``), painted in
+    #: place of the class glyph; None: the glyph
+    face: str | None = None
     held: bool = False
     in_bin: str | None = None
 
@@ -233,6 +236,7 @@ def make_world(scene: Scene, seed: int, *, max_tries: int = 2000) -> World:
                 paint_bgr=_PAINTS[int(rng.integers(len(_PAINTS)))],
                 texture_seed=int(rng.integers(1 << 31)),
                 fiducial_color_bgr=scene.fiducial_color,
+                face=scene.face_of(str(label)),
             )
         )
     return World(scene=scene, blocks=blocks, bins=scene.bins)
