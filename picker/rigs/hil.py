@@ -14,6 +14,12 @@ fingers, or the one held), so the gripper servo stops there and its present load
 towards its torque limit, while an empty close runs to the closed position with no load.
 Not modelled: gravity on the joints (their load is friction while they move, about 0 at
 rest).
+
+With a truth file (:mod:`picker.sim.truth`) the emulated side is the arm as built: the
+emulated joints turn present ticks into true angles through the horns' offsets (a servo
+reports the nominal ticks of its true angle plus its offset), the servos stall at their
+hard stops, and the camera renders with the true lens from the true mount. The driver and
+the controller keep the nominal servo map, arm model and camera.
 """
 
 from __future__ import annotations
@@ -32,17 +38,23 @@ from picker.interfaces import JointVector
 from picker.kinematics import ArmModel
 from picker.poses import survey_configuration
 from picker.rigs.drills import HilDrills
-from picker.rigs.sim import load_rig_parts
+from picker.rigs.sim import load_rig_parts, true_parts
 from picker.sim.camera import SimCamera
 from picker.sim.grasp import Grasp
 from picker.sim.scene import Scene
 from picker.sim.servo_bus import ServoBusEmulator
+from picker.sim.truth import Truth, true_servo_map
 from picker.sim.world import World, make_world
 
 
 @dataclass
 class EmulatedJoints:
-    """The simulated arm's state as the emulated servos report it (thread-safe)."""
+    """The simulated arm's state as the emulated servos report it (thread-safe).
+
+    Attributes:
+        servo_map: the servos as built (their true zeros: :func:`picker.sim.truth.true_servo_map`).
+        model: the arm as built (its true camera mount).
+    """
 
     servo_map: ServoMap
     model: ArmModel
@@ -121,9 +133,11 @@ class HilRig:
         clock: the wall clock everything here runs on (the emulator, the driver's
             timeouts, the camera's frame stamps).
         q_home: the survey pose the rig starts in [rad].
-        camera_model: the controller's camera model (here the one the camera renders with).
+        model, camera_model: the controller's arm and camera models (the nominal ones
+            unless given beliefs).
         emulator, joints, world: the emulated side, for tests and benchmarks (faults,
-            ground truth).
+            ground truth; ``joints.model`` is the arm as built).
+        truth: the truth file the emulated hardware was built to (None: the drawings).
     """
 
     scene: Scene
@@ -137,6 +151,7 @@ class HilRig:
     clock: WallClock
     q_home: JointVector
     camera_model: CameraModel
+    truth: Truth | None = None
 
     @property
     def q_survey(self) -> JointVector:
@@ -177,26 +192,38 @@ def make_hil_rig(
     drop: float = 0.0,
     corrupt: float = 0.0,
     latency_ms: float = 16.0,
+    belief_model: ArmModel | None = None,
+    belief_camera: CameraModel | None = None,
+    truth: Truth | None = None,
 ) -> HilRig:
     """Start the emulated bus on a pty, open the real driver on it, arm in the survey pose.
 
     The emulated servos start at the survey pose's ticks, the gripper open; the driver is
     opened (ping and model check) and enabled (safe start), so the rig is ready for
-    ``command_positions``.
+    ``command_positions``. ``belief_model``, ``belief_camera`` and ``truth`` are as for
+    :func:`picker.rigs.sim.make_rig`; everything is checked before the emulator starts.
     """
     scene, servo_map, model, camera = load_rig_parts(scene, arm, camera)
+    horns, true_model, true_cam = true_parts(truth, servo_map, model, camera)
+    built = true_servo_map(truth, servo_map) if truth is not None else servo_map
     world = make_world(scene, seed)
     q_home = survey_configuration(model, world.T_world_base)
+    # The servos read the survey pose (the nominal ticks): the arm is wherever that is.
     ticks = {j.id: j.rad_to_ticks(q) for j, q in zip(servo_map.joints, q_home, strict=True)}
     g = servo_map.gripper
-    ticks[g.id] = g.opening_to_ticks(g.max_opening)
-    joints = EmulatedJoints(servo_map, model, world, Grasp(world))
+    ticks[g.id] = built.gripper.opening_to_ticks(g.max_opening)
+    travel = horns.travel_ticks if horns is not None else {}
+    for sid, (lo, hi) in travel.items():
+        ticks[sid] = min(max(ticks[sid], lo), hi)
+    joints = EmulatedJoints(built, true_model, world, Grasp(world))
     clock = WallClock()
     emulator = ServoBusEmulator(
         servo_map, initial_ticks=ticks, drop=drop, corrupt=corrupt, seed=seed, clock=clock
     )
     emulator.on_step = joints.on_step
     emulator.set_obstacle(g.id, joints.obstacle)
+    for sid, ends in travel.items():
+        emulator.set_travel(sid, ends)
     emulator.start()
     try:
         emulator.step(0.0)  # publish the initial pose before anyone looks
@@ -206,7 +233,8 @@ def make_hil_rig(
     except BaseException:
         emulator.stop()
         raise
-    cam = SimCamera(camera, world, lambda: joints.T_world_frame("camera"), clock, seed=seed)
+    cam = SimCamera(true_cam, world, lambda: joints.T_world_frame("camera"), clock, seed=seed)
     return HilRig(
-        scene, world, servo_map, model, emulator, joints, driver, cam, clock, q_home, camera
-    )
+        scene, world, servo_map, belief_model or model, emulator, joints, driver, cam, clock,
+        q_home, belief_camera or camera, truth,
+    )  # fmt: skip

@@ -2,14 +2,19 @@
 
 Everything runs in-process on a deterministic :class:`~picker.clock.SimClock` (faster than
 real time). The arm and the renderer use the *true* arm model and camera; the controller's
-beliefs (``rig.model``, ``rig.camera_model``) are the same unless the caller gives others
-(a benchmark perturbs them, as calibration errors would).
+beliefs (``rig.model``, ``rig.camera_model``) are the nominal ones (the drawings) unless the
+caller gives others (a benchmark perturbs them, as calibration errors would). Without a
+truth file (:mod:`picker.sim.truth`) the truth is the drawings; with one, the servos read
+through their horns' offsets and stop at their hard stops, and the camera renders with the
+true lens from the true mount, none of which the controller is told.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from picker.camera import CameraModel, load_camera
 from picker.clock import SimClock
@@ -22,7 +27,19 @@ from picker.rigs.drills import SimDrills
 from picker.sim.arm import SimArm
 from picker.sim.camera import SimCamera
 from picker.sim.scene import Scene, load_scene
+from picker.sim.truth import (
+    HornTruth,
+    Truth,
+    horn_truth,
+    load_truth,
+    random_truth,
+    true_arm_model,
+    true_camera,
+)
 from picker.sim.world import World, make_world
+
+#: Mixed into a seed for drawing a random truth, so that it is not the world's stream.
+_TRUTH_STREAM = 0x7207
 
 
 @dataclass
@@ -33,7 +50,8 @@ class SimRig:
         model: the controller's kinematic model (its belief of the camera mount).
         camera_model: the controller's camera model (its belief of the intrinsics).
         true_model: the arm as simulated (what the arm and the renderer use).
-        q_home: the survey pose the arm starts in [rad].
+        q_home: the survey pose the arm starts in [rad], as its encoders read it.
+        truth: the truth file the hardware was built to (None: the drawings).
     """
 
     scene: Scene
@@ -46,6 +64,7 @@ class SimRig:
     q_home: JointVector
     camera_model: CameraModel
     true_model: ArmModel
+    truth: Truth | None = None
     _drills: SimDrills | None = field(default=None, init=False, repr=False)
 
     @property
@@ -84,6 +103,40 @@ def load_rig_parts(
     return scene, servo_map, model, camera
 
 
+def true_parts(
+    truth: Truth | None, servo_map: ServoMap, model: ArmModel, camera: CameraModel
+) -> tuple[HornTruth | None, ArmModel, CameraModel]:
+    """The hardware as built to ``truth``: the servos' horns, the arm model with the true
+    camera mount, the true camera; the nominal parts themselves without a truth.
+
+    Raises:
+        ConfigError: the truth names a servo the map lacks, or makes no valid camera.
+    """
+    if truth is None:
+        return None, model, camera
+    horns = horn_truth(truth, servo_map)
+    return horns, true_arm_model(truth, model), true_camera(truth, camera)
+
+
+def rig_truth(spec: str, scene: Scene, arm: str | None, seed: int) -> Truth:
+    """The truth ``picker run --truth`` names, checked against the arm and camera it perturbs.
+
+    Args:
+        spec: a truth file, or ``random``: one drawn (:func:`picker.sim.truth.random_truth`)
+            from ``seed`` on a stream of its own (the world's draw is not changed).
+
+    Raises:
+        ConfigError: the file is bad, or does not fit the arm (naming file and key).
+    """
+    _, servo_map, model, camera = load_rig_parts(scene, arm, None)
+    if spec == "random":
+        truth = random_truth(np.random.default_rng([seed, _TRUTH_STREAM]), servo_map, seed)
+    else:
+        truth = load_truth(spec)
+    true_parts(truth, servo_map, model, camera)
+    return truth
+
+
 def make_rig(
     scene: str | Path | Scene | None = None,
     seed: int = 0,
@@ -93,6 +146,7 @@ def make_rig(
     randomize_lighting: bool = True,
     belief_model: ArmModel | None = None,
     belief_camera: CameraModel | None = None,
+    truth: Truth | None = None,
 ) -> SimRig:
     """Build the simulated rig, with the arm resting in the survey pose, torque on.
 
@@ -101,10 +155,11 @@ def make_rig(
         seed: draws the world (blocks) and the per-frame lighting.
         arm: an arm description name in ``hardware/`` (overrides the scene's).
         camera: the true camera: a file or model (default ``calibration/sim_camera.yaml``).
-        belief_model: the controller's arm model (default: the true one, the arm
+        belief_model: the controller's arm model (default: the nominal one, the arm
             description's own camera mount: a hand-eye file measured on a real arm,
             ``calibration/camera_mount.yaml``, describes that arm, not the simulator).
-        belief_camera: the controller's camera model (default: the true one).
+        belief_camera: the controller's camera model (default: the nominal ``camera``).
+        truth: how the simulated hardware differs from the drawings (default: it does not).
 
     Example:
         >>> with make_rig(seed=1) as rig:
@@ -112,13 +167,14 @@ def make_rig(
         (4,)
     """
     scene, servo_map, model, camera = load_rig_parts(scene, arm, camera)
+    horns, true_model, true_cam = true_parts(truth, servo_map, model, camera)
     world = make_world(scene, seed)
     clock = SimClock()
     q_home = survey_configuration(model, world.T_world_base)
-    sim_arm = SimArm(servo_map, model, clock, world, q0=q_home)
+    sim_arm = SimArm(servo_map, true_model, clock, world, q0=q_home, horns=horns)
     sim_arm.enable()
     cam = SimCamera(
-        camera,
+        true_cam,
         world,
         lambda: sim_arm.T_world_frame("camera"),
         clock,
@@ -135,5 +191,6 @@ def make_rig(
         camera=cam,
         q_home=q_home,
         camera_model=belief_camera or camera,
-        true_model=model,
+        true_model=true_model,
+        truth=truth,
     )

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from picker.dynamixel.servo_map import ServoMap
-from picker.errors import ArmNotEnabledError, PickerError, ServoAlarm
+from picker.errors import PickerError, ServoAlarm
 from picker.interfaces import (
     ArmStatus,
     Clock,
@@ -36,8 +36,10 @@ from picker.interfaces import (
     wait_until_arrived,
 )
 from picker.kinematics import ArmModel
+from picker.sim.arm_faults import SimArmFaults
 from picker.sim.grasp import Grasp, GraspTolerance
 from picker.sim.servo_thermal import ServoLoadModel
+from picker.sim.truth import HornTruth
 from picker.sim.world import Block, World
 
 #: Gripper load per metre that the goal lies past where the fingers stopped (the servo's
@@ -45,7 +47,7 @@ from picker.sim.world import Block, World
 STALL_LOAD_PER_M = 60.0
 
 
-class SimArm:
+class SimArm(SimArmFaults):
     """Simulated arm implementing :class:`picker.interfaces.Arm`.
 
     Goals and readings are both on the servos' tick grid (4096 per turn for the MX-28),
@@ -56,8 +58,12 @@ class SimArm:
         model: kinematic model of the same arm (for the tool pose while grasping).
         clock: the simulation clock that drives the motion.
         world: the blocks that can be grasped; None for an arm alone.
-        q0: initial joint angles [rad] (default all zero, clamped to the limits).
+        q0: initial joint angles as the encoders read them [rad] (default all zero,
+            clamped to the limits).
         tau: first-order lag of each shaft [s].
+        horns: the servos as built (:func:`picker.sim.truth.horn_truth`): each reads its
+            true angle plus its horn's offset and stalls at its hard stops; default: as
+            drawn. Goals and readings stay in the servo map's (nominal) terms.
     """
 
     SUBSTEP = 0.001  # s
@@ -71,6 +77,7 @@ class SimArm:
         q0: np.ndarray | None = None,
         tau: float = 0.02,
         grasp: GraspTolerance | None = None,
+        horns: HornTruth | None = None,
     ) -> None:
         if tuple(model.joint_names) != servo_map.joint_names:
             raise PickerError(
@@ -86,16 +93,23 @@ class SimArm:
         self._lo, self._hi = servo_map.lower, servo_map.upper
         self._vmax = np.array([j.max_velocity for j in servo_map.joints])
         self._amax = np.array([j.max_acceleration for j in servo_map.joints])
-        q = np.zeros(len(self.joint_names)) if q0 is None else np.asarray(q0, dtype=float)
-        q = np.clip(q, self._lo, self._hi)
+        n = len(self.joint_names)
+        self._off = horns.offset_rad if horns is not None else np.zeros(n)  # reading - true
+        self._stop_lo = horns.lower if horns is not None else np.full(n, -math.inf)
+        self._stop_hi = horns.upper if horns is not None else np.full(n, math.inf)
+        self._grip_off = horns.gripper_offset_ticks if horns is not None else 0
+        q = np.zeros(n) if q0 is None else np.asarray(q0, dtype=float)
+        q = self._true(np.clip(q, self._lo, self._hi))
         self._q = q.copy()  # shaft angle
         self._ref = q.copy()  # profile reference
         self._ref_v = np.zeros_like(q)
         self._acc = np.zeros_like(q)
-        self._goal = q.copy()
+        self._goal = q.copy()  # in true angle, as the shafts go
+        self._cmd = q.copy()  # as commanded (the servo map's terms)
         g = servo_map.gripper
         self._opening = g.max_opening
         self._opening_goal = g.max_opening
+        self._opening_cmd = self._grip_shift(g.max_opening, 1)
         span_rad = abs(g.open_ticks - g.closed_ticks) * g.tick_rad
         self._opening_speed = g.max_velocity * g.max_opening / span_rad
         self._grasp = Grasp(world, grasp) if world is not None else None
@@ -118,11 +132,28 @@ class SimArm:
         """
         self._advance()
         self._raise_new_fault()
-        return self._quantise(self._q)
+        return self._reading(self._q)
 
     def _quantise(self, q: np.ndarray) -> np.ndarray:
         joints = self.servo_map.joints
         return np.array([j.ticks_to_rad(j.rad_to_ticks(v)) for j, v in zip(joints, q, strict=True)])
+
+    def _reading(self, q_true: np.ndarray) -> np.ndarray:
+        """What the encoders report of true angles: on the tick grid, plus each horn's
+        offset (a whole number of ticks, so the grid is the same)."""
+        return self._quantise(q_true) + self._off
+
+    def _true(self, q: np.ndarray) -> np.ndarray:
+        """The true angles of a reading (or goal), stopped at the hard stops."""
+        return np.clip(q - self._off, self._stop_lo, self._stop_hi)
+
+    def _grip_shift(self, opening: float, sign: int) -> float:
+        """An opening through the gripper horn's offset: ``sign`` +1 true to reported,
+        -1 reported (or commanded) to true."""
+        if not self._grip_off:
+            return opening
+        g = self.servo_map.gripper
+        return g.ticks_to_opening(g.opening_to_ticks(opening) + sign * self._grip_off)
 
     def command_positions(self, q: np.ndarray) -> None:
         """Set new goal angles [rad]; each is clamped to its joint's limits."""
@@ -140,7 +171,8 @@ class SimArm:
         # Rounding to a tick may cross a limit; the tick just inside it is used instead.
         tick = np.array([j.tick_rad for j in self.servo_map.joints])
         goal = np.where(goal > self._hi, goal - tick, goal)
-        self._goal = np.where(goal < self._lo, goal + tick, goal)
+        self._cmd = np.where(goal < self._lo, goal + tick, goal)
+        self._goal = self._true(self._cmd)
 
     def set_gripper(self, opening: float) -> None:
         """Set the gripper's goal opening between the fingers [m] (clamped to its range).
@@ -152,7 +184,8 @@ class SimArm:
             raise ValueError(f"gripper opening must be a number, got {opening}")
         self._advance()
         self._check_can_move("moving the gripper")
-        self._opening_goal = float(np.clip(opening, 0.0, self.servo_map.gripper.max_opening))
+        self._opening_cmd = float(np.clip(opening, 0.0, self.servo_map.gripper.max_opening))
+        self._opening_goal = self._grip_shift(self._opening_cmd, -1)
 
     def _update_loads(self) -> None:
         """Loads from what each servo does now: joints from their motion (inertia and
@@ -175,9 +208,9 @@ class SimArm:
         """Every servo now: position, temperature, load, alarms (reported, not raised)."""
         self._advance()
         self._update_loads()
-        q = self._quantise(self._q)
+        q = self._reading(self._q)
         g = self.servo_map.gripper
-        positions = [*q, g.ticks_to_rad(g.opening_to_ticks(self._opening))]
+        positions = [*q, g.ticks_to_rad(g.opening_to_ticks(self._opening) + self._grip_off)]
         servos = [
             ServoStatus(
                 servo_id=s.id,
@@ -197,11 +230,11 @@ class SimArm:
         self._advance()
         self._update_loads()
         g = self.servo_map.gripper
-        measured = g.ticks_to_opening(g.opening_to_ticks(self._opening))
+        measured = g.ticks_to_opening(g.opening_to_ticks(self._opening) + self._grip_off)
         return GripperState(
             opening=float(measured),
             load=self._thermal.load(g.id),
-            goal=self._opening_goal,
+            goal=self._opening_cmd,
             moving=self._gripper_moving(),
         )
 
@@ -239,7 +272,7 @@ class SimArm:
         self.command_positions(q)
         return wait_until_arrived(
             lambda: (self.read_positions(), self.is_moving()),
-            self._goal.copy(),
+            self._cmd.copy(),
             self.joint_names,
             self.clock,
             timeout=timeout,
@@ -255,52 +288,12 @@ class SimArm:
             self._hold()
         return []
 
-    @property
-    def faulted(self) -> PickerError | None:
-        """The fault that stopped the arm (until :meth:`enable` succeeds again), or None."""
-        return self._fault
-
-    def inject_alarm(self, servo_id: int, name: str = "overload") -> None:
-        """Make servo ``servo_id`` raise a hardware alarm now (tests, fault drills)."""
-        if servo_id not in {s.id for s in self.servo_map.servos}:
-            raise ValueError(f"no servo with ID {servo_id} in {self.servo_map.path}")
-        self._advance()
-        self._alarms[servo_id] = (*self._alarms.get(servo_id, ()), name)
-        names = {s.id: s.name for s in self.servo_map.servos}
-        self._fault = ServoAlarm(self._alarms, names)
-        self._fault_raised = False
-        self.stop()
-
-    def slip(self) -> Block | None:
-        """The held block slips out of the fingers and falls (fault drills); returns it."""
-        self._advance()
-        if self._grasp is None or self._grasp.held is None:
-            return None
-        block = self._grasp.held
-        self._grasp.release()
-        return block
-
-    def clear_alarms(self) -> None:
-        """The alarms are gone (a reboot); ``enable()`` then clears the fault."""
-        self._alarms.clear()
-
-    def _raise_new_fault(self) -> None:
-        if self._fault is not None and not self._fault_raised:
-            self._fault_raised = True
-            raise self._fault
-
-    def _check_can_move(self, what: str) -> None:
-        if self._fault is not None:
-            self._fault_raised = True
-            raise self._fault
-        if not self._enabled:
-            raise ArmNotEnabledError(f"arm torque is off: call enable() before {what}")
-
     def _hold(self) -> None:
         self._goal = self._quantise(self._q)
         self._ref = self._q.copy()
         self._ref_v[:] = 0.0
         self._opening_goal = self._opening
+        self._opening_cmd = self._grip_shift(self._opening, 1)
 
     def enable(self) -> None:
         """Torque on, holding where the shafts are (never a jump).
@@ -317,6 +310,7 @@ class SimArm:
         self._ref = self._q.copy()
         self._ref_v[:] = 0.0
         self._opening_goal = self._opening
+        self._opening_cmd = self._grip_shift(self._opening, 1)
         self._enabled = True
 
     def disable(self) -> None:
@@ -346,6 +340,7 @@ class SimArm:
 
     @property
     def goal(self) -> np.ndarray:
+        """The shafts' goal, in true angle [rad]."""
         return self._goal.copy()
 
     def T_world_frame(self, frame: str) -> np.ndarray:
@@ -355,7 +350,7 @@ class SimArm:
     def set_state(self, q: np.ndarray) -> None:
         """Teleport the arm (for setting up a trial), at rest, goal = q."""
         self._advance()
-        q = np.clip(np.asarray(q, dtype=float), self._lo, self._hi)
+        q = self._true(np.clip(np.asarray(q, dtype=float), self._lo, self._hi))
         self._q, self._ref, self._goal = q.copy(), q.copy(), q.copy()
         self._ref_v[:] = 0.0
 

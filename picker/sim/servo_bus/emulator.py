@@ -161,6 +161,16 @@ class ServoBusEmulator:
         with self.lock:
             self.servos[servo_id].obstacle = obstacle
 
+    def set_travel(self, servo_id: int, ends: tuple[float, float] | None) -> None:
+        """Hard stops ``(low, high)`` in ticks, where the servo's horn stalls (its load
+        rising as at an obstacle) whatever its goal; None takes them away."""
+        if servo_id not in self.servos:
+            raise ServoBusEmulatorError(f"no servo with ID {servo_id} on this bus")
+        if ends is not None and not ends[0] <= ends[1]:
+            raise ServoBusEmulatorError(f"hard stops {ends} of ID {servo_id}: low above high")
+        with self.lock:
+            self.servos[servo_id].travel = None if ends is None else (ends[0], ends[1])
+
     # ----------------------------------------------------------------- faults (API)
 
     def inject_alarm(self, servo_id: int, alarm: str | int) -> None:

@@ -58,6 +58,7 @@ class ServoMotion:
     lock: threading.RLock
     external_load: float
     obstacle: Obstacle | None
+    travel: tuple[float, float] | None
     _alarms: set[str]
     _pos: float  # horn [ticks]
     _ref: float  # profile reference [ticks]: where a free horn would be
@@ -153,6 +154,8 @@ class ServoMotion:
         self._profile(goal, dt)
         blocked = self.obstacle(self.id, self._ref) if self.obstacle is not None else None
         pos = self._ref if blocked is None else float(blocked)
+        if self.travel is not None:  # a hard stop holds the horn as an obstacle does
+            pos = min(max(pos, self.travel[0]), self.travel[1])
         self._vel = (pos - self._pos) / dt
         self._pos = pos
         v_frac = self._vel * tick_rad(self.model) / _NO_LOAD_RAD_S

@@ -71,6 +71,8 @@ class EmulatedServo(ServoMotion):
             a held block), added to the load the motion itself causes.
         obstacle: where the horn is blocked, asked every motion step (see
             :data:`~picker.sim.servo_bus.motion.Obstacle`); None: nothing in its way.
+        travel: the joint's hard stops ``(low, high)`` in ticks, where the horn stalls
+            whatever the goal (a truth file's range ends); None: no stops.
         lock: guards the memory; the bus shares one lock among all its servos.
     """
 
@@ -92,6 +94,7 @@ class EmulatedServo(ServoMotion):
         self.silent = False
         self.external_load = 0.0
         self.obstacle: Obstacle | None = None
+        self.travel: tuple[float, float] | None = None
         self.lock: threading.RLock = threading.RLock()
         self._firmware = firmware
         self._alarms: set[str] = set()
