@@ -45,9 +45,7 @@ def _rig(scene: Scene, seed: int, arm: str | None, hil: bool, rng: np.random.Gen
     if hil:
         from picker.rigs.hil import make_hil_rig
 
-        rig = make_hil_rig(scene, seed, arm=arm)
-        rig.model, rig.camera_model = model, camera  # make_hil_rig takes no beliefs yet
-        return rig
+        return make_hil_rig(scene, seed, arm=arm, belief_model=model, belief_camera=camera)
     from picker.rigs.sim import make_rig
 
     return make_rig(scene, seed, arm=arm, belief_model=model, belief_camera=camera)
