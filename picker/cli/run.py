@@ -16,6 +16,7 @@ from picker.interfaces import Rig
 from picker.sim.scene import Scene
 
 if TYPE_CHECKING:
+    from picker.sim.truth import Truth
     from picker.task.interrupts import SigtermGuard
     from picker.task.resume import RunContext
 
@@ -51,6 +52,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--scene", help="scene file: blocks and bins (default: sim/default.toml)")
     p.add_argument("--seed", type=seed, default=0, help="simulated world seed (default: 0)")
     p.add_argument("--arm", help="arm description in hardware/ (sim/HIL; default: the scene's)")
+    p.add_argument(
+        "--truth",
+        metavar="FILE|random",
+        help="sim/HIL: build the simulated hardware to this truth file (servo horn offsets and "
+        "hard stops, lens, camera mount; e.g. sim/truths/worn_arm.toml), or 'random' to draw "
+        "one from --seed; the controller still sees only the nominal files",
+    )
     p.add_argument("--sort", metavar="CLASS=BIN,...", help="where each class goes")
     p.add_argument("--only", metavar="CLASS", help="pick only blocks of this class")
     p.add_argument(
@@ -154,6 +162,7 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     table = Table.from_scene(scene)
     request = launch.make_request(table, args.sort, args.only, args.count)
     models = _real_models(args) if args.port else None
+    truth = _truth(args, scene)
     context = _context(args, scene)
     if args.resume:
         launch.check_resume(args.resume, context)
@@ -167,7 +176,7 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     figures = Path(args.figures) if args.figures else None
     try:
         # run_task holds the rig in a `with` from here on: on_stop on every way out
-        rig = _open_rig(args, scene, models)
+        rig = _open_rig(args, scene, models, truth)
         if args.resume:
             res = launch.resume_task(
                 rig, table, request, args.resume, detector, listener=listener,
@@ -231,6 +240,8 @@ def _check_options(args: argparse.Namespace) -> None:
         raise PickerError("--port needs --intrinsics FILE (the camera's calibration)")
     if args.port and args.detector == "truth":
         raise PickerError("--detector truth needs a simulated camera (--sim or --hil)")
+    if args.port and args.truth:
+        raise PickerError("--truth builds simulated hardware: it needs --sim or --hil")
 
 
 def _load_scene(args: argparse.Namespace) -> Scene:
@@ -247,7 +258,18 @@ def _real_models(args: argparse.Namespace) -> tuple:
     return load_models(args.servo_map, args.intrinsics, args.mount)
 
 
-def _open_rig(args: argparse.Namespace, scene: Scene, models: tuple | None) -> Rig:
+def _truth(args: argparse.Namespace, scene: Scene) -> Truth | None:
+    """The ``--truth`` the simulated hardware is built to, checked before any rig opens."""
+    if not args.truth:
+        return None
+    from picker.rigs.sim import rig_truth
+
+    return rig_truth(args.truth, scene, args.arm, args.seed)
+
+
+def _open_rig(
+    args: argparse.Namespace, scene: Scene, models: tuple | None, truth: Truth | None = None
+) -> Rig:
     """The rig the options name; the last step before the task (nothing checked after)."""
     if args.port:
         from picker.hardware.opencv_camera import OpenCVCamera
@@ -265,7 +287,7 @@ def _open_rig(args: argparse.Namespace, scene: Scene, models: tuple | None) -> R
     if args.hil:
         from picker.rigs.hil import make_hil_rig
 
-        return make_hil_rig(scene, args.seed, arm=args.arm)
+        return make_hil_rig(scene, args.seed, arm=args.arm, truth=truth)
     from picker.rigs.sim import make_rig
 
-    return make_rig(scene, args.seed, arm=args.arm)
+    return make_rig(scene, args.seed, arm=args.arm, truth=truth)
