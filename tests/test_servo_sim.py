@@ -22,7 +22,8 @@ from picker.visual_servo.scenario import load_scenario
 from picker.visual_servo.simulator import FreeFlyingCamera, ServoSimulation
 
 SCENARIOS = data_path("sim", "scenarios")
-SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.toml"))
+# still targets: they converge and stop (moving ones are tracked: tests/test_track.py)
+SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.toml") if not load_scenario(p).target.moving)
 
 
 def _scenario(name: str):

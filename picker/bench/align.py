@@ -12,15 +12,21 @@ import numpy as np
 from picker.bench.baseline import hsv_components_ms
 from picker.bench.trials import BENCH_PERTURBATION, align_config, run_trial
 from picker.visual_servo.align import AlignError
+from picker.visual_servo.law_registry import LAW_NAMES
 
 BENCH_NOISE_PX = 0.3
 BENCH_START_JITTER = 0.08  # rad, per joint, around the survey pose
 
 
 def bench_align(
-    trials: int = 200, seed: int = 0, arm: str | None = None, progress: bool = True
+    trials: int = 200,
+    seed: int = 0,
+    arm: str | None = None,
+    progress: bool = True,
+    law: str = LAW_NAMES[0],
 ) -> dict:
-    """Random worlds and start poses, noisy pixels, perturbed controller models.
+    """Random worlds and start poses, noisy pixels, perturbed controller models; the servo
+    phase runs ``law`` (a registry name).
 
     Each trial: a world from seed ``seed + i``; the start pose jittered around the survey
     pose; centroid noise sigma 0.3 px; the controller's focal length and principal point
@@ -28,7 +34,7 @@ def bench_align(
     declares convergence within 10 sim seconds without losing the block. The final RMS
     error is measured on the renderer's true fiducial centres against s*.
     """
-    cfg = align_config()  # the default scene's blocks
+    cfg = align_config(law=law)  # the default scene's blocks
     ok: list[bool] = []
     rms: list[float] = []
     conv: list[float] = []
@@ -67,6 +73,7 @@ def bench_align(
     finite = np.array([r for r in rms if math.isfinite(r)])
     return {
         "arm": arm or "arm4",
+        "law": law,
         "trials": trials,
         "success_rate": round(float(np.mean(ok)), 4),
         "final_rms_px_median": round(float(np.median(finite)), 4),

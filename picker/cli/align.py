@@ -13,6 +13,7 @@ from picker.cli.options import float_range, positive_int, seed
 from picker.cli.sim import add_rerun_args, open_rerun
 from picker.errors import PickerError
 from picker.fileio import check_destination
+from picker.visual_servo.law_registry import LAW_HELP, LAW_NAMES
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -63,10 +64,9 @@ def _register_align(servo: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--law",
-        choices=("ibvs", "pbvs"),
-        default="ibvs",
-        help="servo-phase law: joint-space IBVS on the 4 points, or PBVS on the square's "
-        "pose (default: %(default)s)",
+        choices=LAW_NAMES,
+        default=LAW_NAMES[0],
+        help=f"servo-phase law, in joint space ({LAW_HELP}; default: %(default)s)",
     )
     p.add_argument("--desired", metavar="FILE.json", help="a taught s* (from `picker servo teach`)")
     p.add_argument("--out", default="align.png", help="figure to write (default: %(default)s)")
@@ -105,6 +105,12 @@ def _register_benches(bench: argparse._SubParsersAction) -> None:
     b.add_argument("--trials", type=positive_int, default=200)
     b.add_argument("--seed", type=seed, default=0)
     b.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
+    b.add_argument(
+        "--law",
+        choices=LAW_NAMES,
+        default=LAW_NAMES[0],
+        help="servo-phase law (default: %(default)s)",
+    )
     b.set_defaults(func=cmd_bench_align)
 
     lb = bench.add_parser(
@@ -203,7 +209,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
 def cmd_bench_align(args: argparse.Namespace) -> int:
     from picker.bench.align import bench_align
 
-    print(json.dumps(bench_align(args.trials, args.seed, args.arm)))
+    print(json.dumps(bench_align(args.trials, args.seed, args.arm, law=args.law)))
     return 0
 
 

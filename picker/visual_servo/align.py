@@ -28,13 +28,13 @@ s* is planned from the square's estimated pose when the block is acquired, and p
 once more when the error first falls under ``replan_px``: the estimate from close up and
 nearly overhead is better than from the survey pose.
 
-The servo phase runs IBVS by default; ``law="pbvs"`` in :class:`AlignConfig` runs joint-space
-PBVS on ``s = (c*t_c, theta u)`` from the square's estimated pose instead (``L = [[c*R_c, 0],
-[0, I]]``, the same limits and damping). The component is built one way, from a rig
-(:meth:`Aligner.from_rig`), works on every backend, and paces itself by the camera: a
-camera whose ``read()`` waits for the next frame (``paced``) sets the loop's rhythm, a
-simulated one is read after sleeping ``dt`` on the clock. It never adds noise and never
-times itself; benchmarks do that (``picker.bench``), through ``measure`` and by timing
+The servo phase runs any :class:`~picker.visual_servo.servo_law.ServoLaw` on the joints
+(``AlignConfig.law`` names one in the registry, IBVS by default, or the caller passes one),
+reset on every new s* and told the joint read-back velocity. The component is built one
+way, from a rig (:meth:`Aligner.from_rig`), works on every backend, and paces itself by the
+camera: a camera whose ``read()`` waits for the next frame (``paced``) sets the loop's
+rhythm, a simulated one is read after sleeping ``dt`` on the clock. It never adds noise and
+never times itself; benchmarks do that (``picker.bench``), through ``measure`` and by timing
 :meth:`Aligner.step`.
 """
 
@@ -71,10 +71,10 @@ from picker.visual_servo.align_result import (
 )
 from picker.visual_servo.depth import square_depths, square_pose
 from picker.visual_servo.desired import DesiredFeatures, desired_features, with_rotation_of
-from picker.visual_servo.features import normalized_from_pixels, stack
+from picker.visual_servo.features import PointFeatures, normalized_from_pixels, stack
 from picker.visual_servo.interaction import estimate_interaction
-from picker.visual_servo.laws import joint_ibvs
-from picker.visual_servo.pose_task import pbvs_error
+from picker.visual_servo.law_registry import make_law
+from picker.visual_servo.servo_law import JointActuation, LawSettings, ServoLaw
 from picker.visual_servo.ticks import best_tick_goal, same_ticks
 
 __all__ = [
@@ -109,6 +109,7 @@ class Aligner:
         measure: maps each cycle's measured corners (4 x 2 px) to what the controller sees;
             the identity by default (benchmarks add sensor noise here).
         on_frame: called with every frame (e.g. to log it, or to read ground truth).
+        law: the servo phase's law (default: ``config.law`` from the registry, on the joints).
     """
 
     def __init__(
@@ -125,6 +126,7 @@ class Aligner:
         fiducials: FiducialConfig | None = None,
         measure: Callable[[np.ndarray], np.ndarray] | None = None,
         on_frame: Callable[[Frame], None] | None = None,
+        law: ServoLaw | None = None,
     ) -> None:
         self.arm, self.camera, self.clock = arm, camera, clock
         self.model, self.camera_model = model, camera_model
@@ -136,6 +138,12 @@ class Aligner:
         self._centroid_camera = camera_model if self.cfg.undistort_centroids else None
         self.measure = measure
         self.on_frame = on_frame
+        c = self.cfg
+        self.law = law or make_law(
+            c.law, LawSettings(gain=c.gain, interaction=c.interaction, square_side=self.side),
+            JointActuation(model, self.qdot_max, c.dt, c.damping),
+        )  # fmt: skip
+        self._law_goal: DesiredFeatures | None = None  # the s* the law was reset on
         self._loop: LoopState | None = None
 
     @classmethod
@@ -354,9 +362,6 @@ class Aligner:
         # tilt, which noise in 20-px-apart corners makes unreliable, and a wrong depth
         # gradient sends the law along the arm's weakly observable tilt/shift direction.
         Z = np.full(4, float(np.mean(square_depths(xy, self.side))))
-        L = estimate_interaction(cfg.interaction, xy, Z, lp.desired.xy, lp.desired.Z)
-        e = stack(xy) - stack(lp.desired.xy)
-        eJe = self.model.jacobian(q_meas, "camera", "local")
         q_dot = np.zeros(len(q_meas))
         if lp.fine and err_px > cfg.fine_exit_px:
             lp.fine = False  # knocked off: servo again from where the arm is
@@ -368,12 +373,13 @@ class Aligner:
             self.arm.command_positions(lp.q_cmd)  # stop here
         if lp.fine:
             if still and len(lp.rest) >= cfg.fine_average and len(lp.rest) % cfg.fine_average == 0:
+                L = estimate_interaction(cfg.interaction, xy, Z, lp.desired.xy, lp.desired.Z)
                 if lp.desired.yaw_free and not lp.rotation_matched:
                     # at rest next to s*, the averaged image shows the final rotation best
                     lp.desired = with_rotation_of(lp.desired, self.camera_model, meas)
                     lp.rotation_matched = True
-                    e = stack(xy) - stack(lp.desired.xy)
-                # e is from the averaged features already
+                e = stack(xy) - stack(lp.desired.xy)  # from the averaged features already
+                eJe = self.model.jacobian(q_meas, "camera", "local")
                 q_next = best_tick_goal(
                     L @ eJe, e, q_meas, self.tick, self.model.lower, self.model.upper,
                     cfg.fine_damping,
@@ -382,12 +388,11 @@ class Aligner:
                     lp.q_cmd = q_next
                     self.arm.command_positions(lp.q_cmd)
             return q_dot
-        if cfg.law == "pbvs":
-            e, L = pbvs_error(xy, lp.desired.xy, self.side)
-        q_dot = joint_ibvs(
-            L, e, eJe, np.eye(6), cfg.gain, q=lp.q_cmd, dt=cfg.dt, lower=self.model.lower,
-            upper=self.model.upper, qdot_max=self.qdot_max, damping=cfg.damping,
-        )  # fmt: skip
+        if lp.desired is not self._law_goal:  # planned, replanned or turned: a new goal
+            self.law.reset(PointFeatures(lp.desired.xy, lp.desired.Z))
+            self._law_goal = lp.desired
+        q_read = (q_meas - lp.q_prev) / cfg.dt  # the joint read-back velocity
+        q_dot = self.law.command(PointFeatures(xy, Z), q_meas, q_read, q_cmd=lp.q_cmd)
         q_cmd = np.clip(lp.q_cmd + q_dot * cfg.dt, q_meas - cfg.leash, q_meas + cfg.leash)
         lp.q_cmd = np.clip(q_cmd, self.model.lower, self.model.upper)
         self.arm.command_positions(lp.q_cmd)

@@ -14,9 +14,10 @@ from picker.errors import PickerError
 from picker.fiducials import Corners, CornerTracker
 from picker.visual_servo.desired import DesiredFeatures
 from picker.visual_servo.gains import AdaptiveGain, Gain
+from picker.visual_servo.law_registry import LAW_NAMES, check_law_name
 
-#: Servo-phase control laws the loop can run (the fine phase is the same for both).
-LAWS: tuple[str, ...] = ("ibvs", "pbvs")
+#: Servo-phase control laws the loop can run (the registry's; the fine phase is the same).
+LAWS: tuple[str, ...] = LAW_NAMES
 
 
 def fiducial_square_side(block_side: float, fiducial_side: float, inset: float) -> float:
@@ -33,8 +34,11 @@ def fiducial_square_side(block_side: float, fiducial_side: float, inset: float) 
 class AlignConfig:
     """Parameters of the alignment loop (SI units; pixels where named ``_px``).
 
-    ``law`` picks the servo phase's law: ``"ibvs"`` (joint-space IBVS on the four points) or
-    ``"pbvs"`` (joint-space PBVS on ``(c*t_c, theta u)`` from the square's estimated pose).
+    ``law`` picks the servo phase's law by its name in
+    :mod:`~picker.visual_servo.law_registry`: ``"ibvs"`` (joint-space IBVS on the four
+    points), ``"pbvs"`` (joint-space PBVS on ``(c*t_c, theta u)`` from the square's estimated
+    pose), ``"pi"`` (IBVS plus an integral term) or ``"kalman"`` (IBVS plus the target's
+    estimated feature motion), all in joint space.
     ``square_side`` is the block's fiducial square, the distance between adjacent fiducial
     centres [m]: required, from the caller's scene or table (:func:`fiducial_square_side`),
     never a default that would pretend to know the block.
@@ -72,8 +76,7 @@ class AlignConfig:
     undistort_centroids: bool = False
 
     def __post_init__(self) -> None:
-        if self.law not in LAWS:
-            raise ValueError(f"unknown alignment law {self.law!r}; expected one of {LAWS}")
+        check_law_name(self.law, "AlignConfig.law")
 
 
 class AlignError(PickerError):

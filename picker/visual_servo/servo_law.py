@@ -81,6 +81,10 @@ class Actuation(Protocol):
         """``v = -lambda (L jacobian(q))^+ e`` within the limits."""
         ...
 
+    def direct(self, J: F64, e: F64, gain: Gain | float, q_cmd: F64) -> F64:
+        """``v = -lambda J^+ e`` for a feature Jacobian J (2N x n) given whole (estimated)."""
+        ...
+
 
 @dataclass
 class CameraActuation:
@@ -102,6 +106,9 @@ class CameraActuation:
         self.saturated = not np.array_equal(out, v)
         return out
 
+    def direct(self, J: F64, e: F64, gain: Gain | float, q_cmd: F64) -> F64:
+        return self.proportional(J, e, gain, q_cmd, q_cmd)  # J plays L: the twist is the command
+
 
 @dataclass
 class JointActuation:
@@ -120,10 +127,18 @@ class JointActuation:
         return self.model.jacobian(q, "camera", "local")
 
     def proportional(self, L: F64, e: F64, gain: Gain | float, q: F64, q_cmd: F64) -> F64:
+        return self._joint_ibvs(L, e, self.jacobian(q), np.eye(6), gain, q_cmd)
+
+    def direct(self, J: F64, e: F64, gain: Gain | float, q_cmd: F64) -> F64:
+        n = J.shape[1]
+        return self._joint_ibvs(J, e, np.eye(n), np.eye(n), gain, q_cmd)
+
+    def _joint_ibvs(
+        self, L: F64, e: F64, eJe: F64, cVe: F64, gain: Gain | float, q_cmd: F64
+    ) -> F64:
         q_dot = joint_ibvs(
-            L, e, self.jacobian(q), np.eye(6), gain, q=q_cmd, dt=self.dt,
-            lower=self.model.lower, upper=self.model.upper, qdot_max=self.qdot_max,
-            damping=self.damping,
+            L, e, eJe, cVe, gain, q=q_cmd, dt=self.dt, lower=self.model.lower,
+            upper=self.model.upper, qdot_max=self.qdot_max, damping=self.damping,
         )  # fmt: skip
         self.saturated = bool(np.any(np.abs(q_dot) >= self.qdot_max * (1 - 1e-9)))
         return q_dot
@@ -146,6 +161,10 @@ class LawSettings:
         kalman_accel: the Kalman law's process noise, the spectral density of the target's
             feature acceleration [(1/s^2)^2 s].
         kalman_meas: its measurement noise, sigma of one feature coordinate (normalized).
+        broyden_alpha: the Broyden law's update gain alpha (0 < alpha <= 1).
+        broyden_probe: its probing speed (command units: m/s and rad/s, or rad/s per joint):
+            0 starts from the nominal model ``L_hat J(q)``, > 0 from probing moves.
+        broyden_reset: it starts again when the update's relative residual stays over this.
     """
 
     gain: Gain | float = 1.0
@@ -157,3 +176,6 @@ class LawSettings:
     integral_max: float = math.inf
     kalman_accel: float = 0.01
     kalman_meas: float = 1.5e-3
+    broyden_alpha: float = 0.5
+    broyden_probe: float = 0.0
+    broyden_reset: float = 0.8
