@@ -279,3 +279,45 @@ class TestEdge:
         scene.write_text(text.replace('label = "rocket"', 'label = "cat"'))
         s = load_scene(scene)
         assert s.face_of("cat") is None and s.face_of("camera") is not None
+
+
+class TestNoClassInCode:
+    def test_overlay_colours_come_from_the_names(self) -> None:
+        """The truth overlay colours a class from its name (the code lists none): the
+        default scene's as before (docs/frame.png is unchanged), the photo classes apart."""
+        from picker.viz.rerun_log import label_bgr
+
+        old = {
+            "cat": (200, 120, 30),
+            "fish": (40, 160, 40),
+            "bird": (30, 170, 230),
+            "turtle": (160, 60, 160),
+        }
+        assert {c: label_bgr(c) for c in old} == old
+        assert len({label_bgr(c) for c in PHOTOS}) == len(PHOTOS)
+
+    def test_the_glyphs_are_the_shipped_data_file(self) -> None:
+        from picker.sim.glyphs import glyph_names, load_glyphs
+
+        assert glyph_names() == ("bird", "cat", "fish", "turtle")
+        assert [s.kind for s in load_glyphs()["fish"]] == ["ellipse", "polygon", "polygon", "hole"]
+
+    @pytest.mark.parametrize(
+        ("text", "fragment"),
+        [
+            ("dog = [{ ellipse = [0.0, 0.0, 0.5] }]", "dog[0].ellipse"),
+            ("dog = [{ polygon = [[0.0, 0.0], [0.5, 0.5]] }]", "dog[0].polygon"),
+            ("dog = [{ ellipse = [0.0, 0.0, 0.5, 0.5], hole = [0.0, 0.0, 0.1] }]", "dog[0]"),
+            ("dog = [{ circle = [0.0, 0.0, 0.5] }]", "dog[0].circle"),
+            ("dog = []", "dog"),
+            ("dog = [{ hole = [0.0, 9.0, 0.1] }]", "dog[0].hole"),
+        ],
+    )
+    def test_a_bad_glyph_file_names_the_glyph(self, tmp_path: Path, text: str, fragment: str):
+        from picker.sim.glyphs import load_glyphs
+
+        p = tmp_path / "glyphs.toml"
+        p.write_text(text + "\n")
+        with pytest.raises(ConfigError) as e:
+            load_glyphs(p)
+        assert str(e.value).startswith(f"{p}: {fragment}"), str(e.value)

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from picker.config import Num, Pair, Seq, TableSchema, config_error, load_toml
+from picker.config import Num, Pair, Seq, TableSchema, brief, config_error, load_toml
 from picker.paths import data_path
 
 __all__ = ["Shape", "draw_glyph", "glyph_names", "load_glyphs"]
@@ -63,8 +63,12 @@ def load_glyphs(path: Path | None = None) -> dict[str, tuple[Shape, ...]]:
     doc = load_toml(path, TableSchema({}, open=True), "glyph file")
     glyphs = {}
     for name, shapes in doc.items():
-        checked = Seq(_SHAPE, min_len=1).check(shapes, path, name)
-        glyphs[name] = tuple(_shape(path, f"{name}[{i}]", s) for i, s in enumerate(checked))
+        if not isinstance(shapes, list) or not shapes:
+            raise config_error(path, name, f"expected a list of shapes, got {brief(shapes)}")
+        keys = [f"{name}[{i}]" for i in range(len(shapes))]
+        glyphs[name] = tuple(
+            _shape(path, k, _SHAPE.check(s, path, k)) for k, s in zip(keys, shapes, strict=True)
+        )
     return glyphs
 
 
