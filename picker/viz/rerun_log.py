@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import cv2
@@ -13,19 +14,35 @@ from picker.rigs.sim import SimRig
 from picker.sim.render import FrameTruth
 from picker.visual_servo.align_result import AlignResult
 
-_LABEL_BGR = {
-    "cat": (200, 120, 30),
-    "fish": (40, 160, 40),
-    "bird": (30, 170, 230),
-    "turtle": (160, 60, 160),
-}
+#: Overlay colours (BGR); a class takes the one at crc32(name) mod 13. The classes come from
+#: the scene, so the code names none; the default scene's four fall on 2, 8, 0 and 5.
+_PALETTE = (
+    (30, 170, 230),
+    (220, 200, 60),
+    (200, 120, 30),
+    (60, 200, 230),
+    (90, 90, 200),
+    (160, 60, 160),
+    (200, 60, 200),
+    (40, 120, 200),
+    (40, 160, 40),
+    (120, 200, 90),
+    (140, 90, 40),
+    (80, 80, 80),
+    (30, 90, 150),
+)
+
+
+def label_bgr(label: str) -> tuple[int, int, int]:
+    """The overlay colour of a class: the same for a name in every run."""
+    return _PALETTE[zlib.crc32(label.encode()) % len(_PALETTE)]
 
 
 def draw_truth(image: np.ndarray, truth: FrameTruth) -> np.ndarray:
     """A copy of the image with each block's box, label and fiducial centres drawn on."""
     out = image.copy()
     for b in truth.in_view():
-        color = _LABEL_BGR.get(b.label, (255, 255, 255))
+        color = label_bgr(b.label)
         assert b.box_px is not None  # in view
         x0, y0, x1, y1 = (int(round(v)) for v in b.box_px)
         cv2.rectangle(out, (x0, y0), (x1, y1), color, 1, cv2.LINE_AA)
