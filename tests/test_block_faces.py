@@ -224,6 +224,20 @@ class TestCorrectness:
         scene.write_text(text[:i] + "[blocks.faces]\n" + order + text[j:])
         assert load_scene(scene).classes == ("rocket", "astronaut", "camera", "chelsea")
 
+    def test_a_photo_replaces_the_glyph_of_its_class(self, tmp_path: Path) -> None:
+        """The default scene with one photo: that class is painted from it, the rest keep
+        their glyphs."""
+        shutil.copy(FACES_DIR / "camera.jpg", tmp_path / "mine.jpg")
+        text = DEFAULT.read_text().replace(
+            "\n[[bin]]", '\n[blocks.faces]\nfish = "mine.jpg"\n\n[[bin]]', 1
+        )
+        (tmp_path / "scene.toml").write_text(text)
+        s = load_scene(tmp_path / "scene.toml")
+        assert s.face_of("fish") == str(tmp_path / "mine.jpg") and s.face_of("cat") is None
+        tex = block_top("fish", 1, (40, 40, 40), 0.6, s.face_of("fish"))
+        assert _ncc(tex, cv2.resize(cv2.imread(str(tmp_path / "mine.jpg")), tex.shape[:2])) > 0.95
+        assert _ncc(tex, block_top("fish", 1, (40, 40, 40), 0.6)) < 0.5
+
 
 class TestEdge:
     def test_a_photo_that_is_not_square_warns_once(self, tmp_path: Path, capsys) -> None:
