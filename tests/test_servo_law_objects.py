@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import picker.visual_servo.law_broyden
 import picker.visual_servo.law_kalman
 import picker.visual_servo.law_pi
 import picker.visual_servo.law_proportional
@@ -68,6 +69,7 @@ def _actuations(arm: ArmModel) -> dict[str, tuple[object, np.ndarray]]:
         picker.visual_servo.law_proportional,
         picker.visual_servo.law_pi,
         picker.visual_servo.law_kalman,
+        picker.visual_servo.law_broyden,
         picker.visual_servo.law_registry,
         picker.visual_servo.target_motion,
     ],
@@ -157,7 +159,7 @@ def _law_choices(*words: str) -> tuple[str, ...]:
 )
 def test_the_cli_offers_the_registry(command: tuple[str, ...]) -> None:
     assert _law_choices(*command) == LAW_NAMES == tuple(LAWS)
-    assert LAW_NAMES[:4] == ("ibvs", "pbvs", "pi", "kalman")
+    assert LAW_NAMES == ("ibvs", "pbvs", "pi", "kalman", "broyden")
 
 
 def test_a_bad_law_name_in_align_config_names_the_field_and_value() -> None:

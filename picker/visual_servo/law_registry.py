@@ -3,15 +3,16 @@ the scenario files' ``[law] name`` read.
 
 Example:
     >>> LAW_NAMES
-    ('ibvs', 'pbvs', 'pi', 'kalman')
-    >>> check_law_name("pid", "AlignConfig.law")
+    ('ibvs', 'pbvs', 'pi', 'kalman', 'broyden')
+    >>> check_law_name("pid", "AlignConfig.law")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    ValueError: AlignConfig.law: unknown alignment law 'pid'; expected one of ibvs, pbvs, pi, kalman
+    ValueError: AlignConfig.law: unknown alignment law 'pid'; expected one of ibvs, pbvs, ...
 """
 
 from __future__ import annotations
 
+from picker.visual_servo.law_broyden import BroydenLaw
 from picker.visual_servo.law_kalman import KalmanLaw
 from picker.visual_servo.law_pi import PiLaw
 from picker.visual_servo.law_proportional import IbvsLaw, PbvsLaw, PointLaw
@@ -25,6 +26,7 @@ LAWS: dict[str, type[PointLaw]] = {
     PbvsLaw.name: PbvsLaw,
     PiLaw.name: PiLaw,
     KalmanLaw.name: KalmanLaw,
+    BroydenLaw.name: BroydenLaw,
 }
 
 #: The law names, the default first.
@@ -34,7 +36,8 @@ LAW_NAMES: tuple[str, ...] = tuple(LAWS)
 LAW_HELP: str = (
     "ibvs: -lambda L^+ (s - s*) on the points; pbvs: the same on the square's pose "
     "(c*t_c, theta u); pi: ibvs plus an integral term (moving targets); kalman: ibvs plus "
-    "the target's feature motion estimated by a Kalman filter, fed forward"
+    "the target's feature motion estimated by a Kalman filter, fed forward; broyden: ibvs "
+    "on a feature Jacobian learnt on line by Broyden's update (no model needed)"
 )
 
 

@@ -70,6 +70,8 @@ class Scenario:
         integral_on_px: the integral law switches on under this RMS error [px].
         kalman_accel: the Kalman law's feature-acceleration density [(1/s^2)^2 s].
         kalman_meas_px: the Kalman law's measurement sigma [px].
+        broyden_alpha: the Broyden law's update gain.
+        broyden_probe: its probing speed (m/s and rad/s); 0: start from the model.
         target: how the scene points move (a still target by default).
     """
 
@@ -94,6 +96,8 @@ class Scenario:
     integral_on_px: float = 0.0
     kalman_accel: float = 0.01
     kalman_meas_px: float = 1.0
+    broyden_alpha: float = 0.5
+    broyden_probe: float = 0.0
     target: TargetMotion = TargetMotion()
 
 
@@ -137,6 +141,8 @@ SCENARIO_SCHEMA = TableSchema(
                 "integral_on_px": Num(ge=0, default=0.0),
                 "kalman_accel": _positive(0.01),
                 "kalman_meas_px": _positive(1.0),
+                "broyden_alpha": Num(gt=0, le=1, default=0.5),
+                "broyden_probe": Num(ge=0, default=0.0),
                 "interaction": Str(choices=tuple(INTERACTION_CHOICES), default="current"),
                 "depth": Str(choices=DEPTH_SOURCES, default="true"),
                 "Z": Num(gt=0, default=None),
@@ -240,6 +246,8 @@ def load_scenario(path: str | Path) -> Scenario:
         integral_on_px=law["integral_on_px"],
         kalman_accel=law["kalman_accel"],
         kalman_meas_px=law["kalman_meas_px"],
+        broyden_alpha=law["broyden_alpha"],
+        broyden_probe=law["broyden_probe"],
         target=TargetMotion(tuple(tg["velocity"]), tg["rate"], tuple(tg["centre"])),
     )
 

@@ -141,7 +141,8 @@ def scenario_law(scenario: Scenario, name: str | None = None) -> ServoLaw:
     settings = LawSettings(
         gain=sc.gain, interaction=sc.interaction, square_side=square_side(sc.points_world),
         ki=sc.ki, integral_on_below=sc.integral_on_px / fx, kalman_accel=sc.kalman_accel,
-        kalman_meas=sc.kalman_meas_px / fx,
+        kalman_meas=sc.kalman_meas_px / fx, broyden_alpha=sc.broyden_alpha,
+        broyden_probe=sc.broyden_probe,
     )  # fmt: skip
     name = name or sc.law
     try:
