@@ -9,7 +9,8 @@ motion blur, saturation or greyscale, a resize to the stored size and JPEG compr
 A label box is the block's outline (all 8 cube corners) clipped to the image, in stored-
 image pixels. Blocks with less than ``min_visible`` of their outline in view (cut by
 the border, or under an occluder), or less than ``min_glyph_visible`` of the square
-their class glyph is painted in (the only thing that tells the classes apart), are marked
+their class glyph is painted in (for a class given as a photo, ``[blocks.faces]``, the same
+middle square of the photo; the only thing that tells the classes apart), are marked
 ``ignore`` (COCO ``iscrowd``, Pascal VOC's "difficult"): neither a miss nor a false
 positive in evaluation, left out of training.
 """
