@@ -263,7 +263,11 @@ class PickAndPlace(StateMachine):
         """
         b = self._current
         assert b is not None and self._last_frame is not None
-        label = label_at(self.detector.detect(self._last_frame), r.steps[-1].features_px)
+        t = self.table
+        corners = r.steps[-1].features_px
+        label = label_at(
+            self.detector.detect(self._last_frame), corners, t.block_side / t.square_side
+        )
         if label is None or label == b.label:
             return None
         if not self.request.wants(label):

@@ -67,14 +67,53 @@ def grasp_pose(model: ArmModel, camera: CameraModel, step: AlignStep, side: floa
     return tool_down(centre[0], centre[1], side / 2, yaw)
 
 
-def label_at(detections: list[Detection], corners_px: np.ndarray) -> str | None:
-    """The class of the best detection whose box holds the square's centre, if any."""
+def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    """Intersection over union of two boxes ``(x0, y0, x1, y1)`` [px].
+
+    Example:
+        >>> box_iou((0, 0, 2, 2), (1, 0, 3, 2))
+        0.3333333333333333
+    """
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = w * h
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def label_at(
+    detections: list[Detection], corners_px: np.ndarray, scale: float, min_iou: float = 0.5
+) -> str | None:
+    """The class of the detection whose box is the block of this fiducial square, if any.
+
+    The block's outline is the square's corners pushed out from its centre by ``scale``
+    (block side / square side; close above the block the perspective is nearly affine). The
+    detection whose box overlaps that outline's box most (IoU >= ``min_iou``) names the
+    block. The best-*scoring* box holding the square's centre is not it on a crowded table:
+    one box over two touching blocks holds it too, and may score higher.
+
+    Args:
+        detections: the detector's boxes in the frame.
+        corners_px: the aligned fiducial square's corners, 4 x 2 [px].
+        scale: block side / fiducial square side (> 1).
+        min_iou: the least overlap that counts as the same block.
+
+    Example:
+        >>> sq = np.array([[90.0, 90], [110, 90], [110, 110], [90, 110]])
+        >>> wide = Detection((80, 80, 160, 120), "bird", 0.95)  # over two blocks
+        >>> own = Detection((84, 84, 116, 116), "cat", 0.90)
+        >>> label_at([wide, own], sq, scale=1.5)
+        'cat'
+    """
     c = corners_px.mean(axis=0)
-    inside = [
-        d for d in detections
-        if d.box_px[0] <= c[0] <= d.box_px[2] and d.box_px[1] <= c[1] <= d.box_px[3]
-    ]  # fmt: skip
-    return max(inside, key=lambda d: d.score).label if inside else None
+    outline = c + (corners_px - c) * scale
+    expected = (*outline.min(axis=0), *outline.max(axis=0))
+    best, best_iou = None, min_iou
+    for d in detections:
+        iou = box_iou(d.box_px, expected)
+        if iou >= best_iou:
+            best, best_iou = d, iou
+    return best.label if best is not None else None
 
 
 def bin_slot(bin_: BinPlace, side: float, k: int) -> tuple[float, float]:
