@@ -7,7 +7,9 @@ centroid noise added, as in ``bench align``; the rig is built with those beliefs
 counts as placed when the simulator finds it in the bin of its *true* class resting on the
 bin's floor (a mislabelled block in the wrong bin, or one set down on another block, is a
 failure; ``stacked`` counts the latter). Feasible blocks are those the task did not report
-infeasible or bound for a full bin (``bin_full``).
+infeasible or bound for a full bin (``bin_full``). ``failures`` lists the blocks the task
+reported failed, and those the simulator finds in another class's bin (the task thinks
+them placed).
 """
 
 from __future__ import annotations
@@ -96,6 +98,12 @@ def run_pick_trial(
             b.in_bin == truth_bins[b.label] and b.id not in stacked for b in rig.world.blocks
         )
         n = len(rig.world.blocks)
+        wrong_bin = [
+            {"seed": seed, "block": f"{b.label} (sim id {b.id})", "state": "placed",
+             "reason": f"in the {b.in_bin}, not the {truth_bins[b.label]}"}
+            for b in rig.world.blocks
+            if b.in_bin is not None and b.in_bin != truth_bins[b.label]
+        ]  # fmt: skip
     infeasible = sum(b.outcome == "infeasible" for b in report.blocks)
     full = sum(b.outcome == "failed" and "is full" in b.reason for b in report.blocks)
     fails = [
@@ -103,6 +111,7 @@ def run_pick_trial(
         for b in report.blocks
         if b.outcome == "failed"
     ]
+    fails += wrong_bin  # the report believes these placed: only the truth knows
     if report.state == "FAULT":
         fails.append({"seed": seed, "block": None, "state": "FAULT", "reason": report.reason})
     per_block = [sum(b.phase_s.values()) for b in report.blocks if b.outcome == "placed"]
