@@ -18,7 +18,7 @@ import numpy as np
 from picker.config import brief, config_error
 from picker.errors import ConfigError
 
-__all__ = ["face_texture", "read_faces"]
+__all__ = ["centre_square", "face_texture", "read_faces"]
 
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 _warned: set[str] = set()  # files warned about in this process: once per file
