@@ -141,6 +141,48 @@ def test_the_arms_aligner_runs_the_tracking_laws(name: str) -> None:
     assert tr.true_final_rms_px <= 0.5
 
 
+class _Recording:
+    """A law that counts its resets (and otherwise is the one it wraps)."""
+
+    name = "recording"
+
+    def __init__(self, inner: ServoLaw) -> None:
+        self.inner, self.resets = inner, 0
+
+    def reset(self, s_star: PointFeatures) -> None:
+        self.resets += 1
+        self.inner.reset(s_star)
+
+    def command(self, *args, **kwargs) -> np.ndarray:
+        return self.inner.command(*args, **kwargs)
+
+
+def test_the_aligner_resets_its_law_on_a_new_goal_and_after_the_fine_phase() -> None:
+    """The law's state (an integral, a filter) belongs to one s* and one stretch of servoing:
+    the aligner resets it when it starts, and when a knock ends the fine phase (the features
+    moved while the law was not looking)."""
+    from picker.rigs.sim import make_rig
+    from picker.visual_servo.align import Aligner
+    from picker.visual_servo.features import normalized_from_pixels
+
+    rig = make_rig(seed=3)
+    aligner = Aligner.from_rig(rig, align_config(rig.scene, law="kalman"))
+    law = _Recording(aligner.law)
+    aligner.law = law
+    assert aligner.start(rig.camera.read()) is None
+    lp = aligner._loop
+    assert lp is not None
+    meas = lp.square.corners_px
+    xy = normalized_from_pixels(aligner.camera_model, meas)
+    q = rig.arm.read_positions()
+    aligner._command(lp, xy, meas, 30.0, q, still=False)
+    aligner._command(lp, xy, meas, 30.0, q, still=False)
+    assert law.resets == 1  # one goal, servoing on
+    lp.fine, lp.replanned = True, True
+    aligner._command(lp, xy, meas, 30.0, q, still=False)  # knocked off (30 px > fine_exit)
+    assert not lp.fine and law.resets == 2
+
+
 # ---------------------------------------------------------------------------------------------
 # edge cases
 

@@ -60,7 +60,6 @@ from picker.fiducials import (
 from picker.interfaces import Arm, Camera, Clock, Frame, Rig
 from picker.kinematics import ArmModel
 from picker.visual_servo.align_result import (
-    LAWS,
     AlignConfig,
     AlignError,
     AlignOutcome,
@@ -78,7 +77,6 @@ from picker.visual_servo.servo_law import JointActuation, LawSettings, ServoLaw
 from picker.visual_servo.ticks import best_tick_goal, same_ticks
 
 __all__ = [
-    "LAWS",
     "AlignConfig",
     "AlignError",
     "AlignOutcome",
@@ -143,7 +141,7 @@ class Aligner:
             c.law, LawSettings(gain=c.gain, interaction=c.interaction, square_side=self.side),
             JointActuation(model, self.qdot_max, c.dt, c.damping),
         )  # fmt: skip
-        self._law_goal: DesiredFeatures | None = None  # the s* the law was reset on
+        self._law_goal: DesiredFeatures | None = None  # the s* the law was reset on (if any)
         self._loop: LoopState | None = None
 
     @classmethod
@@ -366,6 +364,7 @@ class Aligner:
         if lp.fine and err_px > cfg.fine_exit_px:
             lp.fine = False  # knocked off: servo again from where the arm is
             lp.q_cmd = q_meas.copy()
+            self._law_goal = None  # with the law reset: its state predates the fine phase
         elif not lp.fine and lp.replanned and err_px <= cfg.fine_enter_px:
             lp.fine = True
             lp.rotation_matched = False
@@ -388,7 +387,7 @@ class Aligner:
                     lp.q_cmd = q_next
                     self.arm.command_positions(lp.q_cmd)
             return q_dot
-        if lp.desired is not self._law_goal:  # planned, replanned or turned: a new goal
+        if lp.desired is not self._law_goal:  # planned, replanned, turned or knocked off
             self.law.reset(PointFeatures(lp.desired.xy, lp.desired.Z))
             self._law_goal = lp.desired
         q_read = (q_meas - lp.q_prev) / cfg.dt  # the joint read-back velocity
