@@ -170,3 +170,18 @@ def test_bad_target_table_names_file_and_key(
 def test_a_still_scenario_still_stops_at_convergence() -> None:
     s = ServoSimulation(load_scenario(SQUARE)).run()
     assert s.converged and s.reason == "converged"
+
+
+def test_a_tracked_targets_desired_pose_moves_with_it() -> None:
+    """The summary's pose error is to the desired pose carried along by the target: the
+    Kalman law on the noise-free railway ends on it."""
+    sim = ServoSimulation(load_scenario(RAILWAY), "kalman")
+    s = sim.run()
+    assert s.reason == "max_steps" and s.converged
+    assert s.translation_error < 1e-6 and s.rotation_error < 1e-6
+
+
+def test_cli_servo_sim_tracks_the_railway(capsys) -> None:
+    assert main(["servo", "sim", "--scenario", "scenarios/railway.toml", "--law", "kalman"]) == 0
+    assert "tracked the moving target, within the stop threshold" in capsys.readouterr().out
+    assert main(["servo", "sim", "--scenario", "scenarios/railway.toml", "--law", "ibvs"]) == 1

@@ -115,6 +115,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     else:
         start = first.error_norm if first is not None else summary.error_norm
         state = "converged" if summary.converged else f"did not converge ({summary.reason})"
+        if scenario.target.moving and summary.reason == "max_steps":
+            within = "within" if summary.converged else "not within"
+            state = f"tracked the moving target, {within} the stop threshold at the end,"
         print(f"{scenario.path.name}: {state} after {summary.steps} steps ({summary.t:g} s)")
         print(
             f"  error norm {start:.4g} -> {summary.error_norm:.4g} "

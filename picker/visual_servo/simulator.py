@@ -104,8 +104,8 @@ class Summary:
             ``point_outside_lens`` (the features became meaningless).
         left_image: some point left the image on the way (the simulated camera still sees
             it; a real one would have lost it).
-        translation_error: final distance to the desired camera position [m] (None when the
-            scenario gives desired pixels, not a pose).
+        translation_error: final distance to the desired camera position [m], moved with
+            the target (None when the scenario gives desired pixels, not a pose).
         rotation_error: final angle to the desired orientation [rad] (likewise).
         T_world_camera: 4x4 final pose.
     """
@@ -236,8 +236,8 @@ class ServoSimulation:
         sc = self.scenario
         T = self.camera.T_world_camera.copy()
         t_err = r_err = None
-        if sc.T_world_camera_desired is not None:
-            D = inv_T(sc.T_world_camera_desired) @ T
+        if sc.T_world_camera_desired is not None:  # where the target has taken it by now
+            D = inv_T(sc.target.transform(k * sc.dt) @ sc.T_world_camera_desired) @ T
             t_err = float(np.linalg.norm(D[:3, 3]))
             r_err = float(np.linalg.norm(theta_u(D[:3, :3])))
         return Summary(converged, k, k * sc.dt, err, reason, left_image, t_err, r_err, T)

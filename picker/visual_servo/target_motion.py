@@ -48,13 +48,19 @@ class TargetMotion:
     def moving(self) -> bool:
         return self.rate != 0 or any(u != 0 for u in self.velocity)
 
-    def points(self, P0: ArrayLike, t: float) -> F64:
-        """The target's points (N x 3) at time t [s], from their positions at t = 0."""
-        P0 = np.asarray(P0, dtype=np.float64)
+    def transform(self, t: float) -> F64:
+        """4x4 world motion from t = 0 to t [s]: ``P(t) = M[:3, :3] P(0) + M[:3, 3]``."""
         c = np.array([self.centre[0], self.centre[1], 0.0])
         a = self.rate * t
-        R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
-        return c + (P0 - c) @ R.T + np.asarray(self.velocity) * t
+        M = np.eye(4)
+        M[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]]
+        M[:3, 3] = c - M[:3, :3] @ c + np.asarray(self.velocity) * t
+        return M
+
+    def points(self, P0: ArrayLike, t: float) -> F64:
+        """The target's points (N x 3) at time t [s], from their positions at t = 0."""
+        M = self.transform(t)
+        return np.asarray(P0, dtype=np.float64) @ M[:3, :3].T + M[:3, 3]
 
     def speed(self, P0: ArrayLike) -> float:
         """Speed of the points' centroid at t = 0 [m/s]."""
