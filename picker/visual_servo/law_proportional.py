@@ -51,6 +51,12 @@ class PointLaw:
         """A new goal s* (its xy, and its depths Z* where the interaction choice needs them)."""
         self.s_star = s_star
 
+    def command(
+        self, features: PointFeatures, q: F64, measured_velocity: F64, *, q_cmd: F64 | None = None
+    ) -> F64:
+        """One control cycle (:class:`~picker.visual_servo.servo_law.ServoLaw`)."""
+        raise NotImplementedError
+
     def task(self, features: PointFeatures) -> tuple[F64, F64]:
         """``(L_hat, e = s - s*)`` of the point features."""
         if self.s_star is None:
