@@ -185,3 +185,10 @@ def test_cli_servo_sim_tracks_the_railway(capsys) -> None:
     assert main(["servo", "sim", "--scenario", "scenarios/railway.toml", "--law", "kalman"]) == 0
     assert "tracked the moving target, within the stop threshold" in capsys.readouterr().out
     assert main(["servo", "sim", "--scenario", "scenarios/railway.toml", "--law", "ibvs"]) == 1
+
+
+def test_cli_bench_track_on_a_still_scenario_is_a_one_line_error(capsys) -> None:
+    code = main(["bench", "track", "--scenario", "scenarios/square.toml", "--trials", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "square.toml: the target stands still" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
