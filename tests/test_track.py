@@ -15,6 +15,7 @@ from picker.bench.track import bench_track, track_run
 from picker.cli import main
 from picker.errors import ConfigError, PickerError
 from picker.paths import data_path
+from picker.visual_servo.features import PointFeatures
 from picker.visual_servo.law_kalman import ConstantVelocityKalman, KalmanLaw
 from picker.visual_servo.scenario import Scenario, load_scenario
 from picker.visual_servo.simulator import ServoSimulation, scenario_law
@@ -192,3 +193,38 @@ def test_cli_bench_track_on_a_still_scenario_is_a_one_line_error(capsys) -> None
     err = capsys.readouterr().err
     assert code == 2 and "square.toml: the target stands still" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def _pi_after(actuation, steps: int = 50, **settings) -> np.ndarray:
+    """The pi law's integral after ``steps`` cycles at a constant error (a stuck target)."""
+    from picker.visual_servo.law_pi import PiLaw
+    from picker.visual_servo.servo_law import LawSettings
+
+    st = LawSettings(gain=2.0, ki=1.0, interaction="current", integral_on_below=1.0, **settings)
+    law = PiLaw(st, actuation)
+    xy_star = np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]])
+    law.reset(PointFeatures(xy_star, np.ones(3)))
+    for _ in range(steps):
+        law.command(PointFeatures(xy_star + 0.05, np.ones(3)), np.zeros(0), np.zeros(6))
+    assert law.integral is not None
+    return law.integral
+
+
+def test_pi_integrates_the_error_when_free() -> None:
+    from picker.visual_servo.servo_law import CameraActuation
+
+    np.testing.assert_allclose(_pi_after(CameraActuation(0.04)), 50 * 0.04 * 0.05)
+
+
+def test_pi_anti_windup_no_integration_while_saturated() -> None:
+    from picker.visual_servo.servo_law import CameraActuation
+
+    # the first cycle integrates (no command was cut yet), none after: 1 of 50 steps
+    np.testing.assert_allclose(_pi_after(CameraActuation(0.04, max_linear=1e-4)), 0.04 * 0.05)
+
+
+def test_pi_anti_windup_bounds_the_integral_term() -> None:
+    from picker.visual_servo.servo_law import CameraActuation
+
+    integral = _pi_after(CameraActuation(0.04), integral_max=0.01)
+    assert np.max(np.abs(1.0 * integral)) == pytest.approx(0.01)
