@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from picker.bench.pick import stacked_blocks
+from picker.bench.pick import misplaced_blocks, stacked_blocks
 from picker.camera import load_camera
 from picker.paths import data_path, default_scene_path
 from picker.poses import camera_down
@@ -105,6 +105,20 @@ def test_bench_finds_a_block_set_down_on_another(scene) -> None:
     assert stacked_blocks(w) == {a.id, b.id}
     b.in_bin = "bird bin"  # overlapping outlines in two bins: not the same floor
     assert stacked_blocks(w) == set()
+
+
+def test_bench_lists_a_block_in_another_class_bin(scene) -> None:
+    w = make_world(scene, 1)
+    truth = {b.label: b.name for b in scene.bins}
+    assert misplaced_blocks(w, truth) == []  # all on the table
+    blk = w.blocks[0]
+    other = next(b.name for b in scene.bins if b.label != blk.label)
+    blk.in_bin = truth[blk.label]
+    assert misplaced_blocks(w, truth) == []
+    blk.in_bin = other
+    (m,) = misplaced_blocks(w, truth)
+    assert m["block"] == f"{blk.label} (sim id {blk.id})"
+    assert other in m["reason"] and truth[blk.label] in m["reason"]
 
 
 def test_bench_pick_scene_option_checks_the_file(tmp_path, capsys) -> None:

@@ -67,6 +67,17 @@ def stacked_blocks(world: World) -> set[int]:
     return out
 
 
+def misplaced_blocks(world: World, truth_bins: dict[str, str]) -> list[dict]:
+    """The blocks resting in another class's bin (``truth_bins``: class -> its bin's name),
+    as failure entries: the task believes them placed, only the simulator knows."""
+    return [
+        {"block": f"{b.label} (sim id {b.id})", "state": "placed",
+         "reason": f"in the {b.in_bin}, not the {truth_bins[b.label]}"}
+        for b in world.blocks
+        if b.in_bin is not None and b.in_bin != truth_bins[b.label]
+    ]  # fmt: skip
+
+
 def trial_scene(base: Scene, rng: np.random.Generator, default: bool = True) -> Scene:
     """The default scene cut to 3 random classes x 2 blocks, or the given scene as it is."""
     if not default:
@@ -98,12 +109,7 @@ def run_pick_trial(
             b.in_bin == truth_bins[b.label] and b.id not in stacked for b in rig.world.blocks
         )
         n = len(rig.world.blocks)
-        wrong_bin = [
-            {"seed": seed, "block": f"{b.label} (sim id {b.id})", "state": "placed",
-             "reason": f"in the {b.in_bin}, not the {truth_bins[b.label]}"}
-            for b in rig.world.blocks
-            if b.in_bin is not None and b.in_bin != truth_bins[b.label]
-        ]  # fmt: skip
+        wrong_bin = [{"seed": seed, **w} for w in misplaced_blocks(rig.world, truth_bins)]
     infeasible = sum(b.outcome == "infeasible" for b in report.blocks)
     full = sum(b.outcome == "failed" and "is full" in b.reason for b in report.blocks)
     fails = [

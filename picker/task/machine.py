@@ -263,11 +263,8 @@ class PickAndPlace(StateMachine):
         """
         b = self._current
         assert b is not None and self._last_frame is not None
-        t = self.table
-        corners = r.steps[-1].features_px
-        label = label_at(
-            self.detector.detect(self._last_frame), corners, t.block_side / t.square_side
-        )
+        scale = self.table.block_side / self.table.square_side  # block outline / square
+        label = label_at(self.detector.detect(self._last_frame), r.steps[-1].features_px, scale)
         if label is None or label == b.label:
             return None
         if not self.request.wants(label):
