@@ -10,6 +10,7 @@ rendered frames.
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import pytest
@@ -91,9 +92,30 @@ def test_the_rig_is_closed_when_the_task_raises(session: Path, bus, monkeypatch)
 
     monkeypatch.setattr(real, "make_real_rig", spy)
     monkeypatch.setattr(PickAndPlace, "run", bug)
-    monkeypatch.setattr(launch, "load_detector", lambda spec, rig=None: None)
+    no_detector = SimpleNamespace(classes=())  # never asked: the task raises first
+    monkeypatch.setattr(launch, "load_detector", lambda spec, rig=None: no_detector)
     argv = ["run", "--port", bus.port, "--camera", str(session), "--intrinsics", INTRINSICS]
     with pytest.raises(RuntimeError, match="a bug in the task"):
         main(argv)
     assert opened and not opened[0].arm.bus.is_open
     assert bus.stats["packets_in"] > 0  # it did open: the arm was enabled, then stopped
+
+
+def test_a_detector_that_cannot_name_the_scenes_classes_is_refused(capsys):
+    """The scene's blocks are photos the shipped detector never saw: every block would be
+    'not requested' and the run would exit 0 having placed nothing ("0 of 0")."""
+    scene = str(Path(__file__).parent / "data" / "faces" / "scene.toml")
+    code, err = _err(["run", "--sim", "--scene", scene, "--seed", "1"], capsys)
+    assert code == 2
+    assert "detector blocks does not know astronaut, camera, chelsea, rocket" in err
+    assert "it knows cat" in err and "Traceback" not in err
+    # --only a class it does know passes the check (the run itself then goes ahead)
+    from picker.task import launch
+    from picker.task.config import Request
+
+    det = launch.load_detector("blocks")
+    launch.check_detector_classes(det, Request(sort={"cat": "cat bin"}), "blocks")
+    with pytest.raises(Exception, match="does not know rocket"):
+        launch.check_detector_classes(
+            det, Request(sort={"cat": "cat bin", "rocket": "r"}, only="rocket"), "blocks"
+        )

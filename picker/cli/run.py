@@ -167,6 +167,8 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     if args.resume:
         launch.check_resume(args.resume, context)
     detector = args.detector if args.detector == "truth" else launch.load_detector(args.detector)
+    if not isinstance(detector, str):  # "truth": the simulator names every class
+        launch.check_detector_classes(detector, request, args.detector)
     configure_logging(args.quiet, args.log_json)
     listener = None
     if args.rerun_save:

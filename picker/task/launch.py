@@ -56,6 +56,27 @@ def load_detector(spec: str, rig: Rig | None = None) -> BlockDetector:
     return Detector.load(spec)
 
 
+def check_detector_classes(detector: BlockDetector, request: Request, name: str) -> None:
+    """Refuse a detector that cannot name a requested class (before the rig opens).
+
+    Without this a scene of the user's own blocks run with the shipped detector sees only
+    the shipped classes: every block is not requested and the run "meets" a request of 0.
+
+    Raises:
+        PickerError: names the detector, the classes it lacks and those it knows.
+    """
+    known = detector.classes
+    if not known:  # the simulator's truth names every class
+        return
+    wanted = [c for c in request.sort if request.only is None or c == request.only]
+    missing = [c for c in wanted if c not in known]
+    if missing:
+        raise PickerError(
+            f"detector {name} does not know {', '.join(missing)} (it knows "
+            f"{', '.join(known)}): teach it the scene's blocks or pick another --detector"
+        )
+
+
 def exit_code(
     report: RunReport, interrupted: bool, request: Request | None = None, terminated: bool = False
 ) -> int:

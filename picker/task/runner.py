@@ -25,6 +25,11 @@ E = Event
 
 
 class BlockDetector(Protocol):
+    """Finds and names blocks in a frame; ``classes`` are the names it can give (empty:
+    any, as the simulator's truth)."""
+
+    @property
+    def classes(self) -> tuple[str, ...]: ...
     def detect(self, frame: Frame) -> list: ...
 
 
