@@ -28,7 +28,13 @@ def new_name(report: RunReport, label: str) -> str:
 
 
 def _same_block(report: RunReport, xy: np.ndarray, radius: float) -> BlockReport | None:
-    near = [(float(np.hypot(*(np.array(b.xy) - xy))), i) for i, b in enumerate(report.blocks)]
+    """The report's block seen at ``xy`` on the table, if any. A placed block is in its bin,
+    not where it stood: a block seen there is another one (e.g. dropped there by a fault)."""
+    near = [
+        (float(np.hypot(*(np.array(b.xy) - xy))), i)
+        for i, b in enumerate(report.blocks)
+        if b.outcome != "placed"
+    ]
     near = [(d, i) for d, i in near if d < radius]
     return report.blocks[min(near)[1]] if near else None
 
