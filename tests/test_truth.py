@@ -94,7 +94,7 @@ class TestCorrectness:
         for r in (a, b):
             r.arm.move_to(r.q_home + 0.05)
             r.arm.set_gripper(0.02)
-            r.clock.sleep(1.0)
+            r.clock.sleep(0.3)
         np.testing.assert_array_equal(a.arm.read_positions(), b.arm.read_positions())
         np.testing.assert_array_equal(a.arm.q_true, b.arm.q_true)
         assert a.arm.read_gripper() == b.arm.read_gripper()

@@ -266,7 +266,11 @@ def _truth(args: argparse.Namespace, scene: Scene) -> Truth | None:
         return None
     from picker.rigs.sim import rig_truth
 
-    return rig_truth(args.truth, scene, args.arm, args.seed)
+    truth = rig_truth(args.truth, scene, args.arm, args.seed)
+    if not (args.quiet or args.log_json):
+        print(f"simulated hardware built to {truth.path} (the controller sees the nominal files)",
+              file=sys.stderr)  # fmt: skip
+    return truth
 
 
 def _open_rig(
