@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,7 @@ from picker.sim.truth import (
     horn_truth,
     load_truth,
     random_truth,
+    save_truth,
     servo_truths,
     true_camera,
 )
@@ -80,6 +82,14 @@ class TestSmoke:
         np.testing.assert_array_equal(rig.model.fk(q, "camera"), nominal.model.fk(q, "camera"))
         assert not np.allclose(rig.true_model.fk(q, "camera"), rig.model.fk(q, "camera"))
         assert rig.truth is not None and rig.servo_map == nominal.servo_map
+
+    @pytest.mark.parametrize("seed", [0, 1])
+    def test_a_drawn_truth_saved_loads_back_the_same(self, tmp_path, seed) -> None:
+        sm = load_servo_map(ARM4)
+        for t in (random_truth(np.random.default_rng(seed), sm, seed), load_truth(WORN)):
+            p = tmp_path / "saved.toml"
+            save_truth(t, p)
+            assert replace(load_truth(p), path=t.path) == t
 
 
 # -- correctness ---------------------------------------------------------------------------

@@ -12,15 +12,16 @@ URDF camera mount and camera model (and whatever calibration it has done). Three
 - ``[mount]``: the camera's place off its drawn one, in its own axes:
   ``translation_mm`` and ``rotation_deg`` (a rotation vector, axis times angle).
 
-Every key is optional (0: as drawn). The pure functions at the end apply a truth to the
-project's own types: :func:`true_servo_map`, :func:`horn_truth`, :func:`true_camera`,
-:func:`true_arm_model`.
+Every key is optional (0: as drawn). :func:`save_truth` writes one (a drawn one, to keep).
+The pure functions at the end apply a truth to the project's own types:
+:func:`true_servo_map`, :func:`horn_truth`, :func:`true_camera`, :func:`true_arm_model`.
 """
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -30,6 +31,7 @@ from picker.camera import CameraModel
 from picker.config import Int, Num, Pair, Seq, TableSchema, config_error, did_you_mean, load_toml
 from picker.dynamixel.servo_map import GripperServo, JointServo, ServoMap
 from picker.errors import ConfigError
+from picker.fileio import atomic_write_text
 from picker.geometry import make_T
 from picker.kinematics import ArmModel
 
@@ -207,6 +209,29 @@ def random_truth(rng: np.random.Generator, servo_map: ServoMap, seed: int | None
             (float(t[0]), float(t[1]), float(t[2])), (float(r[0]), float(r[1]), float(r[2]))
         ),
     )
+
+
+def dumps_truth(truth: Truth) -> str:
+    """TOML text of a truth (round-trips through :func:`load_truth`), e.g. to keep a drawn
+    one beside the run it was drawn for."""
+    lines = [f"# {truth.path}: the simulated hardware's truth (picker.sim.truth)", ""]
+    for s in truth.servos:
+        key = s.key if s.key.isidentifier() or s.key.isdigit() else json.dumps(s.key)
+        lines += [f"[servo.{key}]", f"offset_ticks = {s.offset_ticks}"]
+        if s.range_ticks is not None:
+            lines.append(f"range_ticks = [{s.range_ticks[0]}, {s.range_ticks[1]}]")
+        lines.append("")
+    lines.append("[camera]")
+    lines += [f"{k} = {v!r}" for k, v in asdict(truth.camera).items()]
+    m = truth.mount
+    lines += ["", "[mount]", f"translation_mm = {list(m.translation_mm)!r}"]
+    lines += [f"rotation_deg = {list(m.rotation_deg)!r}", ""]
+    return "\n".join(lines)
+
+
+def save_truth(truth: Truth, path: str | Path) -> None:
+    """Write :func:`dumps_truth` to ``path`` atomically."""
+    atomic_write_text(path, dumps_truth(truth))
 
 
 # -- applying a truth to the nominal description ---------------------------------------------
