@@ -141,6 +141,19 @@ def test_the_arms_aligner_runs_the_tracking_laws(name: str) -> None:
     assert tr.true_final_rms_px <= 0.5
 
 
+def test_the_kalman_law_aligns_a_still_block_with_noisy_pixels() -> None:
+    """Bench align's seed 2 on arm4 (0.3 px noise, perturbed models): the Kalman law timed out
+    when it fed its noise-only estimate forward; gated to significant motion it aligns."""
+    from picker.bench.trials import BENCH_PERTURBATION
+
+    tr = run_trial(
+        2, config=align_config(law="kalman"), noise_px=0.3, perturbation=BENCH_PERTURBATION,
+        start_jitter=0.08,
+    )  # fmt: skip
+    assert tr.result.outcome is AlignOutcome.ALIGNED, tr.result.reason
+    assert tr.true_final_rms_px <= 0.5
+
+
 class _Recording:
     """A law that counts its resets (and otherwise is the one it wraps)."""
 

@@ -228,3 +228,19 @@ def test_pi_anti_windup_bounds_the_integral_term() -> None:
 
     integral = _pi_after(CameraActuation(0.04), integral_max=0.01)
     assert np.max(np.abs(1.0 * integral)) == pytest.approx(0.01)
+
+
+def test_kalman_feeds_forward_only_a_significant_velocity() -> None:
+    """On a still target the estimate is noise and nothing is fed forward (the arm's aligner
+    timed out on 2 of 10 still blocks when it was); a real motion passes whole."""
+    rng = np.random.default_rng(3)
+    still = ConstantVelocityKalman(8, dt=1 / 30, accel=0.01, meas=1.5e-3)
+    moving = ConstantVelocityKalman(8, dt=1 / 30, accel=0.01, meas=1.5e-3)
+    fed = []
+    for _ in range(300):
+        noise = rng.normal(0, 1.5e-3, 8)
+        still.update(noise)
+        moving.update(np.full(8, 1.0 / 30) + noise)  # 1/s: ~680 px/s on the sim camera
+        fed.append(np.abs(still.significant_velocity()).max() / still.velocity_sigma)
+    assert np.mean(np.array(fed) == 0) > 0.5 and np.mean(fed) < 0.2
+    np.testing.assert_array_equal(moving.significant_velocity(), moving.velocity)

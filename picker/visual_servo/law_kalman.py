@@ -10,7 +10,10 @@ cycle as the feature motion minus what the camera's own measured velocity explai
 averaged over the two ends of the period; ``v_meas`` the camera twist, or the arm's joint
 read-back through its Jacobian), and filtered by :class:`ConstantVelocityKalman`. With it
 ``ds/dt = -lambda e`` holds again, so the lag ``(1/lambda) ds/dt`` of the proportional law
-vanishes for any target whose feature velocity changes slowly.
+vanishes for any target whose feature velocity changes slowly. Only an estimate that stands
+out of the filter's own noise is fed forward (over 4 sigma in full, none under 2 sigma): on a
+still target the estimate is noise (pixel noise, encoder ticks, model errors), and fed
+forward it would keep the arm moving near s* (on the arm, 0.3 px noise gave 16 px/s).
 
 Example: the filter finds a constant velocity from noisy positions.
     >>> import numpy as np
@@ -73,6 +76,19 @@ class ConstantVelocityKalman:
         """(dim,) estimated velocity [unit/s]."""
         return self.x[:, 1].copy()
 
+    @property
+    def velocity_sigma(self) -> float:
+        """The filter's standard deviation of each velocity estimate [unit/s]."""
+        return float(np.sqrt(self.P[1, 1]))
+
+    def significant_velocity(self) -> F64:
+        """The velocity where it stands out of the filter's noise, zero where it does not:
+        each coordinate weighted by ``clip(|w| / sigma - 2, 0, 2) / 2`` (0 under 2 sigma, 1
+        over 4 sigma, continuous between)."""
+        w = self.velocity
+        weight = np.clip(np.abs(w) / self.velocity_sigma - 2.0, 0.0, 2.0) / 2.0
+        return w * weight
+
     def update(self, displacement: F64) -> None:
         """Predict one period, then correct with the position moved by ``displacement``."""
         self._z = self._z + np.asarray(displacement, dtype=np.float64).reshape(-1)
@@ -102,6 +118,12 @@ class KalmanLaw(PointLaw):
         """The estimated ``ds/dt|target`` (2N,) [1/s], None before the first period."""
         return None if self.filter is None else self.filter.velocity
 
+    @property
+    def feedforward(self) -> F64 | None:
+        """What is fed forward: the estimate where significant
+        (:meth:`ConstantVelocityKalman.significant_velocity`), None before the first period."""
+        return None if self.filter is None else self.filter.significant_velocity()
+
     def _observe(self, features: PointFeatures, q: F64, measured_velocity: F64) -> None:
         """Feed the filter the feature motion of the last period the camera does not explain."""
         if features.Z is None:
@@ -126,7 +148,7 @@ class KalmanLaw(PointLaw):
         L, e = self.task(features)
         self._observe(features, q, measured_velocity)
         lam = as_gain(self.settings.gain)(float(np.max(np.abs(np.linalg.pinv(L) @ e))))
-        ff = self.target_velocity
+        ff = self.feedforward
         e_eff = e if ff is None else e + ff / lam
         return self.actuation.proportional(
             L, e_eff, ConstantGain(lam), q, q if q_cmd is None else q_cmd
