@@ -81,7 +81,7 @@ def bench_align(
         "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
         "failures": dict(reasons),
         # each reruns alone: picker servo align --sim --seed N --arm A --perturb --noise 0.3
-        # --start-jitter 0.08
+        # --start-jitter 0.08 --law L
         "failed_seeds": failed,
         "pixel_noise_px": BENCH_NOISE_PX,
         "perturbation": {k: round(v, 5) for k, v in asdict(BENCH_PERTURBATION).items()},
