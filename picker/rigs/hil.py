@@ -187,7 +187,7 @@ def make_hil_rig(
     scene: str | Path | Scene | None = None,
     seed: int = 0,
     *,
-    arm: str | None = None,
+    arm: str | ServoMap | None = None,
     camera: str | Path | CameraModel | None = None,
     drop: float = 0.0,
     corrupt: float = 0.0,

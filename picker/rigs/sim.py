@@ -91,12 +91,18 @@ class SimRig:
 
 
 def load_rig_parts(
-    scene: str | Path | Scene | None, arm: str | None, camera: str | Path | CameraModel | None
+    scene: str | Path | Scene | None,
+    arm: str | ServoMap | None,
+    camera: str | Path | CameraModel | None,
 ) -> tuple[Scene, ServoMap, ArmModel, CameraModel]:
-    """Scene, servo map, kinematic model and camera model, defaults filled in."""
+    """Scene, servo map, kinematic model and camera model, defaults filled in (``arm``: an
+    arm description's name in ``hardware/``, or a servo map already read: a rig file's)."""
     if not isinstance(scene, Scene):
         scene = load_scene(scene if scene is not None else default_scene_path())
-    servo_map = load_servo_map(data_path("hardware", f"{arm or scene.arm}.toml"))
+    if isinstance(arm, ServoMap):
+        servo_map = arm
+    else:
+        servo_map = load_servo_map(data_path("hardware", f"{arm or scene.arm}.toml"))
     model = ArmModel(servo_map.urdf, servo_map.joint_names)
     if not isinstance(camera, CameraModel):
         camera = load_camera(camera if camera is not None else sim_camera_path())
@@ -118,7 +124,7 @@ def true_parts(
     return horns, true_arm_model(truth, model), true_camera(truth, camera)
 
 
-def rig_truth(spec: str, scene: Scene, arm: str | None, seed: int) -> Truth:
+def rig_truth(spec: str, scene: Scene, arm: str | ServoMap | None, seed: int) -> Truth:
     """The truth ``picker run --truth`` names, checked against the arm and camera it perturbs.
 
     Args:
@@ -141,7 +147,7 @@ def make_rig(
     scene: str | Path | Scene | None = None,
     seed: int = 0,
     *,
-    arm: str | None = None,
+    arm: str | ServoMap | None = None,
     camera: str | Path | CameraModel | None = None,
     randomize_lighting: bool = True,
     belief_model: ArmModel | None = None,
@@ -153,7 +159,8 @@ def make_rig(
     Args:
         scene: a scene file or Scene (default ``sim/default.toml``).
         seed: draws the world (blocks) and the per-frame lighting.
-        arm: an arm description name in ``hardware/`` (overrides the scene's).
+        arm: an arm description name in ``hardware/`` (overrides the scene's), or a
+            servo map (a rig file's: :func:`picker.rigs.open.open_rig`).
         camera: the true camera: a file or model (default ``calibration/sim_camera.yaml``).
         belief_model: the controller's arm model (default: the nominal one, the arm
             description's own camera mount: a hand-eye file measured on a real arm,
