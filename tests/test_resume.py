@@ -152,3 +152,54 @@ def test_a_bad_or_mismatched_report_is_refused(
     err = capsys.readouterr().err
     assert code == 2 and expected in err, err
     assert "Traceback" not in err
+
+
+def test_a_report_of_another_truth_is_refused(tmp_path: Path, capsys) -> None:
+    """The report records the truth the simulated hardware was built to (the file and its
+    hash, or "random" and the drawn truth's hash); a resume on other hardware is refused
+    (the earlier run's blocks lie where that hardware put them), the same file elsewhere
+    is not."""
+    from picker.paths import data_path
+    from picker.rigs.sim import rig_truth
+    from picker.task.launch import check_resume
+    from picker.task.resume import FORMAT, world_state
+
+    worn = data_path("sim", "truths", "worn_arm.toml")
+    scene = load_scene(default_scene_path())
+    ctx = RunContext.of(
+        "sim", default_scene_path(), 1, "arm4", rig_truth(str(worn), scene, None, 1)
+    )
+    assert ctx.truth == str(worn) and ctx.truth_sha256 is not None
+    doc = {"format": FORMAT, "run": ctx.__dict__, "state": "FAULT", "blocks": [],
+           "world": world_state(make_rig(None, 1).world)}  # fmt: skip
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps(doc))
+    base = ["run", "--sim", "--seed", "1", "--detector", "truth", "--resume", str(report)]
+    for extra, words in [
+        ([], f"truth {str(worn)!r} (this run: None)"),
+        (["--truth", "random"], "(this run: 'random')"),
+    ]:
+        assert main([*base, *extra, "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "made by another run" in err and words in err, err
+    # the same truth file under another path: the same hardware
+    copy = tmp_path / "worn.toml"
+    copy.write_bytes(worn.read_bytes())
+    same = RunContext.of(
+        "sim", default_scene_path(), 1, "arm4", rig_truth(str(copy), scene, None, 1)
+    )
+    check_resume(report, same)
+    # a drawn truth: the seed and the draw's hash
+    drawn = RunContext.of(
+        "sim", default_scene_path(), 1, "arm4", rig_truth("random", scene, None, 1)
+    )
+    assert drawn.truth == "random"
+    assert drawn == RunContext.of(
+        "sim", default_scene_path(), 1, "arm4", rig_truth("random", scene, None, 1)
+    )
+    assert (
+        drawn.truth_sha256
+        != RunContext.of(
+            "sim", default_scene_path(), 2, "arm4", rig_truth("random", scene, None, 2)
+        ).truth_sha256
+    )

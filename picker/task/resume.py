@@ -30,6 +30,7 @@ from picker.errors import ConfigError, PickerError, UnreachableError
 from picker.fileio import atomic_write_text
 from picker.geometry import make_T, rot_z
 from picker.interfaces import Rig, WorldSource
+from picker.sim.truth import Truth, dumps_truth
 from picker.task.config import BinPlace
 from picker.task.locate import locate, merge
 from picker.task.machine import PickAndPlace
@@ -50,6 +51,9 @@ class RunContext:
         scene: the scene file; ``scene_sha256`` its contents' hash.
         seed: the simulated world's seed (None on the real arm).
         arm: the arm description (or the real arm's servo map).
+        truth: the truth the simulated hardware was built to: its file, or ``random``
+            (drawn from ``seed``); None: the drawings. ``truth_sha256``: the hash of the
+            file's contents, or of the drawn truth as a truth file writes it.
     """
 
     backend: str
@@ -57,12 +61,27 @@ class RunContext:
     scene_sha256: str
     seed: int | None
     arm: str
+    truth: str | None = None
+    truth_sha256: str | None = None
 
     @staticmethod
-    def of(backend: str, scene_path: str | Path, seed: int | None, arm: str) -> RunContext:
+    def of(
+        backend: str,
+        scene_path: str | Path,
+        seed: int | None,
+        arm: str,
+        truth: Truth | None = None,
+    ) -> RunContext:
         data = Path(scene_path).read_bytes()
         sha = hashlib.sha256(data).hexdigest()
-        return RunContext(backend, str(scene_path), sha, seed, arm)
+        if truth is None:
+            return RunContext(backend, str(scene_path), sha, seed, arm)
+        if Path(truth.path).is_file():
+            name, text = truth.path, Path(truth.path).read_bytes()
+        else:  # drawn: the seed says which; the hash, that the draw is the same
+            name, text = "random", dumps_truth(truth).encode()
+        truth_sha = hashlib.sha256(text).hexdigest()
+        return RunContext(backend, str(scene_path), sha, seed, arm, name, truth_sha)
 
 
 def world_state(world) -> list[dict]:
@@ -174,7 +193,8 @@ def _block(path: Path, i: int, b: object) -> BlockReport:
 
 
 def check_resumable(earlier: EarlierRun, context: RunContext | None) -> None:
-    """A report resumes only a run of the same backend, scene (contents too), seed and arm.
+    """A report resumes only a run of the same backend, scene (contents too), seed, arm
+    and truth (contents too).
 
     Raises:
         PickerError: naming each field that differs, the report's value and this run's.
@@ -187,15 +207,19 @@ def check_resumable(earlier: EarlierRun, context: RunContext | None) -> None:
     diff = [
         f"{k} {earlier.run.get(k)!r} (this run: {v!r})"
         for k, v in ours.items()
-        if earlier.run.get(k) != v and not (k == "scene" and _same_scene(earlier.run, ours))
+        if earlier.run.get(k) != v and not (k in _BY_CONTENT and _same(k, earlier.run, ours))
     ]
     if diff:
         raise PickerError(f"--resume {earlier.path}: made by another run: " + "; ".join(diff))
 
 
-def _same_scene(theirs: dict, ours: dict) -> bool:
-    """The same scene under another path (a relative path from elsewhere): same contents."""
-    return theirs.get("scene_sha256") == ours["scene_sha256"]
+#: Files a report names that may move: the same contents under another path match.
+_BY_CONTENT = ("scene", "truth")
+
+
+def _same(key: str, theirs: dict, ours: dict) -> bool:
+    """The same file under another path (a relative path from elsewhere): same contents."""
+    return ours[key] is not None and theirs.get(f"{key}_sha256") == ours[f"{key}_sha256"]
 
 
 class ResumedPickAndPlace(PickAndPlace):
