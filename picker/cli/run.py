@@ -9,14 +9,13 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from picker.cli._rig_args import DEFAULT_SERVO_MAP, add_rig_option, rig_spec
 from picker.cli.options import add_task_bench_options, positive_int, seed
-from picker.errors import PickerError
+from picker.errors import ConfigError, PickerError
 from picker.fileio import check_destination, check_folder
-from picker.interfaces import Rig
-from picker.sim.scene import Scene
 
 if TYPE_CHECKING:
-    from picker.sim.truth import Truth
+    from picker.rigs.checks import CheckedRig
     from picker.task.interrupts import SigtermGuard
     from picker.task.resume import RunContext
 
@@ -41,14 +40,25 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "report and recording written)."
         ),
     )
+    add_rig_option(p)
     where = p.add_mutually_exclusive_group()
     where.add_argument("--sim", action="store_true", help="simulated arm and camera (default)")
     where.add_argument("--hil", action="store_true", help="real driver, emulated servo bus")
     where.add_argument("--port", help="the real arm's serial port, e.g. /dev/ttyUSB0")
-    p.add_argument("--camera", default="0", help="real camera: device index, video or folder")
-    p.add_argument("--servo-map", default="hardware/arm4.toml", help="real arm's servo map")
-    p.add_argument("--intrinsics", help="real camera's calibration file (picker calibrate camera)")
-    p.add_argument("--mount", help="camera mount file from picker calibrate hand-eye")
+    p.add_argument("--camera", help="real camera: device index, video or folder (default: 0)")
+    p.add_argument(
+        "--servo-map", help=f"the arm's servo map (real arm default: {DEFAULT_SERVO_MAP})"
+    )
+    p.add_argument(
+        "--intrinsics",
+        help="the camera's calibration file (picker calibrate camera): required on the real "
+        "arm; on --sim/--hil what the controller believes (default: the nominal lens)",
+    )
+    p.add_argument(
+        "--mount",
+        help="camera mount file from picker calibrate hand-eye (on --sim/--hil what the "
+        "controller believes; default: the URDF's)",
+    )
     p.add_argument("--scene", help="scene file: blocks and bins (default: sim/default.toml)")
     p.add_argument("--seed", type=seed, default=0, help="simulated world seed (default: 0)")
     p.add_argument("--arm", help="arm description in hardware/ (sim/HIL; default: the scene's)")
@@ -68,8 +78,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     p.add_argument(
         "--detector",
-        default="blocks",
-        help="model folder in models/ (default: %(default)s); 'truth' reads the simulator's "
+        help="model folder in models/ (default: blocks); 'truth' reads the simulator's "
         "ground truth instead, to tell detector errors from the rest",
     )
     p.add_argument("--figures", metavar="DIR", help="write one PNG per alignment here")
@@ -155,20 +164,18 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     # Everything is checked before the rig opens (on the real arm: before the port opens
     # and torque comes on): destinations, the request, the files, the detector.
     _check_options(args)
-    scene = _load_scene(args)
+    from picker.rigs.checks import check_rig
     from picker.task import launch
     from picker.task.config import Table
 
-    table = Table.from_scene(scene)
+    rig_files = check_rig(rig_spec(args), args.seed)  # every file the rig needs, checked
+    table = Table.from_scene(rig_files.scene)
     request = launch.make_request(table, args.sort, args.only, args.count)
-    models = _real_models(args) if args.port else None
-    truth = _truth(args, scene)
-    context = _context(args, scene)
+    _say_truth(args, rig_files)
+    context = _context(rig_files)
     if args.resume:
         launch.check_resume(args.resume, context)
-    detector = args.detector if args.detector == "truth" else launch.load_detector(args.detector)
-    if not isinstance(detector, str):  # "truth": the simulator names every class
-        launch.check_detector_classes(detector, request, args.detector)
+    detector = _detector(rig_files, request)
     configure_logging(args.quiet, args.log_json)
     listener = None
     if args.rerun_save:
@@ -178,7 +185,9 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     figures = Path(args.figures) if args.figures else None
     try:
         # run_task holds the rig in a `with` from here on: on_stop on every way out
-        rig = _open_rig(args, scene, models, truth)
+        from picker.rigs.open import open_rig
+
+        rig = open_rig(rig_files)
         if args.resume:
             res = launch.resume_task(
                 rig, table, request, args.resume, detector, listener=listener,
@@ -223,12 +232,13 @@ def _say_written(figures: list[str], folder: Path | None, recording: Path | None
         print(f"wrote the recording {recording} (open it with: rerun {recording})", file=out)
 
 
-def _context(args: argparse.Namespace, scene: Scene) -> RunContext:
+def _context(rig: CheckedRig) -> RunContext:
     from picker.task.resume import RunContext
 
-    if args.port:
-        return RunContext.of("real", scene.path, None, str(args.servo_map))
-    return RunContext.of("hil" if args.hil else "sim", scene.path, args.seed, args.arm or scene.arm)
+    spec = rig.spec
+    if spec.backend == "real":
+        return RunContext.of("real", rig.scene.path, None, str(spec.servo_map))
+    return RunContext.of(spec.backend, rig.scene.path, rig.seed, rig.servo_map.name, rig.truth)
 
 
 def _check_options(args: argparse.Namespace) -> None:
@@ -238,7 +248,7 @@ def _check_options(args: argparse.Namespace) -> None:
         check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
     if args.figures:
         check_folder(args.figures, what="--figures")
-    if args.port and not args.intrinsics:
+    if args.port and not args.intrinsics and not args.rig:
         raise PickerError("--port needs --intrinsics FILE (the camera's calibration)")
     if args.port and args.detector == "truth":
         raise PickerError("--detector truth needs a simulated camera (--sim or --hil)")
@@ -246,54 +256,29 @@ def _check_options(args: argparse.Namespace) -> None:
         raise PickerError("--truth builds simulated hardware: it needs --sim or --hil")
 
 
-def _load_scene(args: argparse.Namespace) -> Scene:
-    from picker.paths import default_scene_path
-    from picker.sim.scene import load_scene
+def _detector(rig: CheckedRig, request):
+    """The detector the rig names (or ``truth``), checked against the requested classes;
+    from a rig file, the error names its ``task.detector``."""
+    from picker.task import launch
 
-    return load_scene(args.scene if args.scene else default_scene_path())
-
-
-def _real_models(args: argparse.Namespace) -> tuple:
-    """The real arm's servo map, arm model and camera model, checked before the port opens."""
-    from picker.rigs.real import load_models
-
-    return load_models(args.servo_map, args.intrinsics, args.mount)
-
-
-def _truth(args: argparse.Namespace, scene: Scene) -> Truth | None:
-    """The ``--truth`` the simulated hardware is built to, checked before any rig opens."""
-    if not args.truth:
-        return None
-    from picker.rigs.sim import rig_truth
-
-    truth = rig_truth(args.truth, scene, args.arm, args.seed)
-    if not (args.quiet or args.log_json):
-        print(f"simulated hardware built to {truth.path} (the controller sees the nominal files)",
-              file=sys.stderr)  # fmt: skip
-    return truth
-
-
-def _open_rig(
-    args: argparse.Namespace, scene: Scene, models: tuple | None, truth: Truth | None = None
-) -> Rig:
-    """The rig the options name; the last step before the task (nothing checked after)."""
-    if args.port:
-        from picker.hardware.opencv_camera import OpenCVCamera
-        from picker.rigs.real import make_real_rig
-
-        camera = OpenCVCamera(int(args.camera) if args.camera.isdigit() else args.camera)
-        try:
-            return make_real_rig(
-                args.servo_map, camera, args.intrinsics, mount=args.mount, port=args.port,
-                models=models,
-            )  # fmt: skip
-        except BaseException:
-            camera.close()
+    spec = rig.spec
+    name = spec.detector or "blocks"
+    if name == "truth":  # the simulator names every class
+        return name
+    detector = launch.load_detector(name)
+    try:
+        launch.check_detector_classes(detector, request, name)
+    except PickerError as e:
+        if spec.path is None or "detector" in spec.from_flags:
             raise
-    if args.hil:
-        from picker.rigs.hil import make_hil_rig
+        raise ConfigError(
+            spec.path, f"{e} (the bins of {rig.scene.path})", "task.detector"
+        ) from None
+    return detector
 
-        return make_hil_rig(scene, args.seed, arm=args.arm, truth=truth)
-    from picker.rigs.sim import make_rig
 
-    return make_rig(scene, args.seed, arm=args.arm, truth=truth)
+def _say_truth(args: argparse.Namespace, rig: CheckedRig) -> None:
+    """Which truth the simulated hardware is built to (stderr; not with --quiet/--log-json)."""
+    if rig.truth is not None and not (args.quiet or args.log_json):
+        print(f"simulated hardware built to {rig.truth.path} (the controller sees the nominal "
+              "files)", file=sys.stderr)  # fmt: skip

@@ -1,0 +1,77 @@
+"""``--rig FILE``: the rig file option, shared by the commands that build a rig, and the
+flags that override its entries.
+
+:func:`rig_spec` turns a command's arguments into one :class:`~picker.rigs.spec.RigSpec`:
+the rig file's entries (paths relative to it), then every flag given on the command line
+in place of the entry it names (``--mount`` for ``camera.mount``, ``--sim``/``--hil``/
+``--port`` for ``backend``, ...), paths as given (relative to the working folder). A
+command passes only the flags it has; one it lacks stays the file's.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from picker.rigs.spec import ONLY, RigSpec, check_backend, load_rig_spec
+
+__all__ = ["RIG_HELP", "add_rig_option", "rig_spec"]
+
+RIG_HELP = (
+    "a rig file (rigs/NAME/rig.toml: backend, arm, port and baud, servo map, camera, "
+    "intrinsics, mount, scene, detector, truth; paths relative to it), checked whole "
+    "before the rig opens; flags given beside it override its entries"
+)
+
+#: Flags that name a file (paths, relative to the working folder).
+_PATHS = ("servo_map", "intrinsics", "mount", "scene")
+#: Flags taken as given.
+_VALUES = ("camera", "detector", "truth")
+
+#: The real arm's servo map without a rig file or --servo-map.
+DEFAULT_SERVO_MAP = "hardware/arm4.toml"
+
+
+def add_rig_option(p: argparse.ArgumentParser) -> None:
+    """Add ``--rig FILE``."""
+    p.add_argument("--rig", metavar="FILE", help=RIG_HELP)
+
+
+def rig_spec(args: argparse.Namespace) -> RigSpec:
+    """The rig the arguments describe: ``--rig``'s file (if any) with the flags given on
+    top; without one, the flags alone (defaults: the simulated arm of the scene's arm).
+
+    Raises:
+        ConfigError: the rig file is bad, or an entry does not go with the backend (a
+            truth on the real arm), naming the file and key or the flag.
+    """
+    rig = getattr(args, "rig", None)
+    base = load_rig_spec(rig) if rig else RigSpec(path=None)
+    over: dict[str, Any] = {}
+    if getattr(args, "port", None):
+        over["backend"], over["port"] = "real", args.port
+    elif getattr(args, "hil", False):
+        over["backend"] = "hil"
+    elif getattr(args, "sim", False):
+        over["backend"] = "sim"
+    backend = over.get("backend", base.backend)
+    if backend != base.backend:  # the file's entries for its own backend do not carry over
+        over.update({k: None for k, bs in ONLY.items() if backend not in bs and k not in over})
+    arm = getattr(args, "arm", None)
+    if arm and backend != "real":  # --arm: an arm description in hardware/ (sim, HIL)
+        from picker.paths import data_path
+
+        over["servo_map"] = data_path("hardware", f"{arm}.toml")
+    for name in _PATHS + _VALUES:
+        value = getattr(args, name, None)
+        if value is not None:
+            over[name] = Path(value) if name in _PATHS else value
+    spec = replace(
+        base, **over, from_flags=base.from_flags | {k for k, v in over.items() if v is not None}
+    )
+    if spec.backend == "real" and spec.servo_map is None:
+        spec = replace(spec, servo_map=Path(DEFAULT_SERVO_MAP))
+    check_backend(spec)
+    return spec
