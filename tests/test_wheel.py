@@ -47,7 +47,7 @@ def wheel_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for name in ("pyproject.toml", "README.md"):
         shutil.copy2(ROOT / name, src / name)
     skip = shutil.ignore_patterns("__pycache__", "*.pyc", "checkpoint*.pt")
-    for name in ("picker", "hardware", "calibration", "sim", "models"):
+    for name in ("picker", "hardware", "calibration", "sim", "models", "rigs"):
         shutil.copytree(ROOT / name, src / name, ignore=skip)
     dist = tmp / "dist"
     cmd = [sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "--no-build-isolation"]
@@ -115,6 +115,8 @@ def test_wheel_ships_the_detector_and_nothing_else_large(wheel_file: Path) -> No
     assert not large, f"large files in the wheel: {large}"
     assert any(n.endswith("share/picker/sim/default.toml") for n in infos)
     assert any(n.endswith("share/picker/calibration/sim_camera.yaml") for n in infos)
+    for rig in ("sim_arm4", "hil_worn"):  # the example rig files, beside the data they name
+        assert any(n.endswith(f"share/picker/rigs/{rig}/rig.toml") for n in infos), rig
 
 
 def test_installed_wheel_places_a_block_with_the_shipped_detector(
@@ -146,3 +148,19 @@ def test_installed_wheel_places_a_block_with_the_shipped_detector(
     assert report["placed"] == 1, report
     placed = [b for b in report["blocks"] if b["outcome"] == "placed"]
     assert len(placed) == 1 and placed[0]["final_rms_px"] is not None
+
+
+def test_installed_wheel_runs_a_shipped_rig_file(installed: Path, tmp_path: Path) -> None:
+    """``picker run --rig rigs/sim_arm4/rig.toml`` from an empty folder: the rig file comes
+    from the install, and the paths in it (relative to it) find the installed data."""
+    argv = ["run", "--rig", "rigs/sim_arm4/rig.toml", "--count", "1", "--detector", "truth"]
+    r = subprocess.run(
+        [installed / "bin" / "picker", *argv, "--json", "--quiet"],
+        cwd=tmp_path,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout)["placed"] == 1
