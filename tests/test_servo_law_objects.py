@@ -217,6 +217,25 @@ def test_the_cli_offers_the_registry(command: tuple[str, ...]) -> None:
     assert LAW_NAMES == ("ibvs", "pbvs", "pi", "kalman", "broyden")
 
 
+def test_scenario_files_and_align_config_read_the_registry() -> None:
+    from picker.visual_servo.align_result import LAWS
+    from picker.visual_servo.scenario import SCENARIO_SCHEMA
+
+    assert SCENARIO_SCHEMA.fields["law"].fields["name"].choices == LAW_NAMES  # type: ignore[attr-defined]
+    assert LAWS == LAW_NAMES
+    for name in LAW_NAMES:
+        assert align_config(law=name).law == name
+
+
+def test_the_simulator_runs_the_scenarios_law_unless_told_another() -> None:
+    from picker.visual_servo.simulator import ServoSimulation
+
+    railway = load_scenario(data_path("sim", "scenarios", "railway.toml"))
+    assert ServoSimulation(railway).law.name == "pi"
+    assert ServoSimulation(railway, "kalman").law.name == "kalman"
+    assert ServoSimulation(load_scenario(SQUARE)).law.name == "ibvs"  # the default
+
+
 def test_a_bad_law_name_in_align_config_names_the_field_and_value() -> None:
     with pytest.raises(ValueError, match=r"AlignConfig\.law: unknown alignment law 'pid'; "):
         align_config(law="pid")

@@ -12,5 +12,14 @@ their interaction matrices (:mod:`~picker.visual_servo.interaction`), depth sour
 (:mod:`~picker.visual_servo.depth`), gains (:mod:`~picker.visual_servo.gains`), control
 laws (IBVS in camera and joint space, :mod:`~picker.visual_servo.laws`; PBVS,
 :mod:`~picker.visual_servo.pose_task`), and a free-flying camera simulator driven by
-scenario files (:mod:`~picker.visual_servo.scenario`, :mod:`~picker.visual_servo.simulator`).
+scenario files (:mod:`~picker.visual_servo.scenario`, :mod:`~picker.visual_servo.simulator`)
+whose targets may move (:mod:`~picker.visual_servo.target_motion`).
+
+The laws as objects (:mod:`~picker.visual_servo.servo_law`: ``reset(s*)``, then
+``command(features, q, measured velocity)`` on a camera or joint actuation), by name in
+:mod:`~picker.visual_servo.law_registry`: IBVS and PBVS
+(:mod:`~picker.visual_servo.law_proportional`), the integral law
+(:mod:`~picker.visual_servo.law_pi`), estimate-predict-compensate with a Kalman filter
+(:mod:`~picker.visual_servo.law_kalman`) and the Broyden law
+(:mod:`~picker.visual_servo.law_broyden`).
 """
