@@ -295,3 +295,41 @@ def _sub(folder: Path, old: str, new: str) -> None:
     text = p.read_text()
     assert old in text, (old, text)
     p.write_text(text.replace(old, new, 1))
+
+
+class TestArmTools:
+    """``hw status|jog|torque`` and ``calibrate joints`` take the servo map and port from
+    ``--rig`` (the emulated bus on a pty stands in for the arm)."""
+
+    LATENCY = ["--latency-ms", "100"]
+
+    def test_hw_status_reads_the_rigs_port_and_servo_map(self, tmp_path, capsys) -> None:
+        with ServoBusEmulator(load_servo_map(data_path("hardware", "arm4.toml"))) as emu:
+            rig = _rig(tmp_path, "real", arm=f'port = "{emu.port}"', detector="")
+            assert main(["hw", "status", "--once", "--rig", str(rig), *self.LATENCY]) == 0
+        rows = capsys.readouterr().out.splitlines()[2:]
+        assert [r.split()[1] for r in rows] == ["waist", "shoulder", "elbow", "wrist_pitch",
+                                                "gripper"]  # fmt: skip
+
+    def test_calibrate_joints_writes_the_rigs_servo_map(self, tmp_path, monkeypatch, capsys):
+        with ServoBusEmulator(load_servo_map(data_path("hardware", "arm4.toml"))) as emu:
+            rig = _rig(tmp_path, "real", arm=f'port = "{emu.port}"', detector="")
+            poses = iter([2000, 1000, 3000])
+
+            def enter(prompt: str) -> str:
+                emu.servos[1].write("present_position", next(poses))
+                return ""
+
+            monkeypatch.setattr("builtins.input", enter)
+            argv = ["calibrate", "joints", "--joint", "waist", "--rig", str(rig), *self.LATENCY]
+            assert main(argv) == 0
+        assert load_servo_map(rig.parent / "arm4.toml").joints[0].zero_offset_ticks == 2000
+        assert (rig.parent / "arm4.toml.bak").is_file()
+
+    def test_a_rig_at_another_baud_is_refused_before_the_port_opens(self, tmp_path, capsys):
+        with ServoBusEmulator(load_servo_map(data_path("hardware", "arm4.toml"))) as emu:
+            rig = _rig(tmp_path, "real", arm=f'port = "{emu.port}"', detector="")
+            _sub(rig.parent, "baud = 1000000", "baud = 57600")
+            err = _refused(["hw", "torque", "on", "--rig", str(rig), *self.LATENCY], capsys)
+            assert emu.stats["packets_in"] == 0
+        assert f"{rig}: arm.baud: 57600, but {rig.parent / 'arm4.toml'} sets waist" in err, err

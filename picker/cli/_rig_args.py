@@ -17,7 +17,7 @@ from typing import Any
 
 from picker.rigs.spec import ONLY, RigSpec, check_backend, load_rig_spec
 
-__all__ = ["RIG_HELP", "add_rig_option", "rig_spec"]
+__all__ = ["RIG_HELP", "add_rig_option", "fill_arm_args", "rig_spec"]
 
 RIG_HELP = (
     "a rig file (rigs/NAME/rig.toml: backend, arm, port and baud, servo map, camera, "
@@ -75,3 +75,27 @@ def rig_spec(args: argparse.Namespace) -> RigSpec:
         spec = replace(spec, servo_map=Path(DEFAULT_SERVO_MAP))
     check_backend(spec)
     return spec
+
+
+def fill_arm_args(args: argparse.Namespace) -> None:
+    """For the arm tools (``hw status|jog|torque``, ``calibrate joints``, ``calibrate
+    hand-eye --live``): ``args.servo_map`` and ``args.port`` filled in from ``--rig`` where
+    the flags are not given (else the defaults: ``hardware/arm4.toml``, the map's port),
+    the servo map read and checked against the rig's baud before the port opens.
+
+    Raises:
+        ConfigError: the rig file or the servo map is bad, or the baud rates differ.
+    """
+    from picker.rigs.checks import rig_servo_map
+
+    rig = getattr(args, "rig", None)
+    spec = load_rig_spec(rig) if rig else RigSpec(path=None)
+    if args.servo_map is not None:
+        spec = replace(
+            spec, servo_map=Path(args.servo_map), from_flags=spec.from_flags | {"servo_map"}
+        )
+    elif spec.servo_map is None:
+        spec = replace(spec, servo_map=Path(DEFAULT_SERVO_MAP))
+    args.servo_map = str(rig_servo_map(spec, "arm4").path)
+    if args.port is None:
+        args.port = spec.port

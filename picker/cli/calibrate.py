@@ -22,6 +22,7 @@ from picker.cli._calibration_args import (
     check_outputs,
     progress_log,
 )
+from picker.cli._rig_args import fill_arm_args
 from picker.cli.hw import add_arm_args, open_arm
 from picker.cli.options import float_range, int_range, seed
 from picker.errors import OutputError
@@ -37,6 +38,7 @@ def cmd_joints(args: argparse.Namespace) -> int:
     from picker.dynamixel.servo_map import load_servo_map
     from picker.paths import resolve
 
+    fill_arm_args(args)  # --rig: its servo map (written back there) and port, unless given
     # Checked before the arm is touched: a bad destination must not cost the procedure.
     target = args.output or resolve(args.servo_map, "hardware")
     check_destination(target, (".toml",), what="--output" if args.output else "--servo-map")

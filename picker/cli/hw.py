@@ -15,6 +15,7 @@ import sys
 import numpy as np
 
 from picker.cli import group
+from picker.cli._rig_args import add_rig_option, fill_arm_args
 from picker.cli.options import (
     float_range,
     int_range,
@@ -37,12 +38,13 @@ _RETRIES = int_range(0, 100)
 
 def add_arm_args(p: argparse.ArgumentParser) -> None:
     """``--servo-map``, ``--port``, ``--latency-ms``, ``--retries``: shared by the arm tools."""
+    add_rig_option(p)
     p.add_argument(
-        "--servo-map",
-        default=str(data_path("hardware", "arm4.toml")),
-        help="servo map TOML (default: hardware/arm4.toml)",
+        "--servo-map", help="servo map TOML (default: the rig's, else hardware/arm4.toml)"
     )
-    p.add_argument("--port", help="serial device (default: the servo map's [arm] port)")
+    p.add_argument(
+        "--port", help="serial device (default: the rig's arm.port, else the servo map's)"
+    )
     p.add_argument(
         "--latency-ms",
         type=_LATENCY,
@@ -56,6 +58,7 @@ def open_arm(args: argparse.Namespace):
     """A :class:`DynamixelArm` for the parsed ``add_arm_args`` options, opened (pinged)."""
     from picker.hardware.arm import DynamixelArm
 
+    fill_arm_args(args)  # --rig: its servo map and port, unless given
     servo_map = load_servo_map(resolve(args.servo_map, "hardware"))
     arm = DynamixelArm(servo_map, port=args.port, retries=args.retries, latency_ms=args.latency_ms)
     return arm.open()

@@ -35,7 +35,7 @@ from picker.rigs.spec import RigSpec, entry_error
 from picker.sim.scene import Scene, load_scene
 from picker.sim.truth import Truth
 
-__all__ = ["STALE_SLACK_S", "CheckedRig", "check_rig", "stale_mount"]
+__all__ = ["STALE_SLACK_S", "CheckedRig", "check_rig", "rig_servo_map", "stale_mount"]
 
 #: How much older [s] a mount may be than a file it was computed from before it is stale
 #: (FAT and some network filesystems keep modification times to 2 s).
@@ -74,7 +74,7 @@ def check_rig(spec: RigSpec, seed: int = 0) -> CheckedRig:
         ConfigError: the first missing, malformed, mismatched or stale file.
     """
     scene = load_scene(spec.scene if spec.scene is not None else default_scene_path())
-    sm = _servo_map(spec, scene)
+    sm = rig_servo_map(spec, scene.arm)
     urdf = sm.urdf if spec.urdf is None else spec.urdf
     sm = replace(sm, urdf=urdf)
     try:
@@ -101,9 +101,15 @@ def check_rig(spec: RigSpec, seed: int = 0) -> CheckedRig:
     return CheckedRig(spec, seed, scene, sm, model, camera, truth)
 
 
-def _servo_map(spec: RigSpec, scene: Scene) -> ServoMap:
+def rig_servo_map(spec: RigSpec, arm: str) -> ServoMap:
+    """The servo map ``spec`` names (None: ``hardware/<arm>.toml``), read and checked
+    against its ``baud``.
+
+    Raises:
+        ConfigError: the map is bad, or a servo of it is set to another baud rate.
+    """
     if spec.servo_map is None:
-        path = data_path("hardware", f"{scene.arm}.toml")
+        path = data_path("hardware", f"{arm}.toml")
     else:
         path = resolve(spec.servo_map, "hardware")
     sm = load_servo_map(path)
