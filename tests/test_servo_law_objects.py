@@ -276,3 +276,19 @@ def test_command_before_reset_is_an_error() -> None:
         law = make_law(name, _settings(), CameraActuation(0.04))
         with pytest.raises(RuntimeError, match="before reset"):
             law.command(PointFeatures(XY_STAR, Z_STAR), np.zeros(0), np.zeros(6))
+
+
+def test_cli_pbvs_on_a_scene_that_is_no_square_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    from picker.cli import main
+
+    five = tmp_path / "five.toml"
+    text = SQUARE.read_text()
+    five.write_text(
+        text.replace(
+            "  [0.2105, -0.0105, 0.0],\n]", "  [0.2105, -0.0105, 0.0],\n  [0.2, 0.0, 0.0],\n]"
+        )
+    )
+    assert main(["servo", "sim", "--scenario", str(five), "--law", "pbvs"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "five.toml: law 'pbvs'" in err and "square_side" in err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err

@@ -91,7 +91,7 @@ class PbvsLaw(PointLaw):
 
     def __init__(self, settings: LawSettings, actuation: Actuation) -> None:
         if settings.square_side is None:
-            raise ValueError("the pbvs law needs the fiducial square's side (square_side)")
+            raise ValueError("needs 4 points going round a square of known side (square_side)")
         super().__init__(settings, actuation)
 
     def command(
