@@ -333,3 +333,15 @@ class TestArmTools:
             err = _refused(["hw", "torque", "on", "--rig", str(rig), *self.LATENCY], capsys)
             assert emu.stats["packets_in"] == 0
         assert f"{rig}: arm.baud: 57600, but {rig.parent / 'arm4.toml'} sets waist" in err, err
+
+    def test_the_camera_tools_take_the_rigs_camera_and_intrinsics(self, tmp_path, capsys):
+        """No webcam here: device 37 never opens; that the error names it shows the device
+        came from the rig file (and, for hand-eye, that its intrinsics passed for
+        --calibration)."""
+        rig = _rig(tmp_path, "real", camera="device = 37", detector="")
+        err = _refused(["calibrate", "camera", "--live", "--rig", str(rig), "--quiet"], capsys)
+        assert "camera device 37" in err, err
+        argv = ["calibrate", "hand-eye", "--live", "--rig", str(rig), "--quiet"]
+        err = _refused([*argv, "--port", "/dev/ttyNOPE"], capsys)
+        assert "--live needs --calibration" not in err
+        assert "camera device 37 does not open" in err, err

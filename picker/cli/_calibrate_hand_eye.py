@@ -22,6 +22,7 @@ from picker.cli._calibration_args import (
     check_outputs,
     progress_log,
 )
+from picker.cli._rig_args import fill_camera_args
 from picker.cli.hw import add_arm_args, open_arm
 from picker.cli.options import int_range, positive_float, seed
 
@@ -70,6 +71,7 @@ def _live_views(args: argparse.Namespace, board, log) -> HandEyeViews:
     from picker.cli import _calibration_sources as src
     from picker.errors import PickerError
 
+    fill_camera_args(args, "calibration")  # --rig: its camera and intrinsics, unless given
     if not args.calibration:
         raise PickerError("--live needs --calibration (the camera's intrinsics)")
     camera = load_camera(args.calibration)
@@ -227,7 +229,7 @@ def add_hand_eye_parser(cal: argparse._SubParsersAction) -> None:
     src.add_argument("--live", action="store_true", help="real arm (--port) and --device")
     p.add_argument("--poses", help="folder of flange pose files paired by number (rPe1.yaml)")
     p.add_argument("--calibration", help="camera file (--sim: default the sim's true camera)")
-    p.add_argument("--device", default="0", help="camera for --live")
+    p.add_argument("--device", help="camera for --live (default: the rig's, else 0)")
     add_board_args(p, "Default chessboard 9x6, ChArUco 7x5 (--sim: 9x7).")
     p.add_argument(
         "--method",

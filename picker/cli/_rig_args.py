@@ -17,7 +17,7 @@ from typing import Any
 
 from picker.rigs.spec import ONLY, RigSpec, check_backend, load_rig_spec
 
-__all__ = ["RIG_HELP", "add_rig_option", "fill_arm_args", "rig_spec"]
+__all__ = ["RIG_HELP", "add_rig_option", "fill_arm_args", "fill_camera_args", "rig_spec"]
 
 RIG_HELP = (
     "a rig file (rigs/NAME/rig.toml: backend, arm, port and baud, servo map, camera, "
@@ -99,3 +99,20 @@ def fill_arm_args(args: argparse.Namespace) -> None:
     args.servo_map = str(rig_servo_map(spec, "arm4").path)
     if args.port is None:
         args.port = spec.port
+
+
+def fill_camera_args(args: argparse.Namespace, intrinsics: str | None = None) -> None:
+    """For the camera tools (``calibrate camera --live``, ``calibrate hand-eye --live``):
+    ``args.device`` from ``--rig``'s ``camera.device`` where ``--device`` is not given
+    (else ``0``), and the attribute named ``intrinsics`` (e.g. ``calibration``) from its
+    ``camera.intrinsics``.
+
+    Raises:
+        ConfigError: the rig file is bad.
+    """
+    rig = getattr(args, "rig", None)
+    spec = load_rig_spec(rig) if rig else RigSpec(path=None)
+    if args.device is None:
+        args.device = spec.camera if spec.camera is not None else "0"
+    if intrinsics and getattr(args, intrinsics) is None and spec.intrinsics is not None:
+        setattr(args, intrinsics, str(spec.intrinsics))

@@ -22,7 +22,7 @@ from picker.cli._calibration_args import (
     check_outputs,
     progress_log,
 )
-from picker.cli._rig_args import fill_arm_args
+from picker.cli._rig_args import add_rig_option, fill_arm_args, fill_camera_args
 from picker.cli.hw import add_arm_args, open_arm
 from picker.cli.options import float_range, int_range, seed
 from picker.errors import OutputError
@@ -67,6 +67,7 @@ def cmd_camera(args: argparse.Namespace) -> int:
     from picker.calibration.report import format_intrinsics, format_views
     from picker.cli import _calibration_sources as src
 
+    fill_camera_args(args)  # --rig: its camera.device, unless --device is given
     check_outputs(args)
     if (args.sim or args.live) and args.min_views > args.views:
         raise OutputError(
@@ -166,7 +167,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     src.add_argument("--images", help="folder of board images")
     src.add_argument("--live", action="store_true", help="capture from --device")
     src.add_argument("--sim", action="store_true", help="capture with the simulated arm")
-    p.add_argument("--device", default="0", help="camera for --live (index, video, folder)")
+    p.add_argument(
+        "--device", help="camera for --live (index, video, folder; default: the rig's, else 0)"
+    )
+    add_rig_option(p)
     add_board_args(p, "Default chessboard 9x6, ChArUco 7x5 (--sim: 9x7).")
     p.add_argument("--fix-aspect", action="store_true", help="one focal length (fx = fy)")
     p.add_argument(
