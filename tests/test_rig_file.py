@@ -109,6 +109,21 @@ class TestSmoke:
         assert Path(hil.truth.path) == data_path("sim", "truths", "worn_arm.toml")
         assert hil.truth.servos[0].offset_ticks == 37  # the worn arm's waist horn
 
+    def test_open_rig_builds_the_hil_worn_arm_to_its_truth(self) -> None:
+        """The HIL example through open_rig: the driver reads the worn horns' offsets
+        (waist 37 ticks), the controller keeps the nominal camera."""
+        from picker.camera import sim_camera
+        from picker.rigs.hil import HilRig
+        from picker.rigs.open import open_rig
+
+        with open_rig(load_rig_spec(HIL_WORN), seed=1) as rig:
+            assert isinstance(rig, HilRig) and rig.truth is not None
+            ticks = rig.arm.present_ticks()
+            waist = rig.servo_map.joints[0]
+            assert ticks[waist.id] - waist.rad_to_ticks(rig.joints.joint_angles()[0]) == 37
+            assert rig.camera_model.K.tolist() == sim_camera().K.tolist()
+            assert rig.camera.model.fx == pytest.approx(sim_camera().fx * 1.025)
+
     def test_run_rig_places_a_block_from_another_folder(self, tmp_path, monkeypatch, capsys):
         """From a folder where none of the rig's relative paths exist: they are the rig
         file's. ``--detector truth`` overrides the file's (the shipped model) for speed."""

@@ -116,13 +116,6 @@ class RigSpec:
     truth: str | None = None
     from_flags: frozenset[str] = field(default_factory=frozenset)
 
-    def where(self, name: str) -> str:
-        """Where a field's value came from, for messages: ``rig.toml: camera.mount`` or
-        the flag (``--mount``)."""
-        if self.path is None or name in self.from_flags:
-            return FLAGS.get(name, f"--{name}")
-        return f"{self.path}: {KEYS[name]}"
-
 
 #: Each field's key in the rig file, and the flag that overrides it.
 KEYS = {
