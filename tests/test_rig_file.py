@@ -360,3 +360,18 @@ class TestArmTools:
         err = _refused([*argv, "--port", "/dev/ttyNOPE"], capsys)
         assert "--live needs --calibration" not in err
         assert "camera device 37 does not open" in err, err
+
+
+class TestSimRender:
+    def test_sim_render_of_a_rig_file(self, tmp_path, capsys) -> None:
+        """``sim render --rig``: the nominal sim rig renders the frame ``sim render`` does;
+        the worn HIL rig renders through its true lens and mount, unlike ``--hil``."""
+        names = ("plain", "nominal", "hil", "worn")
+        plain, nominal, hil, worn = (tmp_path / f"{n}.png" for n in names)
+        for argv, out in [([], plain), (["--rig", str(SIM_ARM4)], nominal), (["--hil"], hil),
+                          (["--rig", str(HIL_WORN)], worn)]:  # fmt: skip
+            assert main(["sim", "render", *argv, "--seed", "1", "--out", str(out)]) == 0
+        assert "HIL: driver on" in capsys.readouterr().out
+        a, b, h, w = (cv2.imread(str(p)).astype(int) for p in (plain, nominal, hil, worn))
+        assert (a == b).all()
+        assert abs(h - w).mean() > 5 * abs(a - h).mean()  # the truth moved the view

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import cv2
 
 from picker.cli import group
+from picker.cli._rig_args import add_rig_option, rig_spec
 from picker.cli.options import positive_int, seed
+from picker.errors import PickerError
 from picker.fileio import atomic_write_bytes, atomic_write_text, check_destination
-from picker.paths import default_scene_path
 
 
 def add_rerun_args(p: argparse.ArgumentParser) -> None:
@@ -38,6 +38,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "camera model, with randomised lighting and sensor noise)."
         ),
     )
+    add_rig_option(p)
     p.add_argument("--scene", help="scene file (default: sim/default.toml)")
     p.add_argument(
         "--seed",
@@ -77,28 +78,33 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 def cmd_render(args: argparse.Namespace) -> int:
     from picker.camera import sim_camera
-    from picker.rigs.sim import make_rig
-    from picker.sim.scene import load_scene
+    from picker.rigs.hil import HilRig
+    from picker.rigs.open import open_rig
+    from picker.rigs.sim import SimRig
     from picker.viz.rerun_log import draw_truth, log_rig
 
-    scene = Path(args.scene) if args.scene else default_scene_path()
+    # --truth here is the JSON written, not a truth file: rig_spec sees only the rig flags
+    spec = rig_spec(argparse.Namespace(rig=args.rig, hil=args.hil, scene=args.scene, arm=args.arm))
+    if spec.backend == "real":
+        raise PickerError(f"{spec.path}: a real rig: sim render needs --hil or a sim/hil rig")
     # Every destination checked before the render (and before a HIL emulator starts).
     out = check_destination(args.out, (".png",), what="--out")
     if args.truth:
         check_destination(args.truth, (".json",), what="--truth")
     if args.rerun_save:
         check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
-    if args.hil:
-        from picker.rigs.hil import make_hil_rig
-
-        with make_hil_rig(scene, args.seed, arm=args.arm) as hil:
+    opened = open_rig(spec, args.seed)  # the files checked first
+    assert isinstance(opened, SimRig | HilRig)
+    block_side = opened.scene.block_side
+    rig = None
+    if isinstance(opened, HilRig):
+        with opened as hil:
             frame, truth = hil.camera.read_with_truth()
             print(
                 f"HIL: driver on {hil.emulator.port}, {len(hil.servo_map.servos)} emulated servos"
             )
-        rig = None
     else:
-        rig = make_rig(scene, args.seed, arm=args.arm)
+        rig = opened
         frame, truth = rig.camera.read_with_truth()
     image = draw_truth(frame.image, truth) if args.overlay else frame.image
     ok, buf = cv2.imencode(".png", image)
@@ -111,7 +117,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             log_rig(rec, rig, frame.image, truth)
         else:  # HIL: the rig is closed; log what the camera saw
             cam = sim_camera()
-            rec.log_blocks(truth, load_scene(scene).block_side)
+            rec.log_blocks(truth, block_side)
             rec.log_camera(truth.T_world_camera, cam.K, (cam.width, cam.height), frame.image)
         rec.close()
     in_view = truth.in_view()
