@@ -13,6 +13,7 @@ from picker.cli._rig_args import DEFAULT_SERVO_MAP, add_rig_option, rig_spec
 from picker.cli.options import add_task_bench_options, positive_int, seed
 from picker.errors import ConfigError, PickerError
 from picker.fileio import check_destination, check_folder
+from picker.visual_servo.law_registry import LAW_NAMES
 
 if TYPE_CHECKING:
     from picker.rigs.checks import CheckedRig
@@ -80,6 +81,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         "--detector",
         help="model folder in models/ (default: blocks); 'truth' reads the simulator's "
         "ground truth instead, to tell detector errors from the rest",
+    )
+    p.add_argument(
+        "--law",
+        choices=LAW_NAMES,
+        default=LAW_NAMES[0],
+        help="the alignment's servo-phase law (see `picker servo align --help`; "
+        "default: %(default)s)",
     )
     p.add_argument("--figures", metavar="DIR", help="write one PNG per alignment here")
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run for the rerun viewer")
@@ -166,8 +174,9 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     _check_options(args)
     from picker.rigs.checks import check_rig
     from picker.task import launch
-    from picker.task.config import Table
+    from picker.task.config import Table, TaskConfig
 
+    cfg = TaskConfig(align_law=args.law)
     rig_files = check_rig(rig_spec(args), args.seed)  # every file the rig needs, checked
     table = Table.from_scene(rig_files.scene)
     request = launch.make_request(table, args.sort, args.only, args.count)
@@ -191,12 +200,12 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
         if args.resume:
             res = launch.resume_task(
                 rig, table, request, args.resume, detector, listener=listener,
-                figures=figures, context=context, save_to=args.report,
+                figures=figures, context=context, save_to=args.report, cfg=cfg,
             )  # fmt: skip
         else:
             res = launch.run_task(
                 rig, table, request, detector, listener=listener, figures=figures,
-                context=context, report_path=args.report,
+                context=context, report_path=args.report, cfg=cfg,
             )  # fmt: skip
     finally:
         guard.disarm()  # the arm is stopped: the report and recording are written whatever

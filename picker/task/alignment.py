@@ -11,11 +11,12 @@ from picker.visual_servo.align import AlignConfig, AlignOutcome, AlignResult
 
 def task_align_config(table: Table, cfg: TaskConfig) -> AlignConfig:
     """The aligner's settings for the task: the table's fiducial square, the task's
-    tolerance [px], and lost frames held for ``cfg.reacquire_s`` before giving up."""
+    tolerance [px] and law, and lost frames held for ``cfg.reacquire_s`` before giving up."""
     return AlignConfig(
         square_side=table.square_side,
         lost_frames_max=max(1, round(cfg.reacquire_s / AlignConfig.dt)),
         tol_px=cfg.align_tol_px,
+        law=cfg.align_law,
     )
 
 

@@ -20,6 +20,8 @@ class TaskConfig:
     Heights are of the tool frame (between the fingertips) above the table, except
     ``approach_height`` and ``look_height``, the camera's above the block's top face (the
     height of the alignment itself is s*'s, taught with the desired features).
+    ``align_law`` is the alignment's servo-phase law, a name in
+    :mod:`~picker.visual_servo.law_registry` (``picker run --law``).
     """
 
     survey_yaws: tuple[float, ...] = (0.0, 0.45, -0.45)  # waist turns of the survey pose [rad]
@@ -27,6 +29,7 @@ class TaskConfig:
     approach_height: float = 0.20  # camera above the block's top face before aligning [m]
     pregrasp_clearance: float = 0.05  # tool above the grasp pose before the descent [m]
     align_tol_px: float = 1.0  # RMS error that counts as aligned (0.35 mm at 0.24 m)
+    align_law: str = "ibvs"
     look_height: float = 0.10  # camera above the block's top for the grasp's last look [m]
     lift_height: float = 0.09  # tool above the table while carrying [m]
     place_clearance: float = 0.008  # block bottom above the bin floor at release [m]
@@ -42,6 +45,11 @@ class TaskConfig:
     frame_timeout_s: float = 0.2  # no fresh camera frame for this long: stop
     move_timeout_s: float = 8.0
     move_tol: float = 0.01  # rad
+
+    def __post_init__(self) -> None:
+        from picker.visual_servo.law_registry import check_law_name
+
+        check_law_name(self.align_law, "TaskConfig.align_law")
 
 
 def parse_sort(text: str | None, classes: Sequence[str], bins: Mapping[str, str]) -> dict[str, str]:
