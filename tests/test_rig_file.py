@@ -193,6 +193,17 @@ class TestRefusedBeforeTheRigOpens:
         assert f"error: {rig}: {key}: " in err and words in err, err
         assert not never_opened
 
+    def test_an_arm_description_without_the_servo_maps_joints(
+        self, tmp_path, never_opened, capsys
+    ) -> None:
+        rig = _rig(tmp_path)
+        urdf = rig.parent / "arm4.urdf"
+        urdf.write_text(urdf.read_text().replace('joint name="elbow"', 'joint name="knee"'))
+        err = _refused(["run", "--rig", str(rig)], capsys)
+        assert f"{rig}: arm.urdf: {urdf}: joints ['elbow'] not in the URDF" in err, err
+        assert f"for the joints of {rig.parent / 'arm4.toml'}" in err
+        assert not never_opened
+
     def test_intrinsics_of_another_image_size_than_the_simulated_camera(
         self, tmp_path, never_opened, capsys
     ) -> None:

@@ -75,26 +75,30 @@ def check_rig(spec: RigSpec, seed: int = 0) -> CheckedRig:
     """
     scene = load_scene(spec.scene if spec.scene is not None else default_scene_path())
     sm = rig_servo_map(spec, scene.arm)
-    urdf = sm.urdf if spec.urdf is None else spec.urdf
-    sm = replace(sm, urdf=urdf)
-    try:
-        nominal = ArmModel(urdf, sm.joint_names)
-    except ConfigError as e:
-        raise entry_error(spec, "urdf", f"{e} (the joints of {sm.path})") from None
+    if spec.urdf is not None:  # the rig's arm description in place of the servo map's
+        sm = replace(sm, urdf=spec.urdf)
+        try:
+            nominal = ArmModel(sm.urdf, sm.joint_names)
+        except ConfigError as e:
+            raise entry_error(spec, "urdf", f"{e} (for the joints of {sm.path})") from None
+    else:
+        nominal = ArmModel(sm.urdf, sm.joint_names)
+    # user paths as given, else the same name among the shipped data (as the flags did)
+    mount = None if spec.mount is None else resolve(spec.mount, "calibration")
+    intrinsics = None if spec.intrinsics is None else resolve(spec.intrinsics, "calibration")
     if spec.backend == "real":
-        model = calibrated_model(
-            nominal, None if spec.mount is None else resolve(spec.mount, "calibration")
-        )
+        model = calibrated_model(nominal, mount)
     else:  # a hand-eye file of the real arm does not describe the simulator's
-        model = nominal if spec.mount is None else apply_mount(nominal, load_mount(spec.mount))
+        model = nominal if mount is None else apply_mount(nominal, load_mount(mount), mount)
     camera = None
-    if spec.intrinsics is not None:
-        camera = load_camera(resolve(spec.intrinsics, "calibration"))
-        _check_size(spec, camera)
+    if intrinsics is not None:
+        camera = load_camera(intrinsics)
+        _check_size(spec, camera, intrinsics)
     elif spec.size is not None and spec.backend != "real":
-        _check_size(spec, load_camera(sim_camera_path()))
-    if spec.mount is not None:
-        stale_mount(spec, sm)
+        _check_size(spec, load_camera(sim_camera_path()), sim_camera_path())
+    if mount is not None:
+        stale_mount(spec, mount, [("servo map", sm.path), ("URDF", sm.urdf)]
+                    + ([("intrinsics", intrinsics)] if intrinsics is not None else []))  # fmt: skip
     truth = None
     if spec.truth is not None:
         truth = rig_truth(spec.truth, scene, sm, seed)
@@ -122,11 +126,10 @@ def rig_servo_map(spec: RigSpec, arm: str) -> ServoMap:
     return sm
 
 
-def _check_size(spec: RigSpec, camera: CameraModel) -> None:
-    """``camera.size`` against the intrinsics; a simulated rig's intrinsics against the
-    simulated camera (it renders at its own size)."""
+def _check_size(spec: RigSpec, camera: CameraModel, source: Path) -> None:
+    """``camera.size`` against the intrinsics (``camera``, read from ``source``); a
+    simulated rig's intrinsics against the simulated camera (it renders at its own size)."""
     size = (camera.width, camera.height)
-    source = spec.intrinsics if spec.intrinsics is not None else sim_camera_path()
     if spec.size is not None and tuple(spec.size) != size:
         w, h = spec.size
         raise entry_error(
@@ -143,18 +146,16 @@ def _check_size(spec: RigSpec, camera: CameraModel) -> None:
             )
 
 
-def stale_mount(spec: RigSpec, servo_map: ServoMap) -> None:
+def stale_mount(spec: RigSpec, mount: Path, sources: list[tuple[str, Path]]) -> None:
     """Refuse a mount file older than a file it was computed from (module docstring).
 
+    Args:
+        sources: what the mount was computed from: (what, file) pairs.
+
     Raises:
-        ConfigError: naming the mount, the newer file and both times' difference.
+        ConfigError: naming the mount, the newer file and how much newer it is.
     """
-    assert spec.mount is not None
-    mount = Path(spec.mount)
     t_mount = mount.stat().st_mtime
-    sources = [("servo map", servo_map.path), ("URDF", servo_map.urdf)]
-    if spec.intrinsics is not None:
-        sources.append(("intrinsics", Path(spec.intrinsics)))
     for what, src in sources:
         newer = Path(src).stat().st_mtime - t_mount
         if newer > STALE_SLACK_S:
