@@ -1,4 +1,12 @@
-"""``picker bench align`` and ``picker bench loop``: alignment accuracy and control-cycle time."""
+"""``picker bench align`` and ``picker bench loop``: alignment accuracy and control-cycle time.
+
+``bench align --miscalibrate F`` builds the simulated hardware off the controller's
+calibration instead of perturbing the controller's models a little: focal length (fx, fy
+times ``1 +- F``, one sign), distortion (k1, k2 times ``1 +- F``, another sign), the camera
+mount (``10 F`` mm and ``10 F`` deg, random directions) and each joint's zero (``10 F`` deg,
+random sign, whole ticks), drawn per trial (:mod:`picker.bench.miscalibration`); the JSON's
+``miscalibration`` names the magnitudes.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +14,13 @@ import math
 import sys
 from collections import Counter
 from dataclasses import asdict
+from functools import partial
 
 import numpy as np
 
 from picker.bench.baseline import hsv_components_ms
-from picker.bench.trials import BENCH_PERTURBATION, align_config, run_trial
+from picker.bench.miscalibration import Miscalibration, miscalibration_rng
+from picker.bench.trials import BENCH_PERTURBATION, Perturbation, align_config, run_trial
 from picker.visual_servo.align import AlignError
 from picker.visual_servo.law_registry import LAW_NAMES
 
@@ -24,31 +34,38 @@ def bench_align(
     arm: str | None = None,
     progress: bool = True,
     law: str = LAW_NAMES[0],
+    miscalibrate: float | None = None,
 ) -> dict:
     """Random worlds and start poses, noisy pixels, perturbed controller models; the servo
     phase runs ``law`` (a registry name).
 
     Each trial: a world from seed ``seed + i``; the start pose jittered around the survey
     pose; centroid noise sigma 0.3 px; the controller's focal length and principal point
-    off by up to 3 % and its camera mount by up to 3 mm / 2 deg. Success: the loop
-    declares convergence within 10 sim seconds without losing the block. The final RMS
-    error is measured on the renderer's true fiducial centres against s*.
+    off by up to 3 % and its camera mount by up to 3 mm / 2 deg, or, with ``miscalibrate``
+    F, the hardware built off the controller's nominal calibration by F (module
+    docstring). Success: the loop declares convergence within 10 sim seconds without
+    losing the block. The final RMS error is measured on the renderer's true fiducial
+    centres against s*.
     """
     cfg = align_config(law=law)  # the default scene's blocks
+    mis = Miscalibration(miscalibrate) if miscalibrate is not None else None
+    perturbation = BENCH_PERTURBATION if mis is None else Perturbation()
     ok: list[bool] = []
     rms: list[float] = []
     conv: list[float] = []
     failed: list[int] = []
     reasons: Counter[str] = Counter()
     for i in range(trials):
+        truth = None if mis is None else partial(mis.truth, rng=miscalibration_rng(seed + i))
         try:
             tr = run_trial(
                 seed + i,
                 arm=arm,
                 config=cfg,
                 noise_px=BENCH_NOISE_PX,
-                perturbation=BENCH_PERTURBATION,
+                perturbation=perturbation,
                 start_jitter=BENCH_START_JITTER,
+                truth=truth,
             )
         except AlignError as e:  # no block in view, or none the arm can align on
             ok.append(False)
@@ -81,10 +98,11 @@ def bench_align(
         "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
         "failures": dict(reasons),
         # each reruns alone: picker servo align --sim --seed N --arm A --perturb --noise 0.3
-        # --start-jitter 0.08 --law L
+        # --start-jitter 0.08 --law L (--miscalibrate F in place of --perturb)
         "failed_seeds": failed,
         "pixel_noise_px": BENCH_NOISE_PX,
-        "perturbation": {k: round(v, 5) for k, v in asdict(BENCH_PERTURBATION).items()},
+        "perturbation": {k: round(v, 5) for k, v in asdict(perturbation).items()},
+        "miscalibration": None if mis is None else mis.as_dict(),
         "desired_height_m": cfg.height,
         "desired_height_no_roll_m": cfg.yaw_free_height,
     }

@@ -19,13 +19,15 @@ from typing import Any
 import numpy as np
 
 from picker.camera import CameraModel
+from picker.dynamixel.servo_map import ServoMap
 from picker.geometry import exp_twist
 from picker.interfaces import Frame
 from picker.kinematics import ArmModel
 from picker.paths import default_scene_path
-from picker.rigs.sim import SimRig, make_rig
+from picker.rigs.sim import SimRig, load_rig_parts, make_rig
 from picker.sim.render import FrameTruth
 from picker.sim.scene import Scene, load_scene
+from picker.sim.truth import Truth
 from picker.visual_servo.align import (
     AlignConfig,
     Aligner,
@@ -138,6 +140,7 @@ def run_trial(
     start_jitter: float = 0.0,
     on_frame: Callable[[Frame, SimRig], None] | None = None,
     desired_px: np.ndarray | None = None,
+    truth: Callable[[ServoMap, CameraModel], Truth] | None = None,
 ) -> Trial:
     """Build a rig from ``seed``, perturb the controller, jitter the start pose, align.
 
@@ -146,21 +149,27 @@ def run_trial(
         config: the loop's parameters (default :func:`align_config` of the scene); its
             ``square_side`` must be the scene's.
         noise_px: sigma of the centroid noise added to each measurement [px].
+        perturbation: the controller's models off the nominal ones by up to this.
         start_jitter: uniform +-range added to each survey joint angle [rad].
+        truth: the hardware as built, from the nominal servo map and camera (e.g. a
+            :class:`~picker.bench.miscalibration.Miscalibration`'s); default: as drawn.
 
     Raises:
         ValueError: ``config.square_side`` is not the scene's fiducial square.
     """
     rng = np.random.default_rng(seed + 1_000_003)
-    rig = make_rig(scene, seed, arm=arm)
+    if truth is not None:
+        scene, servo_map, _, camera = load_rig_parts(scene, arm, None)
+        rig = make_rig(scene, seed, arm=servo_map, truth=truth(servo_map, camera))
+    else:
+        rig = make_rig(scene, seed, arm=arm)
     if start_jitter > 0:
         q0 = rig.model.clamp(
             rig.q_home + rng.uniform(-start_jitter, start_jitter, rig.q_home.shape)
         )
         rig.arm.set_state(q0)
-    rig.model, rig.camera_model = perturbed_models(
-        rig.true_model, rig.camera.model, perturbation, rng
-    )
+    # The belief is the nominal models (without a truth, also the hardware's) perturbed.
+    rig.model, rig.camera_model = perturbed_models(rig.model, rig.camera_model, perturbation, rng)
     side = scene_square_side(rig.scene)
     cfg = config if config is not None else AlignConfig(square_side=side)
     if not math.isclose(cfg.square_side, side, rel_tol=1e-9):

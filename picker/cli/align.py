@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 
 import numpy as np
 
@@ -55,6 +56,7 @@ def _register_align(servo: argparse._SubParsersAction) -> None:
         action="store_true",
         help="controller models off as in `bench align` (3 %%, 3 mm, 2 deg)",
     )
+    _add_miscalibrate(p)
     p.add_argument(
         "--start-jitter",
         type=float_range(0, 1),
@@ -111,6 +113,7 @@ def _register_benches(bench: argparse._SubParsersAction) -> None:
         default=LAW_NAMES[0],
         help="servo-phase law (default: %(default)s)",
     )
+    _add_miscalibrate(b)
     b.set_defaults(func=cmd_bench_align)
 
     lb = bench.add_parser(
@@ -128,6 +131,17 @@ def _register_benches(bench: argparse._SubParsersAction) -> None:
     lb.set_defaults(func=cmd_bench_loop)
 
 
+def _add_miscalibrate(p: argparse.ArgumentParser) -> None:
+    from picker.bench.miscalibration import MISCALIBRATE_HELP
+
+    p.add_argument(
+        "--miscalibrate",
+        type=float_range(0, 1, hi_open=True),
+        metavar="F",
+        help=MISCALIBRATE_HELP,
+    )
+
+
 def _need_sim(args: argparse.Namespace, what: str) -> None:
     if not args.sim:
         raise PickerError(
@@ -138,6 +152,7 @@ def _need_sim(args: argparse.Namespace, what: str) -> None:
 
 def cmd_align(args: argparse.Namespace) -> int:
     _need_sim(args, "picker servo align")
+    from picker.bench.miscalibration import Miscalibration, miscalibration_rng
     from picker.bench.trials import BENCH_PERTURBATION, Perturbation, align_config, run_trial
     from picker.visual_servo.teach import load_taught
     from picker.viz.align_plot import save_alignment_png
@@ -147,7 +162,11 @@ def cmd_align(args: argparse.Namespace) -> int:
     check_destination(args.out, (".png",), what="--out")
     if args.rerun_save:
         check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
+    if args.perturb and args.miscalibrate is not None:
+        raise PickerError("--perturb and --miscalibrate are two ways to be off: give one")
     desired = load_taught(args.desired) if args.desired else None
+    mis = None if args.miscalibrate is None else Miscalibration(args.miscalibrate)
+    truth = None if mis is None else partial(mis.truth, rng=miscalibration_rng(args.seed))
     rec = open_rerun(args, "picker-servo-align")
 
     def log(frame, rig) -> None:
@@ -164,6 +183,7 @@ def cmd_align(args: argparse.Namespace) -> int:
         on_frame=log,
         desired_px=desired,
         start_jitter=args.start_jitter,
+        truth=truth,
     )
     r = tr.result
     if rec is not None:
@@ -209,7 +229,10 @@ def cmd_teach(args: argparse.Namespace) -> int:
 def cmd_bench_align(args: argparse.Namespace) -> int:
     from picker.bench.align import bench_align
 
-    print(json.dumps(bench_align(args.trials, args.seed, args.arm, law=args.law)))
+    result = bench_align(
+        args.trials, args.seed, args.arm, law=args.law, miscalibrate=args.miscalibrate
+    )
+    print(json.dumps(result))
     return 0
 
 
