@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from picker.bench.pick import misplaced_blocks, stacked_blocks
+from picker.bench.pick import misplaced_blocks, stacked_blocks, truly_full
 from picker.camera import load_camera
 from picker.paths import data_path, default_scene_path
 from picker.poses import camera_down
@@ -202,3 +202,23 @@ def test_a_block_missed_among_its_neighbours_is_found_by_surveying_again() -> No
     assert det.hidden.in_bin is not None  # placed, after the second survey
     bins = {b.label: b.name for b in scene.bins}
     assert all(b.in_bin == bins[b.label] for b in rig.world.blocks), report.table()
+
+
+def test_bench_counts_a_full_bin_only_when_the_truth_overfills_it(scene) -> None:
+    """Arm5, seed 0: 'bird bin is full (6 slots)' on a table of 5 birds (misnamed blocks
+    filled it): that block is a failure, not one excused as bound for a full bin."""
+    from picker.task.report import BlockReport, RunReport
+
+    table = Table.from_scene(scene)
+    bird_bin = next(b for b in table.bins if b.label == "bird")
+    cap = capacity(bird_bin, table.block_side)
+    w = make_world(scene, 0)
+    report = RunReport()
+    report.blocks.append(BlockReport("bird-2", "bird", bird_bin.name, (0.2, 0.0), "failed",
+                                     reason=f"{bird_bin.name} is full ({cap} slots)"))  # fmt: skip
+    birds = [b for b in w.blocks if b.label == "bird"]
+    assert len(birds) <= cap and truly_full(report, w, table) == 0
+    others = [b for b in w.blocks if b.label != "bird"]
+    for b in others[: cap + 1 - len(birds)]:
+        b.label = "bird"  # now one more true bird than the bin holds
+    assert truly_full(report, w, table) == 1

@@ -7,7 +7,8 @@ centroid noise added, as in ``bench align``; the rig is built with those beliefs
 counts as placed when the simulator finds it in the bin of its *true* class resting on the
 bin's floor (a mislabelled block in the wrong bin, or one set down on another block, is a
 failure; ``stacked`` counts the latter). Feasible blocks are those the task did not report
-infeasible or bound for a full bin (``bin_full``). ``failures`` lists the blocks the task
+infeasible or bound for a bin that the truth says is full (``bin_full``; one turned away
+from a bin that misnamed blocks filled is a failure). ``failures`` lists the blocks the task
 reported failed, and those the simulator finds in another class's bin (the task thinks
 them placed).
 """
@@ -32,6 +33,7 @@ from picker.sim.world import World
 from picker.task.config import Table
 from picker.task.launch import load_detector, make_request
 from picker.task.machine import PickAndPlace
+from picker.task.report import RunReport
 
 
 class TruthRig(Rig, WorldSource, Protocol):
@@ -78,6 +80,27 @@ def misplaced_blocks(world: World, truth_bins: dict[str, str]) -> list[dict]:
     ]  # fmt: skip
 
 
+def truly_full(report: RunReport, world: World, table: Table) -> int:
+    """Blocks the task turned away from a full bin that the truth says did not fit.
+
+    A bin of capacity c for class L turns away at most ``n_L - c`` of the ``n_L`` true L
+    blocks; more means blocks were misnamed L (they are failures, left in ``feasible``).
+    """
+    from collections import Counter
+
+    from picker.task.bins import capacity
+
+    turned = Counter(
+        b.bin for b in report.blocks if b.outcome == "failed" and "is full" in b.reason
+    )
+    true_n = Counter(b.label for b in world.blocks)
+    return sum(
+        min(k, max(0, true_n[bin_.label] - capacity(bin_, table.block_side)))
+        for bin_ in table.bins
+        if (k := turned[bin_.name])
+    )
+
+
 def trial_scene(base: Scene, rng: np.random.Generator, default: bool = True) -> Scene:
     """The default scene cut to 3 random classes x 2 blocks, or the given scene as it is."""
     if not default:
@@ -111,7 +134,7 @@ def run_pick_trial(
         n = len(rig.world.blocks)
         wrong_bin = [{"seed": seed, **w} for w in misplaced_blocks(rig.world, truth_bins)]
     infeasible = sum(b.outcome == "infeasible" for b in report.blocks)
-    full = sum(b.outcome == "failed" and "is full" in b.reason for b in report.blocks)
+    full = truly_full(report, rig.world, table)
     fails = [
         {"seed": seed, "block": b.name, "state": b.failed_in, "reason": b.reason}
         for b in report.blocks
