@@ -37,6 +37,17 @@ from picker.sim.world import PlacementError, World, make_world
 MIN_BOX_PX = 6.0
 
 
+def label_ignored(
+    box: tuple[float, float, float, float], visible: float, glyph_visible: float, r: Randomisation
+) -> bool:
+    """The label rule (module docstring): a block is ``ignore`` (COCO iscrowd) with less
+    than ``r.min_visible`` of its outline or ``r.min_glyph_visible`` of its glyph's square
+    in view, or a box side under :data:`MIN_BOX_PX`. Shared by the synthetic labels and
+    the arm's own (:mod:`picker.detection.self_label`)."""
+    small = min(box[2] - box[0], box[3] - box[1]) < MIN_BOX_PX
+    return bool(visible < r.min_visible or glyph_visible < r.min_glyph_visible or small)
+
+
 @dataclass
 class Sample:
     """One labelled image.
@@ -291,12 +302,11 @@ class SynthRenderer:
             g = self._silhouette(bt.T_camera_block, blk.glyph_corners_block(), occ)
             gvis = 0.0 if g is None else g[1]
             box = (x0 * sx, y0 * sy, x1 * sx, y1 * sy)
-            small = min(box[2] - box[0], box[3] - box[1]) < MIN_BOX_PX
             boxes.append(box)
             labels.append(bt.label)
             visible.append(vis)
             glyph.append(gvis)
-            ignore.append(bool(vis < r.min_visible or gvis < r.min_glyph_visible or small))
+            ignore.append(label_ignored(box, vis, gvis, r))
         return Sample(
             image=image,  # type: ignore[arg-type]  # cv2 stubs: image is set above
             jpeg=jpeg,
