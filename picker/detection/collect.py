@@ -1,0 +1,288 @@
+"""Frames the arm labels itself: each frame's blocks boxed from their own fiducial squares
+(:mod:`picker.detection.self_label`), named by ``--class`` or a layout file, written as a
+COCO set the data-set loader reads (``OUT/images/NNNNNN.png``, ``OUT/annotations.json``).
+
+The arm's moves are the caller's (``picker detector collect`` plans survey and approach
+poses with the task's own planners): this module takes the frames as they come,
+:class:`Shot` by :class:`Shot`. ``annotations.json`` is rewritten (atomically) after
+every frame, so a run stopped at any point leaves a readable set with
+``info.interrupted`` set. On a simulated rig each shot carries the renderer's ground
+truth and :class:`TruthCheck` scores the labels against it.
+
+Layout file (TOML; xy in the table's frame [m], the nearest spot within a block side of a
+square names its class; a square near no spot is left unlabelled and counted)::
+
+    [[spot]]
+    xy = [0.20, 0.05]
+    class = "cat"
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from picker.camera import CameraModel
+from picker.detection.coco import read_coco, write_coco
+from picker.detection.config import Randomisation
+from picker.detection.data import Annotation, ImageRecord, LabelledSet
+from picker.detection.self_label import BlockShape, SelfLabel, label_squares
+from picker.errors import ConfigError, OutputError
+from picker.fiducials import FiducialConfig
+from picker.fileio import atomic_write_bytes, check_folder
+from picker.tomlfile import read_toml
+
+__all__ = ["Labeller", "Shot", "Spot", "TruthCheck", "Writer", "collect", "load_layout"]
+
+
+@dataclass(frozen=True)
+class Spot:
+    """A place on the table [m] and the class of the block a person put there."""
+
+    xy: tuple[float, float]
+    label: str
+
+
+def load_layout(path: str | Path, classes: Sequence[str]) -> list[Spot]:
+    """The spots of a layout file (module docstring), each class one of ``classes``.
+
+    Raises:
+        ConfigError: unreadable TOML, no ``[[spot]]``, a spot without a finite ``xy`` pair
+            or with a class not in ``classes`` (naming file, ``spot[i].field`` and value).
+    """
+    doc = read_toml(path, "layout file")
+    spots = doc.get("spot")
+    if not isinstance(spots, list) or not spots:
+        raise ConfigError(path, "expected one or more [[spot]] tables (xy, class)", key="spot")
+    out = []
+    for i, s in enumerate(spots):
+        key = f"spot[{i}]"
+        if not isinstance(s, dict):
+            raise ConfigError(path, f"expected a table, got {s!r:.40}", key=key)
+        unknown = sorted(set(s) - {"xy", "class"})
+        if unknown:
+            raise ConfigError(path, f"unknown key(s) {unknown} (xy, class)", key=key)
+        xy = s.get("xy")
+        if not (
+            isinstance(xy, list)
+            and len(xy) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in xy)
+            and all(math.isfinite(v) for v in xy)
+        ):
+            raise ConfigError(path, f"expected [x, y] in metres, got {xy!r:.40}", key=f"{key}.xy")
+        label = s.get("class")
+        if label not in classes:
+            raise ConfigError(
+                path, f"{label!r:.40} is not a class of the scene {list(classes)}", f"{key}.class"
+            )
+        out.append(Spot((float(xy[0]), float(xy[1])), str(label)))
+    return out
+
+
+@dataclass
+class Shot:
+    """One frame as the arm took it.
+
+    Attributes:
+        image: BGR uint8 at the camera model's size.
+        T_world_camera: the camera's pose from the joint readings (controller's model).
+        what: "survey" or "approach", for the progress lines.
+        truth: the simulated camera's ground truth of this frame (None on real hardware).
+    """
+
+    image: np.ndarray
+    T_world_camera: np.ndarray
+    what: str
+    truth: Any = None
+
+
+@dataclass
+class Labeller:
+    """Boxes and classes of a frame's blocks (one class for all, or a layout's spots)."""
+
+    camera: CameraModel
+    shape: BlockShape
+    fiducials: FiducialConfig
+    rand: Randomisation
+    label: str | None = None
+    spots: list[Spot] = field(default_factory=list)
+    unlabelled: int = 0
+    #: table positions [m] of the blocks seen so far, for the approach views
+    seen: list[np.ndarray] = field(default_factory=list)
+
+    def name(self, xy: np.ndarray) -> str | None:
+        """The class of a block at ``xy`` [m]: ``label``, or the nearest spot's within a side."""
+        if self.label is not None:
+            return self.label
+        best = min(self.spots, key=lambda s: math.dist(s.xy, xy), default=None)
+        if best is None or math.dist(best.xy, xy) > self.shape.side:
+            return None
+        return best.label
+
+    def __call__(self, shot: Shot) -> list[SelfLabel]:
+        out = []
+        for lab in label_squares(shot.image, self.camera, self.shape, self.fiducials, self.rand):
+            xy = (shot.T_world_camera @ lab.T_camera_block)[:2, 3]
+            if all(np.linalg.norm(xy - p) > self.shape.side for p in self.seen):
+                self.seen.append(xy.copy())
+            lab.label = self.name(xy)
+            if lab.label is None:
+                self.unlabelled += 1
+            else:
+                out.append(lab)
+        return out
+
+
+def _iou(a: Sequence[float], b: Sequence[float]) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _whole(b: Any, w: int, h: int, border: float = 2.0) -> bool:
+    x0, y0, x1, y1 = b.box_px
+    inside = x0 >= border and y0 >= border and x1 <= w - 1 - border and y1 <= h - 1 - border
+    return inside and bool(np.all(b.fiducials_visible))
+
+
+@dataclass
+class TruthCheck:
+    """The labels against the simulator's truth. A block is *truly visible* when its
+    outline is whole in the frame (box off the border) and its four fiducials unhidden:
+    a square can be found (a fiducial cut by the border is not); a label matches the
+    unmatched truth box it overlaps most (IoU >= 0.5), else it is a false label."""
+
+    ious: list[float] = field(default_factory=list)
+    correct: int = 0
+    visible: int = 0
+    visible_iou90: int = 0
+    false_labels: int = 0
+
+    def add(self, labels: list[SelfLabel], truth: Any, truth_size: tuple[int, int]) -> None:
+        blocks = [b for b in truth.in_view() if not b.held]
+        taken: set[int] = set()
+        for lab in labels:
+            scored = [(_iou(lab.box, b.box_px), k) for k, b in enumerate(blocks) if k not in taken]
+            iou, k = max(scored, default=(0.0, -1))
+            if iou < 0.5:
+                self.false_labels += 1
+                continue
+            taken.add(k)
+            self.ious.append(iou)
+            self.correct += int(lab.label == blocks[k].label)
+            self.visible_iou90 += int(iou >= 0.9 and _whole(blocks[k], *truth_size))
+        self.visible += sum(1 for b in blocks if _whole(b, *truth_size))
+
+    def summary(self) -> dict[str, Any]:
+        ious = np.array(self.ious)
+        n = len(ious)
+        return {
+            "truth_visible": self.visible,
+            "matched": n,
+            "iou_median": round(float(np.median(ious)), 4) if n else None,
+            "iou_min": round(float(ious.min()), 4) if n else None,
+            # share of the truly visible blocks labelled with IoU >= 0.9
+            "visible_iou90": round(self.visible_iou90 / self.visible, 4) if self.visible else None,
+            "class_accuracy": round(self.correct / n, 4) if n else None,
+            "false_labels": self.false_labels,
+        }
+
+
+class Writer:
+    """``OUT/images/NNNNNN.png`` and ``OUT/annotations.json``, rewritten after each frame.
+
+    Raises:
+        OutputError: ``out`` is a file or not writable; or holds files, unless it holds a
+            set (``annotations.json``) and ``append`` is given (its frames are kept, its
+            classes must be the scene's).
+    """
+
+    def __init__(self, out: str | Path, classes: Sequence[str], append: bool, info: dict) -> None:
+        self.out = check_folder(out, what="--out")
+        self.info = dict(info)
+        self.data = LabelledSet(tuple(classes), [])
+        ann = self.out / "annotations.json"
+        old = sorted(self.out.iterdir()) if self.out.is_dir() else []
+        if ann.is_file() and append:
+            prev = read_coco(ann)
+            extra = [c for c in prev.classes if c not in classes]
+            if extra:
+                raise OutputError(f"--out {out}: its set has classes {extra} not in the scene")
+            self.data.images = prev.images
+        elif old:
+            hint = "give --append to add to its set" if ann.is_file() else "use a new folder"
+            raise OutputError(f"--out {out}: folder is not empty ({old[0].name}, ...); {hint}")
+        self.next = len(self.data.images)
+
+    def add(self, image: np.ndarray, labels: list[SelfLabel]) -> Path:
+        """Write one frame and its labels; the set's JSON rewritten, marked interrupted."""
+        while (path := self.out / "images" / f"{self.next:06d}.png").exists():
+            self.next += 1
+        ok, buf = cv2.imencode(".png", image)
+        if not ok:
+            raise OutputError(f"{path}: PNG encoding failed")
+        atomic_write_bytes(path, buf.tobytes())
+        h, w = image.shape[:2]
+        anns = [Annotation(lab.box, str(lab.label), lab.ignore) for lab in labels]
+        self.data.images.append(ImageRecord(path, w, h, anns))
+        self.next += 1
+        self.save(interrupted=True)
+        return path
+
+    def save(self, interrupted: bool) -> None:
+        write_coco(
+            self.out / "annotations.json", self.data, {**self.info, "interrupted": interrupted}
+        )
+
+
+def collect(
+    shots: Iterable[Shot],
+    labeller: Labeller,
+    writer: Writer,
+    check: TruthCheck | None = None,
+    say: Any = None,
+) -> dict[str, Any]:
+    """Label and write every shot; the set is saved whole however the loop ends.
+
+    Args:
+        shots: the frames, as the arm takes them (the caller stops after N).
+        say: a progress callback taking one line (stderr in the CLI), or None.
+
+    Returns:
+        ``frames``, ``labels`` (boxes written), ``ignored`` (of those, iscrowd),
+        ``unlabelled`` (squares no class was named for), ``out``; on a simulated rig the
+        :meth:`TruthCheck.summary` figures too.
+    """
+    frames = labels = ignored = 0
+    done = False
+    try:
+        for i, shot in enumerate(shots):
+            labs = labeller(shot)
+            path = writer.add(shot.image, labs)
+            if check is not None and shot.truth is not None:
+                check.add(labs, shot.truth, (shot.image.shape[1], shot.image.shape[0]))
+            frames, labels = frames + 1, labels + len(labs)
+            ignored += sum(lab.ignore for lab in labs)
+            if say is not None:
+                say(f"frame {i + 1} ({shot.what}): {len(labs)} label(s) -> {path.name}")
+        done = True
+    finally:
+        writer.save(interrupted=not done)
+    out: dict[str, Any] = {
+        "out": str(writer.out),
+        "frames": frames,
+        "labels": labels,
+        "ignored": ignored,
+        "unlabelled": labeller.unlabelled,
+    }
+    if check is not None:
+        out.update(check.summary())
+    return out
