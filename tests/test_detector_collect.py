@@ -39,11 +39,15 @@ def test_sim_labels_match_the_truth_and_load_as_a_dataset(
     assert s["iou_median"] >= 0.9 and s["iou_min"] >= 0.8  # the brief's bar is 0.8
     assert s["class_accuracy"] == 1.0 and s["false_labels"] == 0
     assert s["matched"] == s["labels"] and s["visible_iou90"] >= 0.9
+    # blocks cut by the border in one view, known from another: iscrowd, where the truth is
+    assert s["elsewhere"] >= 1 and s["elsewhere_iou_median"] >= 0.9
     assert "frame 4 (" in err  # progress on stderr
     data = load_datasets([out])  # what `detector train/eval --data DIR` read
     assert len(data) == 4 and all(im.path.suffix == ".png" for im in data.images)
     labels = [a.label for im in data.images for a in im.annotations]
-    assert len(labels) == s["labels"] and set(labels) == {"cat"}
+    assert len(labels) == s["labels"] + s["elsewhere"] and set(labels) == {"cat"}
+    crowd = [a for im in data.images for a in im.annotations if a.ignore]
+    assert len(crowd) == s["ignored"] + s["elsewhere"]
     info = json.loads((out / "annotations.json").read_text())["info"]
     assert info["interrupted"] is False and "collect" in info["collected"]
 

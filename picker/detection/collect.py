@@ -32,7 +32,7 @@ from picker.camera import CameraModel
 from picker.detection.coco import read_coco, write_coco
 from picker.detection.config import Randomisation
 from picker.detection.data import Annotation, ImageRecord, LabelledSet
-from picker.detection.self_label import BlockShape, SelfLabel, label_squares
+from picker.detection.self_label import BlockShape, SelfLabel, label_squares, outline_at
 from picker.errors import ConfigError, OutputError
 from picker.fiducials import FiducialConfig
 from picker.fileio import atomic_write_bytes, check_folder
@@ -115,6 +115,8 @@ class Labeller:
     unlabelled: int = 0
     #: table positions [m] of the blocks seen so far, for the approach views
     seen: list[np.ndarray] = field(default_factory=list)
+    #: ``T_world_block`` and class of each named block seen whole in some frame
+    known: list[tuple[np.ndarray, str]] = field(default_factory=list)
 
     def name(self, xy: np.ndarray) -> str | None:
         """The class of a block at ``xy`` [m]: ``label``, or the nearest spot's within a side."""
@@ -126,15 +128,37 @@ class Labeller:
         return best.label
 
     def __call__(self, shot: Shot) -> list[SelfLabel]:
+        """The frame's blocks labelled from their own squares (unnamed ones counted)."""
         out = []
         for lab in label_squares(shot.image, self.camera, self.shape, self.fiducials, self.rand):
-            xy = (shot.T_world_camera @ lab.T_camera_block)[:2, 3]
-            if all(np.linalg.norm(xy - p) > self.shape.side for p in self.seen):
+            T = shot.T_world_camera @ lab.T_camera_block
+            xy = T[:2, 3]
+            new = all(np.linalg.norm(xy - p) > self.shape.side for p in self.seen)
+            if new:
                 self.seen.append(xy.copy())
             lab.label = self.name(xy)
             if lab.label is None:
                 self.unlabelled += 1
-            else:
+                continue
+            if new:
+                self.known.append((T, lab.label))
+            out.append(lab)
+        return out
+
+    def elsewhere(self, T_world_camera: np.ndarray, own: list[SelfLabel]) -> list[SelfLabel]:
+        """iscrowd boxes of the known blocks in this frame whose square was not found in it
+        (cut by the border, hidden): their pose from the frame they were seen whole in,
+        through the arm's joint readings. Without them a block in view but unboxed would
+        train as background and its detection count as a false positive."""
+        T_camera_world = np.linalg.inv(T_world_camera)
+        mine = [(T_world_camera @ lab.T_camera_block)[:2, 3] for lab in own]
+        out = []
+        for T_wb, label in self.known:
+            if any(np.linalg.norm(T_wb[:2, 3] - p) <= self.shape.side for p in mine):
+                continue
+            lab = outline_at(T_camera_world @ T_wb, self.camera, self.shape)
+            if lab is not None:
+                lab.label, lab.ignore = label, True
                 out.append(lab)
         return out
 
@@ -165,6 +189,7 @@ class TruthCheck:
     visible: int = 0
     visible_iou90: int = 0
     false_labels: int = 0
+    elsewhere_ious: list[float] = field(default_factory=list)
 
     def add(self, labels: list[SelfLabel], truth: Any, truth_size: tuple[int, int]) -> None:
         blocks = [b for b in truth.in_view() if not b.held]
@@ -181,9 +206,19 @@ class TruthCheck:
             self.visible_iou90 += int(iou >= 0.9 and _whole(blocks[k], *truth_size))
         self.visible += sum(1 for b in blocks if _whole(b, *truth_size))
 
+    def add_elsewhere(self, boxes: list[SelfLabel], truth: Any) -> None:
+        """The iscrowd boxes of blocks known from other frames: each one's best IoU with
+        the truth (the renderer gives no box to a block with a corner past the lens
+        model's fold: those are left out)."""
+        for lab in boxes:
+            self.elsewhere_ious.append(
+                max((_iou(lab.box, b.box_px) for b in truth.in_view()), default=0.0)
+            )
+
     def summary(self) -> dict[str, Any]:
         ious = np.array(self.ious)
         n = len(ious)
+        hit = [v for v in self.elsewhere_ious if v >= 0.5]
         return {
             "truth_visible": self.visible,
             "matched": n,
@@ -193,6 +228,8 @@ class TruthCheck:
             "visible_iou90": round(self.visible_iou90 / self.visible, 4) if self.visible else None,
             "class_accuracy": round(self.correct / n, 4) if n else None,
             "false_labels": self.false_labels,
+            # elsewhere boxes that overlap a truth box (IoU >= 0.5): their median IoU
+            "elsewhere_iou_median": round(float(np.median(hit)), 4) if len(hit) else None,
         }
 
 
@@ -221,9 +258,10 @@ class Writer:
             hint = "give --append to add to its set" if ann.is_file() else "use a new folder"
             raise OutputError(f"--out {out}: folder is not empty ({old[0].name}, ...); {hint}")
         self.next = len(self.data.images)
+        self.frames: list[tuple[ImageRecord, np.ndarray, list[SelfLabel]]] = []
 
-    def add(self, image: np.ndarray, labels: list[SelfLabel]) -> Path:
-        """Write one frame and its labels; the set's JSON rewritten, marked interrupted."""
+    def add(self, image: np.ndarray, labels: list[SelfLabel], T_world_camera: np.ndarray) -> Path:
+        """Write one frame's image and keep its labels (written by :meth:`save`)."""
         while (path := self.out / "images" / f"{self.next:06d}.png").exists():
             self.next += 1
         ok, buf = cv2.imencode(".png", image)
@@ -231,16 +269,24 @@ class Writer:
             raise OutputError(f"{path}: PNG encoding failed")
         atomic_write_bytes(path, buf.tobytes())
         h, w = image.shape[:2]
-        anns = [Annotation(lab.box, str(lab.label), lab.ignore) for lab in labels]
-        self.data.images.append(ImageRecord(path, w, h, anns))
+        rec = ImageRecord(path, w, h, [Annotation(a.box, str(a.label), a.ignore) for a in labels])
+        self.data.images.append(rec)
+        self.frames.append((rec, T_world_camera, labels))
         self.next += 1
-        self.save(interrupted=True)
         return path
 
-    def save(self, interrupted: bool) -> None:
-        write_coco(
-            self.out / "annotations.json", self.data, {**self.info, "interrupted": interrupted}
-        )
+    def save(self, interrupted: bool, elsewhere: Any = None) -> int:
+        """Rewrite ``annotations.json`` (atomically): each frame's own labels, and with
+        ``elsewhere`` (:meth:`Labeller.elsewhere`) the iscrowd boxes of the blocks known
+        from other frames. Returns how many of those it wrote."""
+        extra = 0
+        for rec, T, labels in self.frames:
+            more = elsewhere(T, labels) if elsewhere is not None else []
+            extra += len(more)
+            rec.annotations = [Annotation(a.box, str(a.label), a.ignore) for a in labels + more]
+        info = {**self.info, "interrupted": interrupted}
+        write_coco(self.out / "annotations.json", self.data, info)
+        return extra
 
 
 def collect(
@@ -258,31 +304,38 @@ def collect(
 
     Returns:
         ``frames``, ``labels`` (boxes written), ``ignored`` (of those, iscrowd),
-        ``unlabelled`` (squares no class was named for), ``out``; on a simulated rig the
-        :meth:`TruthCheck.summary` figures too.
+        ``unlabelled`` (squares no class was named for), ``elsewhere`` (iscrowd boxes of
+        blocks known from other frames, not counted in ``labels``), ``out``; on a
+        simulated rig the :meth:`TruthCheck.summary` figures (of ``labels``) too.
     """
-    frames = labels = ignored = 0
+    frames = labels = ignored = elsewhere = 0
+    truths: list[tuple[Any, np.ndarray, list[SelfLabel]]] = []
     done = False
     try:
         for i, shot in enumerate(shots):
             labs = labeller(shot)
-            path = writer.add(shot.image, labs)
+            path = writer.add(shot.image, labs, shot.T_world_camera)
+            writer.save(interrupted=True, elsewhere=labeller.elsewhere)
             if check is not None and shot.truth is not None:
                 check.add(labs, shot.truth, (shot.image.shape[1], shot.image.shape[0]))
+                truths.append((shot.truth, shot.T_world_camera, labs))
             frames, labels = frames + 1, labels + len(labs)
             ignored += sum(lab.ignore for lab in labs)
             if say is not None:
                 say(f"frame {i + 1} ({shot.what}): {len(labs)} label(s) -> {path.name}")
         done = True
     finally:
-        writer.save(interrupted=not done)
+        elsewhere = writer.save(interrupted=not done, elsewhere=labeller.elsewhere)
     out: dict[str, Any] = {
         "out": str(writer.out),
         "frames": frames,
         "labels": labels,
         "ignored": ignored,
         "unlabelled": labeller.unlabelled,
+        "elsewhere": elsewhere,
     }
     if check is not None:
+        for truth, T, labs in truths:  # the final known blocks, as saved
+            check.add_elsewhere(labeller.elsewhere(T, labs), truth)
         out.update(check.summary())
     return out

@@ -31,7 +31,7 @@ from picker.sim.world import Block
 from picker.visual_servo.align_result import fiducial_square_side
 from picker.visual_servo.depth import square_pose
 
-__all__ = ["BlockShape", "SelfLabel", "label_squares", "outline_label"]
+__all__ = ["BlockShape", "SelfLabel", "label_squares", "outline_at", "outline_label"]
 
 
 @dataclass(frozen=True)
@@ -83,21 +83,16 @@ class SelfLabel:
 
 def _hull(camera: CameraModel, T: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, bool] | None:
     """The convex hull (K x 2 float32, distorted px) of the points' images, and whether it
-    is whole. A point past the lens model's fold (it projects nowhere, so it lies outside
-    the image) is pushed out to the image border its pinhole image lies beyond, and the
-    hull is not whole. None when a point is behind the camera."""
+    is whole. A point past the lens model's fold projects nowhere; it lies outside the
+    image, and its pinhole image (further out still) stands in for it: the hull is then
+    not whole. None when a point is behind the camera."""
     P = transform_points(T, pts)
     if np.any(P[:, 2] <= 0):
         return None
     px = camera.project(P)
     bad = ~np.isfinite(px).all(axis=1)
     if bad.any():
-        ideal = P[bad, :2] / P[bad, 2:3] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
-        w, h = camera.width, camera.height
-        px[bad] = np.column_stack([
-            np.where(ideal[:, 0] > camera.cx, max(w, ideal[:, 0].max()), min(0, ideal[:, 0].min())),
-            np.clip(ideal[:, 1], 0, h),
-        ])  # fmt: skip
+        px[bad] = P[bad, :2] / P[bad, 2:3] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
     return cv2.convexHull(px.astype(np.float32)).reshape(-1, 2), not bad.any()
 
 
@@ -126,6 +121,12 @@ def outline_label(sq: Corners, camera: CameraModel, shape: BlockShape) -> SelfLa
     # normal must point at the camera (the block stands below its top face).
     if float(T[:3, 2] @ T[:3, 3]) > 0:
         T = T @ np.diag([1.0, -1.0, -1.0, 1.0])
+    return outline_at(T, camera, shape)
+
+
+def outline_at(T: np.ndarray, camera: CameraModel, shape: BlockShape) -> SelfLabel | None:
+    """The outline label of a block whose top face is at ``T`` (``T_camera_block``); None
+    when it is not in the frame or a corner is behind the camera."""
     found, found_glyph = _hull(camera, T, shape.corners), _hull(camera, T, shape.glyph)
     if found is None or found_glyph is None:
         return None
