@@ -114,6 +114,20 @@ def test_layout_names_its_blocks_and_counts_the_rest(
     assert got == {"bird"}
 
 
+def test_empty_table_stops_after_the_survey(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = default_scene_path().read_text()
+    scene = tmp_path / "empty.toml"
+    scene.write_text(text.replace("count = [3, 5]", "count = [0, 0]", 1))
+    out = tmp_path / "set"
+    args = ("--sim", "--scene", str(scene), "--class", "cat", "--n", "20", "--out", str(out))
+    code, s, err = _run(capsys, *args)
+    assert code == 0, err
+    assert s is not None and s["frames"] == 3 and s["labels"] == 0  # the 3 survey views
+    assert "no block seen in the survey: stopped after 3 of 20 frames" in err
+
+
 def test_labeller_names_the_nearest_spot_within_a_side() -> None:
     scene = load_scene(default_scene_path())
     shape = BlockShape.from_scene(scene)

@@ -118,7 +118,7 @@ def _put_down(world: Any, label: str | None, spots: list, side: float) -> None:
 def _shots(rig: Any, scene: Any, rand: Any, labeller: Any, n: int, seed: int) -> Iterator[Any]:
     """``n`` frames: the survey poses first, then approach views above the blocks seen
     (heights and offsets drawn as the synthetic set's approach views are), again and again
-    until ``n``; stops early when a whole round gives no frame."""
+    until ``n``; stops early when the survey saw no block or a whole round gives no frame."""
     from picker.errors import UnreachableError
     from picker.task.config import TaskConfig
     from picker.task.motion import Mover, UnsafeCommandError
@@ -143,7 +143,9 @@ def _shots(rig: Any, scene: Any, rand: Any, labeller: Any, n: int, seed: int) ->
             taken += 1
             if taken >= n:
                 return
-        if taken == before:
+        if taken == before or not labeller.seen:  # no view left, or no block to approach
+            why = "no block seen in the survey" if not labeller.seen else "no view reachable"
+            print(f"{why}: stopped after {taken} of {n} frames", file=sys.stderr)
             return
 
 
@@ -151,11 +153,11 @@ def _round(
     survey: list, labeller: Any, rng: np.random.Generator, rand: Any, mover: Any, side: float,
     first: bool,
 ) -> Iterator[tuple[np.ndarray, str]]:  # fmt: skip
-    """One round of views: the survey poses (the first round), then one approach view
-    above each block seen; joint angles solved from where the arm is at each."""
+    """One round of views: the survey poses (the first round only), then one approach
+    view above each block seen; joint angles solved from where the arm is at each."""
     from picker.errors import UnreachableError
 
-    if first or not labeller.seen:
+    if first:
         for q in survey:
             yield q, "survey"
     for xy in list(labeller.seen):
