@@ -263,7 +263,7 @@ class SynthRenderer:
                 r.red_distractor_p,
                 self.scene.block_side,
             )
-            if not _near_block(p, world)
+            if not near_block(p, world)
         )
         T_wc = self._pose(rng, world)
         lighting = Lighting.sample(self.lighting, rng)
@@ -362,7 +362,7 @@ class SynthRenderer:
         return (float(box[0]), float(box[1]), float(box[2]), float(box[3])), frac
 
 
-def _near_block(prop: object, world: World) -> bool:
+def near_block(prop: object, world: World) -> bool:
     """A blank cube too close to a block would overlap it (props are drawn beneath)."""
     c = getattr(prop, "center", None)
     if c is None:
