@@ -52,6 +52,16 @@ def test_sim_labels_match_the_truth_and_load_as_a_dataset(
     assert info["interrupted"] is False and "collect" in info["collected"]
 
 
+def test_no_label_on_a_distractor(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # props among the blocks: paper, tape, red fiducial look-alikes, blank cubes
+    out = str(tmp_path / "set")
+    args = ("--sim", "--seed", "3", "--distractors", "12", "--class", "cat", "--n", "4")
+    code, s, err = _run(capsys, *args, "--out", out)
+    assert code == 0, err
+    assert s is not None and s["labels"] >= 4 and s["false_labels"] == 0
+    assert s["matched"] == s["labels"]
+
+
 def test_existing_set_refused_unless_append(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

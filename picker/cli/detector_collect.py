@@ -51,6 +51,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--out", required=True, help="data-set folder (new, or --append)")
     p.add_argument("--append", action="store_true", help="add to the set already in --out")
     p.add_argument("--seed", type=SEED, default=0, help="world and view seed (%(default)s)")
+    p.add_argument(
+        "--distractors",
+        type=int_in(0, 50, "count"),
+        default=None,
+        help="--sim/--hil: props put on the table among the blocks (paper, tape, red "
+        "look-alikes, blank cubes; default: drawn from the scene's [detector] distractors)",
+    )
     p.set_defaults(func=cmd_collect)
 
 
@@ -94,7 +101,9 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
         )
         simulated = hasattr(rig, "world")
         if simulated:
-            _put_down(rig.world, args.label, spots, scene.block_side)  # type: ignore[attr-defined]
+            world = rig.world  # type: ignore[attr-defined]
+            _put_down(world, args.label, spots, scene.block_side)
+            _clutter(world, scene, rand, args.distractors, args.seed)
         check = TruthCheck() if simulated else None
         shots = _shots(rig, scene, rand, labeller, args.n, args.seed)
         return collect(shots, labeller, writer, check, say=lambda s: print(s, file=sys.stderr))
@@ -113,6 +122,24 @@ def _put_down(world: Any, label: str | None, spots: list, side: float) -> None:
         near = [s for s in spots if math.dist(s.xy, xy) <= side]
         if near:
             b.label = min(near, key=lambda s: math.dist(s.xy, xy)).label
+
+
+def _clutter(world: Any, scene: Any, rand: Any, count: int | None, seed: int) -> None:
+    """Distractors on the simulated table, as the synthetic set's (none within reach of
+    a block), so that the truth check sees whether one is ever labelled."""
+    from picker.detection.synth import near_block
+    from picker.sim.distractors import random_props
+
+    rng = np.random.default_rng([seed, 18])
+    if count is None:
+        count = int(rng.integers(rand.distractors[0], rand.distractors[1] + 1))
+    pad = 0.04
+    (x0, x1), (y0, y1) = scene.region_x, scene.region_y
+    props = random_props(
+        rng, count, (x0 - pad, x1 + pad), (y0 - pad, y1 + pad), rand.red_distractor_p,
+        scene.block_side,
+    )  # fmt: skip
+    world.props.extend(p for p in props if not near_block(p, world))
 
 
 def _shots(rig: Any, scene: Any, rand: Any, labeller: Any, n: int, seed: int) -> Iterator[Any]:
