@@ -20,7 +20,7 @@ from picker.errors import UnreachableError
 from picker.fiducials import load_config
 from picker.interfaces import Frame, Rig
 from picker.task.alignment import near_enough, save_figure, task_align_config
-from picker.task.bins import place_yaw
+from picker.task.bins import full_reason, place_yaw
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import tool_yaw
 from picker.task.grasping import (
@@ -33,19 +33,15 @@ from picker.task.grasping import (
 )
 from picker.task.locate import Sighting, locate
 from picker.task.motion import Mover, UnsafeCommandError, tool_down
-from picker.task.plan import new_name, plan_blocks
+from picker.task.plan import plan_blocks
+from picker.task.relabel import bin_full, confirm_class
 from picker.task.report import BlockReport, RunReport
 from picker.task.runner import BlockDetector, StateMachine, TaskListener
 from picker.task.states import Event, State
 from picker.task.survey import survey_again, survey_poses
 from picker.task.targeting import bin_slot, choose_near, grasp_pose, label_at
 from picker.task.watchdog import FreshFrames
-from picker.visual_servo.align import (
-    Aligner,
-    AlignError,
-    AlignOutcome,
-    AlignResult,
-)
+from picker.visual_servo.align import Aligner, AlignError, AlignOutcome, AlignResult
 
 E = Event
 
@@ -179,10 +175,17 @@ class PickAndPlace(StateMachine):
         self._holding = False
         while self._queue:
             b = self._queue.pop(0)
-            if b.outcome is None:
-                self._current = b
-                self._why = f"{b.name} at ({b.xy[0]:.3f}, {b.xy[1]:.3f}) m -> {b.bin}"
-                return E.NEXT
+            if b.outcome is not None:
+                continue
+            bin_ = self.table.bin(b.bin)
+            if bin_full(bin_, self.table.block_side, self._filled):
+                # its planned slot went to a block renamed up close
+                b.outcome, b.failed_in = "failed", "SELECT"
+                b.reason = full_reason(bin_, self.table.block_side)
+                continue
+            self._current = b
+            self._why = f"{b.name} at ({b.xy[0]:.3f}, {b.xy[1]:.3f}) m -> {b.bin}"
+            return E.NEXT
         placed = self.report.placed
         again = self.table.survey_again - self._looks_again
         if survey_again(again, placed - self._placed_at_plan, placed, self.request.count):
@@ -237,11 +240,8 @@ class PickAndPlace(StateMachine):
         if near:
             self.report.events.append(f"{b.name}: aligned to {r.final_error_px:.2f} px (timeout)")
         if r.outcome is AlignOutcome.ALIGNED or near:
-            unwanted = self._confirm_class(r)
-            if unwanted is not None:
-                self._fail(unwanted)
-                b.outcome = "not_requested"  # another class up close: not a failure
-                return E.FAILED
+            if (stop := self._confirm_class(r)) is not None:
+                return stop
             b.final_rms_px = r.final_error_px
             self._aligned = r
             self._why = f"RMS {r.final_error_px:.3f} px"
@@ -256,23 +256,19 @@ class PickAndPlace(StateMachine):
         if self.listener is not None:
             self.listener.frame(frame, self.rig)
 
-    def _confirm_class(self, r: AlignResult) -> str | None:
-        """Detect again at close range, above the aligned block: its class decides the bin.
-
-        Returns a reason to give the block up (a class nobody asked for), else None.
-        """
+    def _confirm_class(self, r: AlignResult) -> Event | None:
+        """Detect again at close range, above the aligned block: its class decides the bin
+        (:mod:`picker.task.relabel`). FAILED when the block is given up, else None."""
         b = self._current
         assert b is not None and self._last_frame is not None
         scale = self.table.block_side / self.table.square_side  # block outline / square
-        label = label_at(self.detector.detect(self._last_frame), r.steps[-1].features_px, scale)
-        if label is None or label == b.label:
+        seen = label_at(self.detector.detect(self._last_frame), r.steps[-1].features_px, scale)
+        stop = confirm_class(b, seen, self.report, self.request, self.table, self._filled)
+        if stop is None:
             return None
-        if not self.request.wants(label):
-            return f"at close range it is a {label}, which was not asked for"
-        old = b.name
-        b.name, b.label, b.bin = new_name(self.report, label), label, self.request.sort[label]
-        self.report.events.append(f"{old} is a {label} at close range: now {b.name}")
-        return None
+        self._fail(stop[1])
+        b.outcome = stop[0]
+        return E.FAILED
 
     def _align_lost(self, reason: str) -> Event:
         b = self._current
