@@ -150,9 +150,11 @@ def _shots(rig: Any, scene: Any, rand: Any, labeller: Any, n: int, seed: int) ->
     from picker.task.config import TaskConfig
     from picker.task.motion import Mover, UnsafeCommandError
     from picker.task.survey import cover_from_scene, survey_poses
+    from picker.task.watchdog import FreshFrames
 
     cfg = TaskConfig()
     mover = Mover(rig, cfg)
+    camera = FreshFrames(rig.camera, rig.clock, cfg.frame_timeout_s)  # a frozen camera stops it
     side = scene.block_side
     survey = survey_poses(
         rig.model, rig.camera_model, rig.q_home, cfg.survey_yaws, cover_from_scene(scene), side
@@ -166,7 +168,7 @@ def _shots(rig: Any, scene: Any, rand: Any, labeller: Any, n: int, seed: int) ->
                 mover.move(q, what)
             except (UnreachableError, UnsafeCommandError):
                 continue
-            yield _shot(rig, what)
+            yield _shot(rig, camera, what)
             taken += 1
             if taken >= n:
                 return
@@ -199,9 +201,12 @@ def _round(
         yield q, "approach"
 
 
-def _shot(rig: Any, what: str) -> Any:
+def _shot(rig: Any, camera: Any, what: str) -> Any:
+    """The frame at the pose the arm has arrived at, and the camera's pose then."""
     from picker.detection.collect import Shot
 
-    frame = rig.camera.read()
+    if camera.paced:  # a real camera's next frame may have been exposed during the move
+        camera.read()
+    frame = camera.read()
     T = rig.model.fk(rig.arm.read_positions(), "camera")
     return Shot(frame.image, T, what, getattr(rig.camera, "last_truth", None))
