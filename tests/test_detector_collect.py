@@ -52,6 +52,15 @@ def test_sim_labels_match_the_truth_and_load_as_a_dataset(
     assert info["interrupted"] is False and "collect" in info["collected"]
 
 
+def test_hil_rig_labels_match_the_truth(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the real driver over the emulated bus: joint readings through the servo protocol
+    out = str(tmp_path / "set")
+    code, s, err = _run(capsys, "--hil", "--class", "bird", "--n", "2", "--out", out)
+    assert code == 0, err
+    assert s is not None and s["labels"] >= 2 and s["iou_median"] >= 0.9
+    assert s["class_accuracy"] == 1.0 and s["false_labels"] == 0
+
+
 def test_no_label_on_a_distractor(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # props among the blocks: paper, tape, red fiducial look-alikes, blank cubes
     out = str(tmp_path / "set")
