@@ -112,6 +112,15 @@ def test_class_not_in_the_scene_refused(tmp_path: Path, capsys: pytest.CaptureFi
     assert not out.exists()
 
 
+def test_distractors_on_the_real_arm_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    intrinsics = str(sim_camera_path())
+    args = ("--port", "/dev/null", "--intrinsics", intrinsics, "--distractors", "3")
+    code, _, err = _run(capsys, *args, "--class", "cat", "--n", "1", "--out", str(tmp_path / "s"))
+    assert code == 2 and "--distractors" in err and "--sim or --hil" in err
+
+
 def test_layout_names_its_blocks_and_counts_the_rest(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -78,6 +78,7 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
     from picker.detection.self_label import BlockShape
     from picker.errors import PickerError
     from picker.fiducials import load_config
+    from picker.interfaces import WorldSource
     from picker.rigs.checks import check_rig
     from picker.rigs.open import open_rig
 
@@ -89,9 +90,16 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
             f"--class {args.label!r}: not a class of the scene {scene.path} "
             f"({', '.join(scene.classes)})"
         )
+    if args.distractors is not None and checked.spec.backend == "real":
+        raise PickerError("--distractors puts props on the simulated table: use --sim or --hil")
     spots = load_layout(args.layout, scene.classes) if args.layout else []
     rand, fiducials = load_randomisation(scene.path), load_config()
-    info = {"collected": shlex.join(["picker", *sys.argv[1:]]), "scene": str(scene.path)}
+    info = {
+        "collected": shlex.join(["picker", *sys.argv[1:]]),
+        "scene": str(scene.path),
+        "backend": checked.spec.backend,
+        "seed": args.seed,
+    }
     writer = Writer(args.out, scene.classes, args.append, info)
     with open_rig(checked) as rig:
         rig.arm.enable()  # safe start: holds where it is
@@ -99,11 +107,10 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
         labeller = Labeller(
             camera, BlockShape.from_scene(scene), fiducials, rand, args.label, spots
         )
-        simulated = hasattr(rig, "world")
-        if simulated:
-            world = rig.world  # type: ignore[attr-defined]
-            _put_down(world, args.label, spots, scene.block_side)
-            _clutter(world, scene, rand, args.distractors, args.seed)
+        simulated = isinstance(rig, WorldSource)
+        if isinstance(rig, WorldSource):
+            _put_down(rig.world, args.label, spots, scene.block_side)
+            _clutter(rig.world, scene, rand, args.distractors, args.seed)
         check = TruthCheck() if simulated else None
         shots = _shots(rig, scene, rand, labeller, args.n, args.seed)
         return collect(shots, labeller, writer, check, say=lambda s: print(s, file=sys.stderr))
