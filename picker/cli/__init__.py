@@ -15,6 +15,7 @@ import argparse
 import importlib
 import os
 import pkgutil
+import shlex
 import sys
 import traceback
 from collections.abc import Sequence
@@ -108,6 +109,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(args_in)
+        # what was asked, for records (a set's info): main's argv, not the process's
+        args.command_line = shlex.join(["picker", *args_in])
     finally:
         command_starts()
     try:

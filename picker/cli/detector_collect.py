@@ -71,7 +71,6 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> dict[str, Any]:
-    import shlex
 
     from picker.detection.collect import Labeller, TruthCheck, Writer, collect, load_layout
     from picker.detection.config import load_randomisation
@@ -95,7 +94,7 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
     spots = load_layout(args.layout, scene.classes) if args.layout else []
     rand, fiducials = load_randomisation(scene.path), load_config()
     info = {
-        "collected": shlex.join(["picker", *sys.argv[1:]]),
+        "collected": args.command_line,
         "scene": str(scene.path),
         "backend": checked.spec.backend,
         "seed": args.seed,
