@@ -17,7 +17,14 @@ from typing import Any
 
 from picker.rigs.spec import ONLY, RigSpec, check_backend, load_rig_spec
 
-__all__ = ["RIG_HELP", "add_rig_option", "fill_arm_args", "fill_camera_args", "rig_spec"]
+__all__ = [
+    "RIG_HELP",
+    "add_backend_options",
+    "add_rig_option",
+    "fill_arm_args",
+    "fill_camera_args",
+    "rig_spec",
+]
 
 RIG_HELP = (
     "a rig file (rigs/NAME/rig.toml: backend, arm, port and baud, servo map, camera, "
@@ -37,6 +44,17 @@ DEFAULT_SERVO_MAP = "hardware/arm4.toml"
 def add_rig_option(p: argparse.ArgumentParser) -> None:
     """Add ``--rig FILE``."""
     p.add_argument("--rig", metavar="FILE", help=RIG_HELP)
+
+
+def add_backend_options(p: argparse.ArgumentParser) -> None:
+    """Add ``--rig``, the backend (``--sim | --hil | --port P``) and ``--camera``: the
+    flags of a command that runs on any rig (``run``, ``detector collect``)."""
+    add_rig_option(p)
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true", help="simulated arm and camera (default)")
+    where.add_argument("--hil", action="store_true", help="real driver, emulated servo bus")
+    where.add_argument("--port", help="the real arm's serial port, e.g. /dev/ttyUSB0")
+    p.add_argument("--camera", help="real camera: device index, video or folder (default: 0)")
 
 
 def rig_spec(args: argparse.Namespace) -> RigSpec:

@@ -15,7 +15,7 @@ import numpy as np
 
 from picker.cli import group
 from picker.cli._detector_args import SEED, int_in
-from picker.cli._rig_args import add_rig_option, rig_spec
+from picker.cli._rig_args import add_backend_options, rig_spec
 
 
 def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
@@ -35,12 +35,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "renderer's truth. Prints one JSON summary; progress on stderr."
         ),
     )
-    add_rig_option(p)
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--sim", action="store_true", help="simulated arm and camera (default)")
-    where.add_argument("--hil", action="store_true", help="real driver, emulated servo bus")
-    where.add_argument("--port", help="the real arm's serial port, e.g. /dev/ttyUSB0")
-    p.add_argument("--camera", help="real camera: device index, video or folder (default: 0)")
+    add_backend_options(p)
     p.add_argument("--intrinsics", help="camera calibration file (needed with --port)")
     p.add_argument("--mount", help="camera mount file from picker calibrate hand-eye")
     p.add_argument("--scene", help="scene file: block geometry, classes (sim/default.toml)")

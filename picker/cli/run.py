@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from picker.cli._rig_args import DEFAULT_SERVO_MAP, add_rig_option, rig_spec
+from picker.cli._rig_args import DEFAULT_SERVO_MAP, add_backend_options, rig_spec
 from picker.cli.options import add_task_bench_options, positive_int, seed
 from picker.errors import ConfigError, PickerError
 from picker.fileio import check_destination, check_folder
@@ -41,12 +41,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "report and recording written)."
         ),
     )
-    add_rig_option(p)
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--sim", action="store_true", help="simulated arm and camera (default)")
-    where.add_argument("--hil", action="store_true", help="real driver, emulated servo bus")
-    where.add_argument("--port", help="the real arm's serial port, e.g. /dev/ttyUSB0")
-    p.add_argument("--camera", help="real camera: device index, video or folder (default: 0)")
+    add_backend_options(p)
     p.add_argument(
         "--servo-map", help=f"the arm's servo map (real arm default: {DEFAULT_SERVO_MAP})"
     )
