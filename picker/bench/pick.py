@@ -18,6 +18,7 @@ from __future__ import annotations
 import sys
 import time
 import traceback
+from collections import Counter
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Protocol
@@ -30,6 +31,7 @@ from picker.interfaces import Rig, WorldSource
 from picker.paths import default_scene_path
 from picker.sim.scene import Scene, load_scene
 from picker.sim.world import World
+from picker.task.bins import capacity
 from picker.task.config import Table
 from picker.task.launch import load_detector, make_request
 from picker.task.machine import PickAndPlace
@@ -86,10 +88,6 @@ def truly_full(report: RunReport, world: World, table: Table) -> int:
     A bin of capacity c for class L turns away at most ``n_L - c`` of the ``n_L`` true L
     blocks; more means blocks were misnamed L (they are failures, left in ``feasible``).
     """
-    from collections import Counter
-
-    from picker.task.bins import capacity
-
     turned = Counter(
         b.bin for b in report.blocks if b.outcome == "failed" and "is full" in b.reason
     )
