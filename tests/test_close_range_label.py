@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from picker.detection.detection import Detection
-from picker.task.targeting import box_iou, label_at
+from picker.detection.detection import Detection, box_iou
+from picker.task.targeting import label_at
 
 # the aligned square (fiducial centres) at s*, about 78 px across at close range
 _C = np.array([329.5, 226.2])

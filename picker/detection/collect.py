@@ -32,6 +32,7 @@ from picker.camera import CameraModel
 from picker.detection.coco import read_coco, write_coco
 from picker.detection.config import Randomisation
 from picker.detection.data import Annotation, ImageRecord, LabelledSet
+from picker.detection.detection import box_iou
 from picker.detection.self_label import BlockShape, SelfLabel, label_squares, outline_at
 from picker.errors import ConfigError, OutputError
 from picker.fiducials import FiducialConfig
@@ -163,14 +164,6 @@ class Labeller:
         return out
 
 
-def _iou(a: Sequence[float], b: Sequence[float]) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
-
-
 def _whole(b: Any, w: int, h: int, border: float = 2.0) -> bool:
     x0, y0, x1, y1 = b.box_px
     inside = x0 >= border and y0 >= border and x1 <= w - 1 - border and y1 <= h - 1 - border
@@ -195,7 +188,9 @@ class TruthCheck:
         blocks = [b for b in truth.in_view() if not b.held]
         taken: set[int] = set()
         for lab in labels:
-            scored = [(_iou(lab.box, b.box_px), k) for k, b in enumerate(blocks) if k not in taken]
+            scored = [
+                (box_iou(lab.box, b.box_px), k) for k, b in enumerate(blocks) if k not in taken
+            ]
             iou, k = max(scored, default=(0.0, -1))
             if iou < 0.5:
                 self.false_labels += 1
@@ -212,7 +207,7 @@ class TruthCheck:
         model's fold: those are left out)."""
         for lab in boxes:
             self.elsewhere_ious.append(
-                max((_iou(lab.box, b.box_px) for b in truth.in_view()), default=0.0)
+                max((box_iou(lab.box, b.box_px) for b in truth.in_view()), default=0.0)
             )
 
     def summary(self) -> dict[str, Any]:

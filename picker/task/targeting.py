@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from picker.camera import CameraModel
-from picker.detection.detection import Detection
+from picker.detection.detection import Detection, box_iou
 from picker.fiducials import Corners
 from picker.kinematics import ArmModel
 from picker.task.bins import slot
@@ -65,20 +65,6 @@ def grasp_pose(model: ArmModel, camera: CameraModel, step: AlignStep, side: floa
     block_yaw = wrap_quarter(math.atan2(edge[1], edge[0]))
     yaw = grasp_yaw(block_yaw, tool_yaw(model.fk(step.q, "tool")))
     return tool_down(centre[0], centre[1], side / 2, yaw)
-
-
-def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    """Intersection over union of two boxes ``(x0, y0, x1, y1)`` [px].
-
-    Example:
-        >>> box_iou((0, 0, 2, 2), (1, 0, 3, 2))
-        0.3333333333333333
-    """
-    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = w * h
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def label_at(
