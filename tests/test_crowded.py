@@ -222,3 +222,31 @@ def test_bench_counts_a_full_bin_only_when_the_truth_overfills_it(scene) -> None
     for b in others[: cap + 1 - len(birds)]:
         b.label = "bird"  # now one more true bird than the bin holds
     assert truly_full(report, w, table) == 1
+
+
+def test_bench_judges_a_block_never_seen_on_its_true_pose() -> None:
+    """A block the survey never saw is infeasible when the task's own check says its true
+    pose is out of reach (arm5 cannot look down on a block 0.285 m out), a failure when it
+    is in reach; a block the report names (within a block side) is the report's."""
+    from picker.bench.pick import unseen_blocks
+    from picker.rigs.sim import make_rig
+    from picker.task.config import TaskConfig
+    from picker.task.motion import Mover
+    from picker.task.report import BlockReport, RunReport
+
+    sc = load_scene(CROWDED)
+    with make_rig(CROWDED, 5, arm="arm5") as rig:
+        w, table = rig.world, Table.from_scene(sc)
+        w.blocks[:] = w.blocks[:3]
+        polar = [(0.285, -70.0), (0.18, 10.0), (0.2, 40.0)]  # (m, deg)
+        for b, (r, bearing) in zip(w.blocks, polar, strict=True):
+            a = math.radians(bearing)
+            b.T_world_block = block_pose(r * math.cos(a), r * math.sin(a), a, sc.block_side)
+        mover = Mover(rig, TaskConfig())
+        report = RunReport()
+        seen_xy = w.blocks[2].T_world_block[:2, 3] + 0.004  # where the survey saw it
+        report.blocks.append(BlockReport("b1", "cat", "cat bin", tuple(seen_xy)))
+        n_out, fails = unseen_blocks(mover, rig.q_home, w, report, table)
+    assert n_out == 1
+    (f,) = fails
+    assert f["block"].endswith(f"(sim id {w.blocks[1].id})") and f["reason"].startswith("never")

@@ -8,9 +8,12 @@ counts as placed when the simulator finds it in the bin of its *true* class rest
 bin's floor (a mislabelled block in the wrong bin, or one set down on another block, is a
 failure; ``stacked`` counts the latter). Feasible blocks are those the task did not report
 infeasible or bound for a bin that the truth says is full (``bin_full``; one turned away
-from a bin that misnamed blocks filled is a failure). ``failures`` lists the blocks the task
-reported failed, and those the simulator finds in another class's bin (the task thinks
-them placed).
+from a bin that misnamed blocks filled is a failure). A block the task never saw is judged
+on its true pose by the check the task applies to what it sees (``check_block`` through the
+controller's model): infeasible there, it counts as ``infeasible`` (``unseen_infeasible``
+says how many); feasible, it is a failure ("never seen"). ``failures`` lists the blocks the
+task reported failed, those the simulator finds in another class's bin (the task thinks
+them placed), and the feasible blocks it never saw.
 """
 
 from __future__ import annotations
@@ -33,8 +36,10 @@ from picker.sim.scene import Scene, load_scene
 from picker.sim.world import World
 from picker.task.bins import capacity
 from picker.task.config import Table
+from picker.task.feasibility import check_block
 from picker.task.launch import load_detector, make_request
 from picker.task.machine import PickAndPlace
+from picker.task.motion import Mover
 from picker.task.report import RunReport
 
 
@@ -99,6 +104,38 @@ def truly_full(report: RunReport, world: World, table: Table) -> int:
     )
 
 
+def unseen_blocks(
+    mover: Mover, q0: np.ndarray, world: World, report: RunReport, table: Table
+) -> tuple[int, list[dict]]:
+    """The blocks the task never saw: how many are infeasible, and the others as failures.
+
+    Unseen: still on the table and farther than one block side from every block the report
+    names (its ``xy`` is where the task saw it). Each is put through ``check_block`` at its
+    true pose as if the survey had seen it, so a block out of reach is not scored against
+    the task for going unseen, and a reachable one is. ``mover``: the task's (the
+    controller's model); ``q0``: the joint seed of its solves.
+    """
+    side = table.block_side
+    seen = np.array([b.xy for b in report.blocks]).reshape(-1, 2)
+    n_infeasible, fails = 0, []
+    for b in world.blocks:
+        xy = b.T_world_block[:2, 3]
+        if b.in_bin is not None or b.held:
+            continue
+        if len(seen) and float(np.min(np.linalg.norm(seen - xy, axis=1))) <= side:
+            continue
+        R = b.T_world_block[:3, :3]
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        bin_xy = np.array(next(p.center for p in table.bins if p.label == b.label))
+        if check_block(mover, xy, yaw, side, bin_xy, q0).ok:
+            r = float(np.hypot(*xy))
+            fails.append({"block": f"{b.label} (sim id {b.id})", "state": "SURVEY",
+                          "reason": f"never seen (feasible; r = {r:.3f} m)"})  # fmt: skip
+        else:
+            n_infeasible += 1
+    return n_infeasible, fails
+
+
 def trial_scene(base: Scene, rng: np.random.Generator, default: bool = True) -> Scene:
     """The default scene cut to 3 random classes x 2 blocks, or the given scene as it is."""
     if not default:
@@ -131,7 +168,8 @@ def run_pick_trial(
         )
         n = len(rig.world.blocks)
         wrong_bin = [{"seed": seed, **w} for w in misplaced_blocks(rig.world, truth_bins)]
-    infeasible = sum(b.outcome == "infeasible" for b in report.blocks)
+        unseen_out, unseen = unseen_blocks(task.mover, rig.q_home, rig.world, report, table)
+    infeasible = sum(b.outcome == "infeasible" for b in report.blocks) + unseen_out
     full = truly_full(report, rig.world, table)
     fails = [
         {"seed": seed, "block": b.name, "state": b.failed_in, "reason": b.reason}
@@ -139,6 +177,7 @@ def run_pick_trial(
         if b.outcome == "failed"
     ]
     fails += wrong_bin  # the report believes these placed: only the truth knows
+    fails += [{"seed": seed, **u} for u in unseen]
     if report.state == "FAULT":
         fails.append({"seed": seed, "block": None, "state": "FAULT", "reason": report.reason})
     per_block = [sum(b.phase_s.values()) for b in report.blocks if b.outcome == "placed"]
@@ -147,6 +186,7 @@ def run_pick_trial(
         "placed": placed,
         "feasible": n - infeasible - full,
         "infeasible": infeasible,
+        "unseen_infeasible": unseen_out,
         "bin_full": full,
         "stacked": len(stacked),
         "blocks": n,
@@ -171,7 +211,8 @@ def bench_pick(
     if scene is not None:
         load_scene(scene)  # a bad file is one error before any trial, not one per trial
     det = None if detector == "truth" else load_detector(detector, None)  # type: ignore[arg-type]
-    tot = dict.fromkeys(("placed", "feasible", "infeasible", "bin_full", "stacked", "blocks"), 0)
+    counts = ("placed", "feasible", "infeasible", "unseen_infeasible", "bin_full", "stacked")
+    tot = dict.fromkeys((*counts, "blocks"), 0)
     completed = unhandled = 0
     block_s: list[float] = []
     task_s: list[float] = []
