@@ -44,7 +44,7 @@ from picker.sim.grasp import Grasp
 from picker.sim.scene import Scene
 from picker.sim.servo_bus import ServoBusEmulator
 from picker.sim.truth import Truth, true_servo_map
-from picker.sim.world import World, make_world
+from picker.sim.world import TableDriver, World, make_world
 
 
 @dataclass
@@ -220,7 +220,13 @@ def make_hil_rig(
     emulator = ServoBusEmulator(
         servo_map, initial_ticks=ticks, drop=drop, corrupt=corrupt, seed=seed, clock=clock
     )
-    emulator.on_step = joints.on_step
+    table = TableDriver(world, clock)  # the wall clock has no subscribers: stepped here
+
+    def on_step(ticks: dict[int, int]) -> None:
+        table.advance()
+        joints.on_step(ticks)
+
+    emulator.on_step = on_step
     emulator.set_obstacle(g.id, joints.obstacle)
     for sid, ends in travel.items():
         emulator.set_travel(sid, ends)
@@ -233,7 +239,12 @@ def make_hil_rig(
     except BaseException:
         emulator.stop()
         raise
-    cam = SimCamera(true_cam, world, lambda: joints.T_world_frame("camera"), clock, seed=seed)
+
+    def camera_pose() -> np.ndarray:  # each frame shows the table where it has carried
+        table.advance()
+        return joints.T_world_frame("camera")
+
+    cam = SimCamera(true_cam, world, camera_pose, clock, seed=seed)
     return HilRig(
         scene, world, servo_map, belief_model or model, emulator, joints, driver, cam, clock,
         q_home, belief_camera or camera, truth,

@@ -36,7 +36,7 @@ from picker.sim.truth import (
     true_arm_model,
     true_camera,
 )
-from picker.sim.world import World, make_world
+from picker.sim.world import TableDriver, World, make_world
 
 #: Mixed into a seed for drawing a random truth, so that it is not the world's stream.
 _TRUTH_STREAM = 0x7207
@@ -177,6 +177,8 @@ def make_rig(
     horns, true_model, true_cam = true_parts(truth, servo_map, model, camera)
     world = make_world(scene, seed)
     clock = SimClock()
+    # before the arm's: blocks are where the table carried them when the fingers close
+    clock.subscribe(TableDriver(world, clock).advance)
     q_home = survey_configuration(model, world.T_world_base)
     sim_arm = SimArm(servo_map, true_model, clock, world, q0=q_home, horns=horns)
     sim_arm.enable()

@@ -8,7 +8,7 @@ colours as RGB 0-255 in the file and BGR inside (OpenCV's order).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +32,7 @@ from picker.config import (
 from picker.paths import data_path, default_scene_path  # noqa: F401 (re-exported)
 from picker.sim.faces import read_faces
 from picker.sim.glyphs import glyph_names
+from picker.sim.table_motion import MOTION_SCHEMA, TableMotion, check_motion, parse_motion
 
 BGR = tuple[int, int, int]
 
@@ -98,6 +99,8 @@ class Scene:
     survey: SurveySpec = field(default_factory=lambda: SurveySpec())
     #: (class, photo file) for the classes painted from a photo (``[blocks.faces]``)
     faces: tuple[tuple[str, str], ...] = ()
+    #: a turntable or belt carrying the blocks (``[motion]``; picker.sim.table_motion)
+    motion: TableMotion | None = None
 
     def face_of(self, label: str) -> str | None:
         """The photo file of a class's top face, or None: its procedural glyph."""
@@ -176,6 +179,7 @@ SCENE_SCHEMA = TableSchema(
             },
             default={},
         ),
+        "motion": MOTION_SCHEMA,
         # Checked by picker.detection.config, which owns the detector's ranges.
         "detector": Anything(default=None),
     }
@@ -238,8 +242,15 @@ def load_scene(path: str | Path, *, warn: bool = True) -> Scene:
         packing=blocks["packing"],
         survey=SurveySpec(**doc["survey"]),
         faces=tuple((c, str(faces[c])) for c in classes if c in faces),
+        motion=parse_motion(path, doc["motion"]),
     )
     check_layout(scene)
+    if scene.motion is not None:
+        reach = reach_radius(scene.arm, scene.block_side / 2)
+        motion = check_motion(
+            path, scene.motion, region_corners(scene), scene.table_size, scene.bins, reach
+        )
+        scene = replace(scene, motion=motion)
     return scene
 
 

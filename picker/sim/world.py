@@ -8,6 +8,7 @@ four fiducials are at (+-c, +-c, 0) with c = side/2 - inset - fiducial_side/2.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
 
@@ -15,7 +16,9 @@ import numpy as np
 
 from picker.errors import PickerError
 from picker.geometry import make_T, rot_z
+from picker.interfaces import Clock
 from picker.sim.scene import BinSpec, Scene
+from picker.sim.table_motion import TableMotion
 
 #: Corner order of ``Block.fiducials_block``: the block's (+x,+y), (-x,+y), (-x,-y), (+x,-y).
 _CORNERS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
@@ -240,3 +243,68 @@ def make_world(scene: Scene, seed: int, *, max_tries: int = 2000) -> World:
             )
         )
     return World(scene=scene, blocks=blocks, bins=scene.bins)
+
+
+def _moved(b: Block, xy: np.ndarray, yaw: float) -> np.ndarray:
+    return make_T(rot_z(yaw), [float(xy[0]), float(xy[1]), float(b.T_world_block[2, 3])])
+
+
+def move_blocks(blocks: list[Block], motion: TableMotion, dt: float) -> None:
+    """Carry the free blocks (not held, not in a bin, on the moving part) ``dt`` [s] on.
+
+    A turntable turns them rigidly. On a belt the blocks furthest along go first, and a
+    block that would run into one stopped ahead of it (at the end stop, or queued) goes only
+    as far as it can without overlapping it (bisection on the step, to 1/256 of it).
+    """
+    free = [
+        b for b in blocks
+        if not b.held and b.in_bin is None and motion.carries(b.T_world_block[:2, 3])
+    ]  # fmt: skip
+    if motion.kind == "turntable":
+        for b in free:
+            b.T_world_block = _moved(b, *motion.advance(b.T_world_block[:2, 3], b.yaw, dt))
+        return
+    d = motion.direction
+    free.sort(key=lambda b: -float(b.T_world_block[:2, 3] @ d))
+    ahead: list[np.ndarray] = []
+    for b in free:
+        xy0, yaw = b.T_world_block[:2, 3].copy(), b.yaw
+        xy1, _ = motion.advance(xy0, yaw, dt)
+
+        def clear(s: float, xy0: np.ndarray = xy0, xy1: np.ndarray = xy1, b: Block = b) -> bool:
+            xy = xy0 + s * (xy1 - xy0)
+            sq = _square(float(xy[0]), float(xy[1]), b.yaw, b.side / 2)
+            return all(squares_apart(sq, o, 0.0) for o in ahead)
+
+        lo, hi = (1.0, 1.0) if clear(1.0) else (0.0, 1.0)
+        for _ in range(8 if hi > lo else 0):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if clear(mid) else (lo, mid)
+        xy = xy0 + lo * (xy1 - xy0)
+        b.T_world_block = _moved(b, xy, yaw)
+        ahead.append(block_outline(b))
+
+
+class TableDriver:
+    """Moves a world's blocks with the table's motion as a clock advances.
+
+    The simulated rig subscribes :meth:`advance` to its :class:`~picker.clock.SimClock`;
+    the HIL rig calls it from the emulator's motion steps and before each frame (its wall
+    clock has no subscribers), so it is thread-safe. Nothing moves on a still table.
+    """
+
+    def __init__(self, world: World, clock: Clock) -> None:
+        self.world, self.clock = world, clock
+        self._t = clock.now()
+        self._lock = threading.Lock()
+
+    def advance(self) -> None:
+        """Carry the blocks from the last call's time to the clock's now."""
+        motion = self.world.scene.motion
+        if motion is None:
+            return
+        with self._lock:
+            t = self.clock.now()
+            if t > self._t:
+                move_blocks(self.world.blocks, motion, t - self._t)
+                self._t = t
