@@ -196,6 +196,45 @@ def check_card(folder: str | Path, cfg: ModelConfig, card: dict[str, Any]) -> No
         )
 
 
+def _intro(card: dict[str, Any]) -> str:
+    """What the network is and how it was trained, in one paragraph."""
+    if card.get("teach"):
+        how = (
+            f"fine-tuned by `picker detector teach` from `{card['teach'].get('from')}` on "
+            "renders of the scene's own blocks (and frames the arm labelled, where listed)"
+        )
+    else:
+        how = (
+            "trained from random initialisation on this project's own synthetic images by "
+            "`picker detector train` (and `picker detector pretrain` where the card says so)"
+        )
+    return (
+        f"Faster R-CNN (torchvision) on a MobileNetV3-small FPN, {how}; no downloaded "
+        "weights. It finds the blocks; where the card has a class stage, that names them."
+    )
+
+
+def _one_command(card: dict[str, Any]) -> list[str]:
+    """The lines naming the single command that made the model (teach or the recipe)."""
+    if not card.get("command"):
+        return []
+    lines = [f"Made by one command: `{card['command']}`"]
+    for c in card.get("history", [])[1:]:
+        lines.append(f"(resumed with `{c}`)")
+    t = card.get("teach") or card.get("recipe") or {}
+    if t:
+        lines.append(
+            f"({t.get('seconds_this_run', 0) / 60:.1f} min in its last run on {t.get('hardware')}"
+            + (
+                f"; fine-tuned from `{t['from']}`, classes {t.get('from_classes')}"
+                if "from" in t
+                else ""
+            )
+            + ")"
+        )
+    return [*lines, ""]
+
+
 def render_readme(card: dict[str, Any]) -> str:
     """The human-readable card."""
     ev = card.get("evaluation") or {}
@@ -203,10 +242,7 @@ def render_readme(card: dict[str, Any]) -> str:
     lines = [
         f"# {card.get('name', 'detector')}: picker block detector",
         "",
-        "Faster R-CNN (torchvision) on a MobileNetV3-small FPN, trained from random "
-        "initialisation on this project's own synthetic images by `picker detector train` "
-        "(and `picker detector pretrain` where the card says so); no downloaded weights. "
-        "It finds the blocks; where the card has a class stage, that names them.",
+        _intro(card),
         "",
         f"- classes: {', '.join(card['classes'])}",
         f"- input size: {card['input_size'][0]}x{card['input_size'][1]} px "
@@ -216,6 +252,7 @@ def render_readme(card: dict[str, Any]) -> str:
         "",
         "## How it was made",
         "",
+        *_one_command(card),
     ]
     for d in card.get("data", []):
         if d.get("command"):
@@ -250,7 +287,7 @@ def render_readme(card: dict[str, Any]) -> str:
             f"{cls.get('crops_val')} boxes",
         ]
     history = card.get("history") or []
-    if history:
+    if history and not card.get("command"):
         lines += ["", "The full chain of commands, in order:", ""]
         lines += [f"{i + 1}. `{c}`" for i, c in enumerate(history)]
     if card.get("training_note"):

@@ -70,6 +70,8 @@ class TrainOptions:
     threads: int = 1  # on a loaded, shared 2-core machine 2 threads ran 0.3 steps/s, 1 ran 5.8
     device: str | None = None  # None: CUDA when present, else CPU
     max_steps: int | None = None  # stop early (smoke tests, time boxes)
+    steps: int | None = None  # the schedule's length in steps, in place of ``epochs``
+    model_config: ModelConfig | None = None  # the network's shape (default: from the data)
     input_size: tuple[int, int] | None = None  # default: the dataset's image size
     progress: bool = True
 
@@ -99,6 +101,14 @@ def _classes_and_size(data: LabelledSet, opts: TrainOptions) -> tuple[tuple[str,
     return data.classes, (int(size[0]), int(size[1]))
 
 
+def _config(data: LabelledSet, opts: TrainOptions, ckpt: dict | None) -> ModelConfig:
+    """The network's shape: the checkpoint's, ``opts.model_config``, or from the data."""
+    if ckpt is not None:
+        return ModelConfig.from_dict(ckpt["config"])
+    classes, size = _classes_and_size(data, opts)
+    return opts.model_config or ModelConfig(classes=classes, input_size=size)
+
+
 def train(
     data_paths: list[str | Path],
     out: str | Path,
@@ -125,18 +135,14 @@ def train(
     device = torch.device(opts.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     data = _training_data(data_paths)
     ckpt = read_torch_file(ckpt_path, "picker detector checkpoint") if resume else None
-    if ckpt is not None:
-        cfg = ModelConfig.from_dict(ckpt["config"])
-        check_classes(data, cfg.classes, data_paths[0])
-    else:
-        classes, size = _classes_and_size(data, opts)
-        cfg = ModelConfig(classes=classes, input_size=size)
+    cfg = _config(data, opts, ckpt)
+    check_classes(data, cfg.classes, data_paths[0])
     train_set, val_set = data.split(opts.val_fraction)
     if opts.val_max and len(val_set) > opts.val_max:
         val_set.images = val_set.images[: opts.val_max]
     model, optim, init_report = _start(cfg, opts, device, ckpt)
     per_epoch = max(len(train_set) // opts.batch_size, 1)
-    total = opts.epochs * per_epoch
+    total = opts.steps or opts.epochs * per_epoch
     step, seconds, last_eval = 0, 0.0, None
     if ckpt is not None:
         step, seconds, last_eval = ckpt["step"], ckpt["seconds"], ckpt.get("last_eval")

@@ -64,6 +64,7 @@ class ClassifierOptions:
     threads: int = 1
     max_steps: int | None = None  # stop early (smoke tests, time boxes)
     progress: bool = True
+    init: str | None = None  # start from these class-stage weights (a classifier.pt)
 
 
 @dataclass
@@ -212,8 +213,11 @@ def train_classifier(
     check_classes(data, classes, data_paths[0])
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
-    cfg = ClassifierConfig(classes=classes)
+    init = _init_model(Path(opts.init), classes) if opts.init else None
+    cfg = init.cfg if init is not None else ClassifierConfig(classes=classes)
     model = CropClassifier(cfg)
+    if init is not None and not resume:
+        model.load_state_dict(init.state_dict())
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
     train_set, val_set = collect(data, cfg, progress=opts.progress)
     if len(train_set.labels) == 0:
@@ -246,6 +250,7 @@ def train_classifier(
     report = {
         "command": command,
         "seed": opts.seed,
+        "init": opts.init,
         "steps": step,
         "batch_size": opts.batch_size,
         "crops_train": len(train_set.labels),
@@ -293,6 +298,20 @@ def _resume(path: Path, model: CropClassifier, optim, command: str) -> tuple[int
     optim.load_state_dict(ckpt["optim"])
     torch.set_rng_state(ckpt["torch_rng"])
     return ckpt["step"], ckpt["seconds"], ckpt["history"], ckpt.get("command", command)
+
+
+def _init_model(path: Path, classes: tuple[str, ...]) -> CropClassifier:
+    """The initial class stage (``opts.init``), checked to be of the detector's classes.
+
+    Raises:
+        ModelCardError: unreadable, or of other classes.
+    """
+    other = load_classifier(path)
+    if other.cfg.classes != classes:
+        raise ModelCardError(
+            path, f"initial class stage has classes {list(other.cfg.classes)}, not {list(classes)}"
+        )
+    return other
 
 
 def _provenance(data: LabelledSet) -> list[dict[str, Any]]:
