@@ -33,7 +33,7 @@ from picker.paths import data_path, default_scene_path, resolve, sim_camera_path
 from picker.rigs.sim import rig_truth
 from picker.rigs.spec import RigSpec, entry_error
 from picker.sim.scene import Scene, load_scene
-from picker.sim.truth import Truth
+from picker.sim.truth import Truth, rebase_truth
 
 __all__ = ["STALE_SLACK_S", "CheckedRig", "check_rig", "rig_servo_map", "stale_mount"]
 
@@ -101,7 +101,11 @@ def check_rig(spec: RigSpec, seed: int = 0) -> CheckedRig:
                     + ([("intrinsics", intrinsics)] if intrinsics is not None else []))  # fmt: skip
     truth = None
     if spec.truth is not None:
-        truth = rig_truth(spec.truth, scene, sm, seed)
+        # a calibrated servo map (picker bringup) beside the drawn one the truth is of
+        drawing = sm if spec.drawing is None else load_servo_map(spec.drawing)
+        truth = rig_truth(spec.truth, scene, drawing, seed)
+        if drawing is not sm:
+            truth = rebase_truth(truth, drawing, sm)
     return CheckedRig(spec, seed, scene, sm, model, camera, truth)
 
 

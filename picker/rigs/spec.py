@@ -25,6 +25,8 @@ path is relative to the rig file's folder, so a rig folder can be moved or shipp
 
     [sim]
     truth = "../../sim/truths/worn_arm.toml"   # or "random" (drawn from --seed)
+    drawing = "../../hardware/arm4.toml"       # the truth's servo map, when servo_map is
+                                               # a calibrated one (default: servo_map)
 
 :func:`load_rig_spec` checks the file itself (keys, types, that each named file exists,
 which entries go with which backend); :func:`picker.rigs.checks.check_rig` then reads the
@@ -73,7 +75,7 @@ RIG_SCHEMA = TableSchema(
         "task": TableSchema(
             {"scene": Str(default=None), "detector": Str(default=None)}, default={}
         ),
-        "sim": TableSchema({"truth": Str(default=None)}, default={}),
+        "sim": TableSchema({"truth": Str(default=None), "drawing": Str(default=None)}, default={}),
     }
 )
 
@@ -98,6 +100,9 @@ class RigSpec:
         scene: the scene file (None: ``sim/default.toml``).
         detector: a model folder or name, or ``truth`` (None: the shipped ``blocks``).
         truth: sim/HIL: a truth file, or ``random`` (None: the drawings).
+        drawing: sim/HIL: the drawn servo map the truth is written against, when
+            ``servo_map`` is a calibrated one (``picker bringup`` writes both; None: the
+            servo map is the drawing).
         from_flags: the fields a command-line flag set (they override the file's).
     """
 
@@ -114,6 +119,7 @@ class RigSpec:
     scene: Path | None = None
     detector: str | None = None
     truth: str | None = None
+    drawing: Path | None = None
     from_flags: frozenset[str] = field(default_factory=frozenset)
 
 
@@ -123,6 +129,7 @@ KEYS = {
     "port": "arm.port", "baud": "arm.baud", "camera": "camera.device",
     "size": "camera.size", "intrinsics": "camera.intrinsics", "mount": "camera.mount",
     "scene": "task.scene", "detector": "task.detector", "truth": "sim.truth",
+    "drawing": "sim.drawing",
 }  # fmt: skip
 FLAGS = {
     "backend": "--sim/--hil/--port", "servo_map": "--servo-map/--arm", "port": "--port",
@@ -131,7 +138,7 @@ FLAGS = {
 }  # fmt: skip
 
 #: Which entries mean something on which backend (the rest are refused, not ignored).
-ONLY = {"truth": ("sim", "hil"), "port": ("real",), "camera": ("real",)}
+ONLY = {"truth": ("sim", "hil"), "drawing": ("sim", "hil"), "port": ("real",), "camera": ("real",)}
 
 
 def find_rig_file(path: str | Path) -> Path:
@@ -190,6 +197,7 @@ def load_rig_spec(path: str | Path) -> RigSpec:
         if detector in (None, "truth")
         else str(file(task, "detector", "task", True)),
         truth=truth if truth in (None, "random") else str(file(doc["sim"], "truth", "sim")),
+        drawing=file(doc["sim"], "drawing", "sim"),
     )
     check_backend(spec)
     return spec
