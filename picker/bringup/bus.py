@@ -18,11 +18,9 @@ from picker.hardware.scan import FoundServo, scan_bus
 
 __all__ = ["MX28_BAUDS", "check_bus", "serial_ports"]
 
-#: The baud rates an MX-28 (protocol 1.0 firmware) can be set to, most likely first.
-MX28_BAUDS = (
-    1_000_000, 57_600, 115_200, 9_600, 2_250_000, 2_500_000, 3_000_000,
-    500_000, 400_000, 250_000, 200_000, 19_200,
-)  # fmt: skip
+#: The baud rates an MX-28 (protocol 1.0 firmware) can be set to that the SDK can open
+#: (not 200k, 250k, 400k, 2.25M), most likely first.
+MX28_BAUDS = (1_000_000, 57_600, 115_200, 9_600, 2_500_000, 3_000_000, 500_000, 19_200)
 
 #: IDs beyond the map's highest that are pinged too (a new servo keeps factory ID 1; a
 #: misnumbered one is usually near the others).

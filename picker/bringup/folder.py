@@ -151,11 +151,11 @@ def rig_file_text(setup: Setup, done: Collection[str]) -> str:
     lines += ["", "[camera]"]
     if s.camera is not None:
         lines.append(f"device = {_q(s.camera)}")
-    if "intrinsics" in done:
+    if "intrinsics" in done and s.path("intrinsics").is_file():
         lines.append(f'intrinsics = "{FILES["intrinsics"]}"')
     elif s.backend != "real":
         lines.append(f'intrinsics = "{rel(sim_camera_path())}"   # the nominal lens')
-    if "hand-eye" in done:
+    if "hand-eye" in done and s.path("mount").is_file():
         lines.append(f'mount = "{FILES["mount"]}"')
     det = s.detector if s.detector == "truth" else rel(Path(s.detector))
     lines += ["", "[task]", f'scene = "{rel(s.scene)}"', f"detector = {_q(det)}"]
