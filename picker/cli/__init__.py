@@ -27,6 +27,7 @@ from picker.errors import PickerError
 #: Preferred --help order of the command-group modules; others follow alphabetically.
 GROUPS: tuple[str, ...] = (
     "run",
+    "bringup",
     "sim",
     "servo_bus",
     "fiducials",
