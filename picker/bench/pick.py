@@ -14,6 +14,12 @@ controller's model): infeasible there, it counts as ``infeasible`` (``unseen_inf
 says how many); feasible, it is a failure ("never seen"). ``failures`` lists the blocks the
 task reported failed, those the simulator finds in another class's bin (the task thinks
 them placed), and the feasible blocks it never saw.
+
+Time per placed block: ``block_s_median`` (its states' time plus an equal share of the
+time no block's state took: home, survey, detection), ``phase_s_median`` (each state's
+median over the placed blocks, ``survey`` the share), and ``cycle_bound_s_median``, the
+same moves at the servos' limits with the alignment taking no time
+(:mod:`picker.bench.cycle`), with ``block_s_over_bound_median`` the median ratio.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from typing import Protocol
 import numpy as np
 
 from picker.bench.align import BENCH_NOISE_PX
+from picker.bench.cycle import cycle_bounds, record_moves
 from picker.bench.trials import BENCH_PERTURBATION, perturbed_models, pixel_noise
 from picker.interfaces import Rig, WorldSource
 from picker.paths import default_scene_path
@@ -41,6 +48,7 @@ from picker.task.launch import load_detector, make_request
 from picker.task.machine import PickAndPlace
 from picker.task.motion import Mover
 from picker.task.report import RunReport
+from picker.task.states import State
 
 
 class TruthRig(Rig, WorldSource, Protocol):
@@ -160,6 +168,8 @@ def run_pick_trial(
             rig, det, table, make_request(table, None, None, None),
             measure=pixel_noise(BENCH_NOISE_PX, rng),
         )  # fmt: skip
+        # each move keyed by the block whose cycle it is in, as its phase_s are
+        moves = record_moves(rig.arm, lambda: getattr(task._current, "name", None))
         report = task.run()
         truth_bins = {b.label: b.name for b in scene_.bins}
         stacked = stacked_blocks(rig.world)
@@ -180,8 +190,11 @@ def run_pick_trial(
     fails += [{"seed": seed, **u} for u in unseen]
     if report.state == "FAULT":
         fails.append({"seed": seed, "block": None, "state": "FAULT", "reason": report.reason})
-    per_block = [sum(b.phase_s.values()) for b in report.blocks if b.outcome == "placed"]
+    done = [b for b in report.blocks if b.outcome == "placed"]
+    per_block = [sum(b.phase_s.values()) for b in done]
     survey = report.sim_s - sum(sum(b.phase_s.values()) for b in report.blocks)
+    share = survey / max(len(per_block), 1)
+    bounds = cycle_bounds(moves, [b.name for b in done], rig.servo_map, table.block_side)
     return {
         "placed": placed,
         "feasible": n - infeasible - full,
@@ -191,10 +204,43 @@ def run_pick_trial(
         "stacked": len(stacked),
         "blocks": n,
         "completed": report.state == "DONE" and placed == n - infeasible - full,
-        "block_s": [t + survey / max(len(per_block), 1) for t in per_block],
+        "block_s": [t + share for t in per_block],
+        # per placed block: its states' times and its share of the survey (as in block_s)
+        "phase_s": [{"survey": share, **b.phase_s} for b in done],
+        "bound_s": bounds,
         "task_sim_s": report.sim_s,
         "failures": fails,
         "wall_s": time.perf_counter() - t_wall,
+    }
+
+
+def phase_medians(phases: list[dict[str, float]]) -> dict[str, float]:
+    """Median time [s] of each phase over the placed blocks (a phase a block never went
+    through counts 0 for it), survey share first, then in the machine's state order."""
+    order = ["survey", *(s.value for s in State)]
+    names = sorted(
+        {k for p in phases for k in p},
+        key=lambda k: (k not in order, order.index(k) if k in order else 0, k),
+    )
+    return {k: round(float(np.median([p.get(k, 0.0) for p in phases])), 3) for k in names}
+
+
+def cycle_summary(
+    block_s: list[float], phases: list[dict[str, float]], bounds: list[float]
+) -> dict:
+    """The block cycle's parts: per-phase medians, the lower bound's median
+    (:mod:`picker.bench.cycle`) and the median of each block's cycle over its bound."""
+    if not block_s:
+        return {
+            "phase_s_median": {},
+            "cycle_bound_s_median": None,
+            "block_s_over_bound_median": None,
+        }
+    ratio = [t / b for t, b in zip(block_s, bounds, strict=True) if b > 0]
+    return {
+        "phase_s_median": phase_medians(phases),
+        "cycle_bound_s_median": round(float(np.median(bounds)), 3),
+        "block_s_over_bound_median": round(float(np.median(ratio)), 3) if ratio else None,
     }
 
 
@@ -215,6 +261,8 @@ def bench_pick(
     tot = dict.fromkeys((*counts, "blocks"), 0)
     completed = unhandled = 0
     block_s: list[float] = []
+    phases: list[dict[str, float]] = []
+    bounds: list[float] = []
     task_s: list[float] = []
     sizes: list[int] = []
     failures: list[dict] = []
@@ -233,6 +281,8 @@ def bench_pick(
             tot[k] += r[k]
         completed += r["completed"]
         block_s += r["block_s"]
+        phases += r["phase_s"]
+        bounds += r["bound_s"]
         task_s.append(r["task_sim_s"])
         sizes.append(r["blocks"])
         failures += r["failures"]
@@ -254,6 +304,7 @@ def bench_pick(
         else None,
         "tasks_completed_rate": round(completed / trials, 4) if trials else None,
         "block_s_median": round(float(np.median(block_s)), 3) if block_s else None,
+        **cycle_summary(block_s, phases, bounds),
         "task_sim_s_max": round(max(task_s), 1) if task_s else None,
         "tasks_blocks_sim_s": [[n, round(t, 1)] for n, t in zip(sizes, task_s, strict=True)],
         **tot,
