@@ -87,6 +87,7 @@ def test_sigterm_during_training_exits_143_without_a_traceback(tmp_path: Path) -
     (d / "annotations.json").write_text(json.dumps(doc))
     cmd = ["detector", "train", "--data", str(d), "--out", str(tmp_path / "m")]
     cmd += ["--epochs", "100000", "--batch-size", "1", "--val-fraction", "0"]
+    cmd += ["--stages", "detector"]  # the recipe's detector stage alone (pre-training first)
     p = subprocess.Popen(
         [sys.executable, "-m", "picker", *cmd],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -26,7 +26,6 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     """The ``picker detector ...`` commands and ``picker bench detector``."""
     g = group(commands, "detector")
     _add_dataset(g)
-    _add_train(g)
     _add_pretrain(g)
     _add_train_classifier(g)
     _add_eval(g)
@@ -72,54 +71,6 @@ def _add_dataset(g: argparse._SubParsersAction) -> None:
         help="merge these COCO/VOC datasets into OUT/annotations.json instead of rendering",
     )
     p.set_defaults(func=cmd_dataset)
-
-
-def _add_train(g: argparse._SubParsersAction) -> None:
-    t = g.add_parser(
-        "train",
-        help="train the detector (CPU by default, a GPU when present)",
-        description="Train on one or more datasets (COCO JSON or Pascal VOC folders, merged).",
-    )
-    t.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")
-    t.add_argument("--out", required=True, help="model folder, e.g. models/NAME")
-    t.add_argument("--epochs", type=positive_int, default=10)
-    t.add_argument("--batch-size", type=BATCH, default=4)
-    t.add_argument("--lr", type=LR, default=2e-3)
-    t.add_argument("--seed", type=SEED, default=0)
-    t.add_argument(
-        "--val-fraction", type=float_in(0.0, 0.5, "fraction"), default=0.05, help="0: none"
-    )
-    t.add_argument("--eval-every", type=positive_int, default=250, help="steps")
-    t.add_argument("--threads", type=THREADS, default=1, help="CPU threads (%(default)s)")
-    t.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
-    t.add_argument("--max-steps", type=positive_int, default=None)
-    t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    t.add_argument(
-        "--overwrite", action="store_true", help="replace the model already in OUT (not --resume)"
-    )
-    t.add_argument(
-        "--head-lr-scale",
-        type=float_in(0.0, 10.0, "scale", True),
-        default=0.1,
-        help="box head lr / lr",
-    )
-    t.add_argument("--init", nargs="+", default=None, help="start from weights (loaded in order)")
-    t.add_argument(
-        "--reset-head", action="store_true", help="with --init: keep backbone and RPN only"
-    )
-    t.add_argument(
-        "--cls-weight",
-        type=float_in(0.0, 100.0, "weight"),
-        default=1.0,
-        help="box classifier loss weight",
-    )
-    t.add_argument(
-        "--box-positive-fraction",
-        type=float_in(0.0, 1.0, "fraction", True),
-        default=0.25,
-        help="block share of head RoIs",
-    )
-    t.set_defaults(func=cmd_train)
 
 
 def _add_pretrain(g: argparse._SubParsersAction) -> None:
@@ -257,38 +208,6 @@ def _scene_path(scene: str | None) -> Path:
     from picker.paths import default_scene_path, resolve
 
     return default_scene_path() if scene is None else resolve(scene, "sim")
-
-
-def cmd_train(args: argparse.Namespace) -> int:
-    from picker.detection.train import TrainOptions, train
-    from picker.errors import OutputError
-
-    if (Path(args.out) / "model.pt").exists() and not (args.resume or args.overwrite):
-        raise OutputError(
-            f"--out {args.out}: holds a trained model (model.pt); give --resume to continue "
-            "its run or --overwrite to replace it"
-        )
-
-    opts = TrainOptions(
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        seed=args.seed,
-        val_fraction=args.val_fraction,
-        eval_every=args.eval_every,
-        threads=args.threads,
-        device=args.device,
-        max_steps=args.max_steps,
-        head_lr_scale=args.head_lr_scale,
-        init=args.init,
-        reset_head=args.reset_head,
-        cls_weight=args.cls_weight,
-        box_positive_fraction=args.box_positive_fraction,
-    )
-    with sigterm_raises():  # checkpoints are atomic: exit 143, --resume continues
-        card = train(args.data, args.out, opts, resume=args.resume)
-    print(json.dumps({"out": args.out, "validation": card.get("validation")}))
-    return 0
 
 
 def cmd_train_classifier(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ detector batch). Nothing here is downloaded: the weights come from our own data.
 from __future__ import annotations
 
 import io
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from torchvision.models import mobilenet_v3_small
 
 from picker.detection.card import check_state, read_torch_file
 from picker.detection.data import LabelledSet, load_datasets
-from picker.detection.errors import DatasetError
+from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.evaluate import iou_matrix
 from picker.detection.model import BN_MOMENTUM, ModelConfig
 from picker.detection.progress import Progress
@@ -44,6 +45,9 @@ class PretrainOptions:
     background_per_image: int = 1
     progress: bool = True
     init: str | None = None  # start from a detector's backbone (model.pt or checkpoint.pt)
+    max_steps: int | None = None  # stop early (a time box; ``resume`` continues)
+    checkpoint: str | None = None  # the run's state for resuming (None: not saved)
+    checkpoint_minutes: float = 3.0
 
 
 def extract_crops(
@@ -136,23 +140,32 @@ def _batch(
 
 
 def pretrain(
-    data_paths: list[str | Path], out: str | Path, opts: PretrainOptions, command: str = ""
+    data_paths: list[str | Path],
+    out: str | Path,
+    opts: PretrainOptions,
+    command: str = "",
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Train the crop classifier; write the backbone as ``--init`` weights for training.
 
     The file holds ``config`` (classes, input size of the detector) and ``state_dict``
-    with the features under the detector's names (``backbone.body.N...``).
+    with the features under the detector's names (``backbone.body.N...``). With
+    ``opts.checkpoint`` the run's state is saved there every ``checkpoint_minutes`` and
+    when ``max_steps`` stops it; ``resume`` continues from it (the same weights as a run
+    not stopped: the batches come from one generator whose state is saved).
 
     Returns:
         {"steps", "train_accuracy" (last 50 steps), "val_accuracy" (held-back 10 %),
-        "crops", "seconds"}.
+        "crops", "seconds"}; or {"steps", "stopped": True} when ``max_steps`` stopped it.
 
     Raises:
         DatasetError: no labelled box, or fewer training crops than a batch.
+        ModelCardError: ``resume`` without a checkpoint.
     """
-    import time
-
     check_destination(out, what="--out")  # before the minutes of training
+    ckpt_path = Path(opts.checkpoint) if opts.checkpoint else None
+    if resume and (ckpt_path is None or not ckpt_path.is_file()):
+        raise ModelCardError(ckpt_path or Path(out), "no pre-training checkpoint to resume from")
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
     data = load_datasets(data_paths)
@@ -168,20 +181,62 @@ def pretrain(
         )
     model = BackboneClassifier(len(data.classes))
     if opts.init:
-        init = Path(opts.init)
-        blob = read_torch_file(init, "picker detector weights")
-        state = check_state(init, blob.get("state_dict", blob.get("model")))
-        pre = "backbone.body."
-        model.features.load_state_dict(
-            {k[len(pre) :]: v for k, v in state.items() if k.startswith(pre)}
-        )
+        _init_features(model, Path(opts.init))
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=1e-4)
+    run = {"step": 0, "seconds": 0.0, "hits": [], "rng": None}
+    if resume and ckpt_path is not None:
+        run = _resume(ckpt_path, model, optim)
+    run = _loop(model, optim, crops, labels, tr_idx, opts, run, ckpt_path)
+    if run["step"] < opts.steps:
+        return {"steps": run["step"], "stopped": True}
+    cfg = ModelConfig(classes=data.classes)
+    state = {f"backbone.body.{k}": v for k, v in model.features.state_dict().items()}
+    report = {
+        "steps": opts.steps,
+        "crops": n,
+        "train_accuracy": round(float(np.mean(run["hits"][-50:])), 4),
+        "val_accuracy": round(_correct(model, crops, labels, va_idx) / max(len(va_idx), 1), 4),
+        "seconds": round(run["seconds"], 1),
+        "command": command,
+        "seed": opts.seed,
+        "init": opts.init,
+    }
+    buf = io.BytesIO()
+    torch.save({"config": cfg.as_dict(), "state_dict": state, "pretrain": report}, buf)
+    atomic_write_bytes(out, buf.getvalue())
+    return report
+
+
+def _init_features(model: BackboneClassifier, init: Path) -> None:
+    """The features from a detector's weights (model.pt or checkpoint.pt)."""
+    blob = read_torch_file(init, "picker detector weights")
+    state = check_state(init, blob.get("state_dict", blob.get("model")))
+    pre = "backbone.body."
+    model.features.load_state_dict(
+        {k[len(pre) :]: v for k, v in state.items() if k.startswith(pre)}
+    )
+
+
+def _loop(
+    model: BackboneClassifier,
+    optim: torch.optim.Optimizer,
+    crops: np.ndarray,
+    labels: np.ndarray,
+    tr_idx: np.ndarray,
+    opts: PretrainOptions,
+    run: dict[str, Any],
+    ckpt_path: Path | None,
+) -> dict[str, Any]:
+    """Train from ``run["step"]`` to the end (or ``max_steps``); the run's state after."""
     rng = np.random.default_rng([opts.seed, 5])
-    bar = Progress(opts.steps, "pretrain", unit="step") if opts.progress else None
-    hits: list[float] = []
-    t0 = time.perf_counter()
+    if run["rng"] is not None:
+        rng.bit_generator.state = run["rng"]
+    stop = opts.steps if opts.max_steps is None else min(opts.steps, opts.max_steps)
+    step, hits = run["step"], list(run["hits"])
+    bar = Progress(stop, "pretrain", unit="step", start=step) if opts.progress else None
+    t0, t_ckpt = time.perf_counter() - run["seconds"], time.perf_counter()
     model.train()
-    for step in range(opts.steps):
+    while step < stop:
         f = step / max(opts.steps, 1)
         lr = opts.lr * (min(1.0, (step + 1) / 50) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * f))))
         for g in optim.param_groups:
@@ -193,28 +248,45 @@ def pretrain(
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
-        hits.append(float((logits.argmax(1) == y).float().mean()))
+        step += 1
+        hits = [*hits[-49:], float((logits.argmax(1) == y).float().mean())]
         if bar:
-            bar.update(1, f"loss {float(loss):.3f} acc {np.mean(hits[-50:]):.3f}")
+            bar.update(
+                1,
+                f"loss {float(loss.detach()):.3f} acc {np.mean(hits):.3f} "
+                f"{bar.rate * opts.batch_size:.0f} crops/s",
+            )
+        due = time.perf_counter() - t_ckpt > 60 * opts.checkpoint_minutes
+        run = {"step": step, "seconds": time.perf_counter() - t0, "hits": hits}
+        if ckpt_path is not None and (due or (step == stop < opts.steps)):
+            _checkpoint(ckpt_path, model, optim, run | {"rng": rng.bit_generator.state})
+            t_ckpt = time.perf_counter()
     if bar:
         bar.close()
-    correct = _correct(model, crops, labels, va_idx)
-    cfg = ModelConfig(classes=data.classes)
-    state = {f"backbone.body.{k}": v for k, v in model.features.state_dict().items()}
-    report = {
-        "steps": opts.steps,
-        "crops": n,
-        "train_accuracy": round(float(np.mean(hits[-50:])), 4),
-        "val_accuracy": round(correct / max(len(va_idx), 1), 4),
-        "seconds": round(time.perf_counter() - t0, 1),
-        "command": command,
-        "seed": opts.seed,
-        "init": opts.init,
-    }
+    return {"step": step, "seconds": time.perf_counter() - t0, "hits": hits}
+
+
+def _checkpoint(path: Path, model, optim, run: dict[str, Any]) -> None:
     buf = io.BytesIO()
-    torch.save({"config": cfg.as_dict(), "state_dict": state, "pretrain": report}, buf)
-    atomic_write_bytes(out, buf.getvalue())
-    return report
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "optim": optim.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+        }
+        | run,
+        buf,
+    )
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _resume(path: Path, model, optim) -> dict[str, Any]:
+    """Load a pre-training checkpoint into ``model`` and ``optim``; the run's state."""
+    ckpt = read_torch_file(path, "picker pre-training checkpoint")
+    model.load_state_dict(ckpt["model"])
+    optim.load_state_dict(ckpt["optim"])
+    torch.set_rng_state(ckpt["torch_rng"])
+    return {k: ckpt[k] for k in ("step", "seconds", "hits", "rng")}
 
 
 @torch.no_grad()

@@ -149,6 +149,7 @@ def train(
     stop = total if opts.max_steps is None else min(total, opts.max_steps)
     command = command or shlex.join(["picker", *sys.argv[1:]])
     card = new_card(cfg, data, opts, command, model, out)
+    card["training"]["total_steps"] = total
     card_history(card, opts, out, command, resumed=ckpt is not None, init_report=init_report)
     bar = Progress(stop, "train", unit="step", start=step) if opts.progress else None
     ema = None
@@ -293,7 +294,8 @@ def _init_from(model, cfg: ModelConfig, path: str, reset_head: bool) -> dict | N
         other = ModelConfig.from_dict(blob["config"])
     except (KeyError, TypeError, ValueError) as e:
         raise ModelCardError(p, f"malformed model config ({e})", key="config") from None
-    if (other.classes, other.input_size) != (cfg.classes, cfg.input_size):
+    backbone_only = all(k.startswith("backbone.body.") for k in state)  # of any size
+    if not backbone_only and (other.classes, other.input_size) != (cfg.classes, cfg.input_size):
         raise ModelCardError(p, f"initial weights are for {other.classes} {other.input_size}")
     if reset_head:
         state = {k: v for k, v in state.items() if not k.startswith("roi_heads.")}

@@ -1,0 +1,147 @@
+"""``picker detector train``: the whole training recipe of a model card in one command,
+from random initialisation, resumable across its stages (:mod:`picker.detection.stages`).
+
+Stages, on the same ``--data``:
+
+1. ``pretrain``: the backbone learns the classes as a crop classifier
+   (:mod:`picker.detection.pretrain`); from scratch as a detector its box head gave every
+   block a uniform class score for ~1400 steps. Output ``OUT/checkpoint_pretrain.pt``.
+2. ``detector``: the Faster R-CNN from that backbone (:mod:`picker.detection.train`):
+   it finds the blocks.
+3. ``classifier``: the class stage names each box from a crop of the frame
+   (:mod:`picker.detection.classifier`): the box head's 7x7 RoI features at stride 16-32
+   are too coarse for the silhouettes (88 % named right, class-agnostic AP 0.998), so the
+   class stage is kept rather than the box head naming the blocks.
+
+Each stage seeds itself and starts from files on disk, so the same seed gives the same
+weights on the CPU, stopped and resumed or not. The defaults are the recipe; the 60-minute
+remake of ``models/blocks`` with them has not been measured (see the issue's notes).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from picker.detection.card import read_card, write_card
+from picker.detection.errors import ModelCardError
+from picker.detection.pretrain import PretrainOptions, pretrain
+from picker.detection.stages import STATE, Stage, run_stages
+from picker.detection.train import CHECKPOINT, TrainOptions, _training_data, train
+from picker.detection.train_card import hardware_name
+from picker.detection.train_classifier import CHECKPOINT as CLS_CHECKPOINT
+from picker.detection.train_classifier import ClassifierOptions, train_classifier
+from picker.fileio import atomic_write_text
+
+STAGES = ("pretrain", "detector", "classifier")
+PRETRAINED = "checkpoint_pretrain.pt"  # the pre-trained backbone (not shipped)
+PRETRAIN_RUN = "checkpoint_pretrain_run.pt"  # pre-training's state, for resuming
+
+
+@dataclass
+class RecipeOptions:
+    """The stages to run and each one's options (``max_steps`` of each stops it early)."""
+
+    stages: tuple[str, ...] = STAGES
+    pretrain: PretrainOptions = field(default_factory=PretrainOptions)
+    detector: TrainOptions = field(default_factory=TrainOptions)
+    classifier: ClassifierOptions = field(default_factory=ClassifierOptions)
+
+
+def run_recipe(
+    data_paths: list[str | Path],
+    out: str | Path,
+    opts: RecipeOptions,
+    resume: bool = False,
+    command: str = "",
+) -> dict[str, Any]:
+    """Run the recipe's stages into ``out``; the card at the end (``stopped`` and the
+    stage's name instead when a ``max_steps`` stopped one: ``resume`` continues).
+
+    Raises:
+        DatasetError: unreadable data, or no labelled box in it.
+        ModelCardError: ``resume`` with nothing to resume in ``out``.
+    """
+    out = Path(out)
+    _training_data(data_paths)  # refused before any stage: no labelled box, unreadable
+    if resume and not (out / STATE).is_file():
+        _legacy_state(out, opts, command)
+    stages = [
+        Stage(name, lambda r, n=name: _STAGE_FUNCS[n](data_paths, out, opts, r, command))
+        for name in STAGES
+        if name in opts.stages
+    ]
+    t0 = time.perf_counter()
+    state = run_stages(out, stages, resume, command)
+    if state.get("stopped"):
+        return {"stopped": state["stopped"], "out": str(out)}
+    if not (out / "model.json").is_file():  # pre-training alone: no detector, no card
+        return {"recipe": {"stages": state["done"]}}
+    card = read_card(out)
+    card["command"] = state["command"]
+    card["history"] = [state["command"], *state.get("resumed_with", [])]
+    card["recipe"] = {
+        "stages": state["done"],
+        "seconds": round(sum(r.get("seconds", 0) for r in state["done"].values()), 1),
+        "seconds_this_run": round(time.perf_counter() - t0, 1),
+        "hardware": hardware_name(torch.device(opts.detector.device or "cpu")),
+    }
+    write_card(out, card)
+    return card
+
+
+def _legacy_state(out: Path, opts: RecipeOptions, command: str) -> None:
+    """A detector-only run from before the recipe (``checkpoint.pt``, no ``stages.json``)
+    resumed: recorded as its detector stage in progress.
+
+    Raises:
+        ModelCardError: no checkpoint of that kind either.
+    """
+    if opts.stages != ("detector",) or not (out / CHECKPOINT).is_file():
+        where = out / (CHECKPOINT if "detector" in opts.stages else STATE)
+        raise ModelCardError(where, "no checkpoint to resume from")
+    import json
+
+    first = (
+        read_card(out).get("training", {}).get("command", command)
+        if (out / "model.json").is_file()
+        else command
+    )
+    state = {"command": first, "resumed_with": [], "done": {}, "current": "detector"}
+    atomic_write_text(out / STATE, json.dumps(state, indent=1) + "\n")
+
+
+def _pretrain(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: str) -> dict:
+    """Stage 1: the backbone pre-trained on crops, into ``OUT/checkpoint_pretrain.pt``."""
+    popts = replace(opts.pretrain, checkpoint=str(out / PRETRAIN_RUN))
+    out.mkdir(parents=True, exist_ok=True)
+    resume = resume and (out / PRETRAIN_RUN).is_file()
+    return pretrain(data_paths, out / PRETRAINED, popts, command, resume=resume)
+
+
+def _detector(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: str) -> dict:
+    """Stage 2: the detector, from the pre-trained backbone (and any ``init`` after it)."""
+    d = opts.detector
+    inits = [] if d.init is None else [d.init] if isinstance(d.init, str) else list(d.init)
+    if "pretrain" in opts.stages:
+        inits = [str(out / PRETRAINED), *inits]
+    dopts = replace(d, init=inits or None)
+    resume = resume and (out / CHECKPOINT).is_file()
+    card = train(data_paths, out, dopts, resume=resume, command=command)
+    tr = card["training"]
+    return {"steps": tr["steps"], "stopped": tr["steps"] < tr["total_steps"]}
+
+
+def _classifier(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: str) -> dict:
+    """Stage 3: the class stage, into ``OUT/classifier.pt``."""
+    resume = resume and (out / CLS_CHECKPOINT).is_file()
+    report = train_classifier(data_paths, out, opts.classifier, resume, command)
+    report = {k: v for k, v in report.items() if k in ("steps", "val_accuracy", "seconds")}
+    return report | {"stopped": report["steps"] < opts.classifier.steps}
+
+
+_STAGE_FUNCS = {"pretrain": _pretrain, "detector": _detector, "classifier": _classifier}
