@@ -30,10 +30,10 @@ from picker.dynamixel.servo_map import ServoMap, load_servo_map
 from picker.errors import ConfigError
 from picker.kinematics import ArmModel
 from picker.paths import data_path, default_scene_path, resolve, sim_camera_path
-from picker.rigs.sim import rig_truth
+from picker.rigs.sim import rebase_truth, rig_truth
 from picker.rigs.spec import RigSpec, entry_error
 from picker.sim.scene import Scene, load_scene
-from picker.sim.truth import Truth, rebase_truth
+from picker.sim.truth import Truth
 
 __all__ = ["STALE_SLACK_S", "CheckedRig", "check_rig", "rig_servo_map", "stale_mount"]
 

@@ -11,7 +11,7 @@ true lens from the true mount, none of which the controller is told.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ import numpy as np
 from picker.camera import CameraModel, load_camera
 from picker.clock import SimClock
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
+from picker.errors import ConfigError
 from picker.interfaces import JointVector
 from picker.kinematics import ArmModel
 from picker.paths import data_path, default_scene_path, sim_camera_path
@@ -29,10 +30,12 @@ from picker.sim.camera import SimCamera
 from picker.sim.scene import Scene, load_scene
 from picker.sim.truth import (
     HornTruth,
+    ServoTruth,
     Truth,
     horn_truth,
     load_truth,
     random_truth,
+    servo_truths,
     true_arm_model,
     true_camera,
 )
@@ -141,6 +144,32 @@ def rig_truth(spec: str, scene: Scene, arm: str | ServoMap | None, seed: int) ->
         truth = load_truth(spec)
     true_parts(truth, servo_map, model, camera)
     return truth
+
+
+def rebase_truth(truth: Truth, drawing: ServoMap, servo_map: ServoMap) -> Truth:
+    """``truth`` (written against the drawn ``drawing``) as offsets from ``servo_map``,
+    a calibrated map of the same servos, so the hardware built from it is the same arm.
+
+    A calibration moves each zero by ``servo_map.zero - drawing.zero`` ticks; the horn's
+    offset from the new zero is the truth's minus that (0 when the calibration found it).
+    Hard stops are raw ticks and stay. Nothing changes for a servo the maps share a zero.
+
+    Raises:
+        ConfigError: the maps have different servos, or the rebased truth does not fit.
+    """
+    if [s.id for s in drawing.servos] != [s.id for s in servo_map.servos]:
+        raise ConfigError(
+            servo_map.path, f"servo IDs differ from the drawing {drawing.path}", key="servo"
+        )
+    entries = servo_truths(truth, drawing)
+    servos = []
+    for d, c in zip(drawing.servos, servo_map.servos, strict=True):
+        e = entries.get(d.id, ServoTruth(d.name))
+        moved = c.zero_offset_ticks - d.zero_offset_ticks
+        servos.append(ServoTruth(c.name, e.offset_ticks - moved, e.range_ticks))
+    out = replace(truth, servos=tuple(servos))
+    servo_truths(out, servo_map)  # the rebased offsets still leave each zero on the encoder
+    return out
 
 
 def make_rig(

@@ -374,29 +374,3 @@ def true_arm_model(truth: Truth, model: ArmModel) -> ArmModel:
     if not any(m.translation_mm) and not any(m.rotation_deg):
         return model
     return model.with_frame_offset(CAMERA_FRAME, m.T_delta)
-
-
-def rebase_truth(truth: Truth, drawing: ServoMap, servo_map: ServoMap) -> Truth:
-    """``truth`` (written against the drawn ``drawing``) as offsets from ``servo_map``,
-    a calibrated map of the same servos, so the hardware built from it is the same arm.
-
-    A calibration moves each zero by ``servo_map.zero - drawing.zero`` ticks; the horn's
-    offset from the new zero is the truth's minus that (0 when the calibration found it).
-    Hard stops are raw ticks and stay. Nothing changes for a servo the maps share a zero.
-
-    Raises:
-        ConfigError: the maps have different servos, or the rebased truth does not fit.
-    """
-    if [s.id for s in drawing.servos] != [s.id for s in servo_map.servos]:
-        raise ConfigError(
-            servo_map.path, f"servo IDs differ from the drawing {drawing.path}", key="servo"
-        )
-    entries = servo_truths(truth, drawing)
-    servos = []
-    for d, c in zip(drawing.servos, servo_map.servos, strict=True):
-        e = entries.get(d.id, ServoTruth(d.name))
-        moved = c.zero_offset_ticks - d.zero_offset_ticks
-        servos.append(ServoTruth(c.name, e.offset_ticks - moved, e.range_ticks))
-    out = replace(truth, servos=tuple(servos))
-    servo_truths(out, servo_map)  # the rebased offsets still leave each zero on the encoder
-    return out
