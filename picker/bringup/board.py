@@ -74,7 +74,7 @@ def board_session(setup: Setup) -> Iterator[BoardSession]:
         T_wb = rig.world.T_world_base  # type: ignore[attr-defined]
         model = rig.model
         eye = camera_down(BOARD_XY[0], BOARD_XY[1], EYE_HEIGHT_M)
-        q_c = reach_camera_pose(model, eye, T_wb, rig.q_survey, best_effort=True)
+        q_c = reach_camera_pose(model, eye, T_wb, rig.q_survey, best_effort=True)  # type: ignore[attr-defined]
         corners = prop.corners_world()
         predict = board_in_camera(T_wb, lambda q: model.fk(q, "camera"), corners)
         yield BoardSession(rig, predict, q_c, corners)

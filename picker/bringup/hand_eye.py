@@ -21,7 +21,7 @@ from picker.calibration.boards import detect
 from picker.calibration.capture import plan_views
 from picker.calibration.hand_eye import HandEyeError, board_pose, calibrate_hand_eye, compare_poses
 from picker.calibration.mount import CameraMount, save_mount
-from picker.camera import load_camera
+from picker.camera import CameraModel, load_camera
 from picker.geometry import inv_T
 from picker.kinematics import ArmModel
 from picker.sim.truth import true_arm_model
@@ -72,7 +72,7 @@ def rotation_spread(T_flange: list[np.ndarray]) -> tuple[float, np.ndarray, np.n
     return float(spread), s, Vt[-1]
 
 
-def _capture(setup: Setup, camera) -> tuple[list, list, list, str, float]:
+def _capture(setup: Setup, camera: CameraModel) -> tuple[list, list, list, list, str, float]:
     with board_session(setup) as s:
         rig = s.rig
         model, T_wb = rig.model, rig.world.T_world_base  # type: ignore[attr-defined]

@@ -111,28 +111,28 @@ def _guided_arm(setup: Setup, drawing: ServoMap, truth: Truth | None) -> Iterato
         limp = tuple(replace(j, limits_rad=(-2 * math.pi, 2 * math.pi)) for j in drawing.joints)
         with make_rig(
             setup.scene, setup.seed, arm=replace(drawing, joints=limp), truth=truth
-        ) as rig:
-            arm = _SimHandArm(rig, drawing)
-            yield arm, arm.place, rig.clock
+        ) as sim:
+            hand_arm = _SimHandArm(sim, drawing)
+            yield hand_arm, hand_arm.place, sim.clock
     elif setup.backend == "hil":
         from picker.rigs.hil import make_hil_rig
 
-        with make_hil_rig(setup.scene, setup.seed, arm=drawing, truth=truth) as rig:
-            servos = rig.emulator.servos
+        with make_hil_rig(setup.scene, setup.seed, arm=drawing, truth=truth) as hil:
+            servos = hil.emulator.servos
 
             def place(servo_id: int, ticks: int) -> None:
                 servos[servo_id].write("present_position", ticks)
 
-            yield rig.arm, place, rig.clock
+            yield hil.arm, place, hil.clock
     else:  # the real arm: the person moves it (not testable without one)
         from picker.clock import WallClock
         from picker.hardware.arm import DynamixelArm
 
-        arm = DynamixelArm(drawing, port=setup.port)
+        real = DynamixelArm(drawing, port=setup.port)
         try:
-            yield arm, None, WallClock()
+            yield real, None, WallClock()
         finally:
-            arm.close()
+            real.close()
 
 
 def step_joints(setup: Setup, prompt: Callable[[str], object] | None = None) -> StepResult:
