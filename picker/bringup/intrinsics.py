@@ -41,6 +41,9 @@ MIN_VIEWS, MAX_VIEWS, EVERY = 12, 36, 3
 MAX_FOCAL_ERROR_PERCENT = 0.3
 #: Half-width of the joint perturbations around the view straight above the board [rad].
 SPREAD = (0.5, 0.35, 0.35, 0.8)
+#: How far inside the image the planned corners must fall [px] (the lens and mount are
+#: not yet known: a view aimed at the border often misses the board).
+MARGIN_PX = 30.0
 
 
 def _calibrate(selector: ViewSelector, size: tuple[int, int]) -> IntrinsicsResult | None:
@@ -69,7 +72,7 @@ def _capture(setup: Setup) -> tuple[IntrinsicsResult | None, ViewSelector, float
         qs = plan_views(
             s.predict, s.q_center, model.lower, model.upper, rig.camera_model,
             spread=np.resize(np.asarray(SPREAD), model.nq), n_candidates=40 * MAX_VIEWS,
-            n_views=3 * MAX_VIEWS, seed=setup.seed,
+            n_views=3 * MAX_VIEWS, margin_px=MARGIN_PX, seed=setup.seed,
         )  # fmt: skip
         selector = ViewSelector(BOARD, wanted=MAX_VIEWS, min_distance=0.15)
         size = (rig.camera_model.width, rig.camera_model.height)
