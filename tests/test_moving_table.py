@@ -63,10 +63,10 @@ def test_belt_stops_blocks_at_its_end_and_queues_them_without_overlap() -> None:
     clock = SimClock()
     clock.subscribe(TableDriver(world, clock).advance)
     for _ in range(60):
-        clock.sleep(0.5)  # 30 s: 30 cm, far past the 0.27 m end stop
+        clock.sleep(0.5)  # 30 s: 30 cm, far past the 0.25 m end stop
     xs = [float(b.T_world_block[0, 3]) for b in world.blocks]
-    assert max(xs) == pytest.approx(0.27, abs=1e-9)
-    assert all(x <= 0.27 + 1e-9 for x in xs)
+    assert max(xs) == pytest.approx(0.25, abs=1e-9)
+    assert all(x <= 0.25 + 1e-9 for x in xs)
     out = [block_outline(b) for b in world.blocks]
     for i in range(len(out)):
         for j in range(i + 1, len(out)):

@@ -80,9 +80,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument(
         "--law",
         choices=LAW_NAMES,
-        default=LAW_NAMES[0],
         help="the alignment's servo-phase law (see `picker servo align --help`; "
-        "default: %(default)s)",
+        f"default: {LAW_NAMES[0]}, on a moving table (the scene's [motion]) kalman)",
     )
     p.add_argument("--figures", metavar="DIR", help="write one PNG per alignment here")
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run for the rerun viewer")
@@ -171,7 +170,8 @@ def _run(args: argparse.Namespace, guard: SigtermGuard) -> int:
     from picker.task import launch
     from picker.task.config import Table, TaskConfig
 
-    cfg = TaskConfig(align_law=args.law)
+    # a law asked for is the law on a still and on a moving table
+    cfg = TaskConfig() if args.law is None else TaskConfig(align_law=args.law, moving_law=None)
     rig_files = check_rig(rig_spec(args), args.seed)  # every file the rig needs, checked
     table = Table.from_scene(rig_files.scene)
     request = launch.make_request(table, args.sort, args.only, args.count)

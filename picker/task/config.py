@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from picker.errors import ConfigError, PickerError
 
 if TYPE_CHECKING:
+    from picker.sim.table_motion import TableMotion
     from picker.task.survey import SurveyCover
 
 
@@ -21,7 +22,8 @@ class TaskConfig:
     ``approach_height`` and ``look_height``, the camera's above the block's top face (the
     height of the alignment itself is s*'s, taught with the desired features).
     ``align_law`` is the alignment's servo-phase law, a name in
-    :mod:`~picker.visual_servo.law_registry` (``picker run --law``).
+    :mod:`~picker.visual_servo.law_registry` (``picker run --law``); ``moving_law`` the one
+    on a moving table (the scene's ``[motion]``), None: ``align_law`` there too.
     """
 
     survey_yaws: tuple[float, ...] = (0.0, 0.45, -0.45)  # waist turns of the survey pose [rad]
@@ -30,6 +32,7 @@ class TaskConfig:
     pregrasp_clearance: float = 0.05  # tool above the grasp pose before the descent [m]
     align_tol_px: float = 1.0  # RMS error that counts as aligned (0.35 mm at 0.24 m)
     align_law: str = "ibvs"
+    moving_law: str | None = "kalman"  # a tracking law: the block moves while aligning
     look_height: float = 0.10  # camera above the block's top for the grasp's last look [m]
     lift_height: float = 0.09  # tool above the table while carrying [m]
     place_clearance: float = 0.008  # block bottom above the bin floor at release [m]
@@ -50,6 +53,8 @@ class TaskConfig:
         from picker.visual_servo.law_registry import check_law_name
 
         check_law_name(self.align_law, "TaskConfig.align_law")
+        if self.moving_law is not None:
+            check_law_name(self.moving_law, "TaskConfig.moving_law")
 
 
 def parse_sort(text: str | None, classes: Sequence[str], bins: Mapping[str, str]) -> dict[str, str]:
@@ -124,6 +129,7 @@ class Table:
     bins: tuple[BinPlace, ...]
     survey_cover: SurveyCover | None = None  # views that cover the blocks (picker.task.survey)
     survey_again: int = 0  # surveys after the queue runs out (the scene's [survey] again)
+    motion: TableMotion | None = None  # the scene's turntable or belt (picker.task.moving)
 
     @staticmethod
     def from_scene(scene: object) -> Table:
@@ -152,6 +158,7 @@ class Table:
             ),
             survey_cover=cover_from_scene(s),
             survey_again=int(s.survey.again),  # type: ignore[attr-defined]
+            motion=getattr(s, "motion", None),
         )
 
     def bin(self, name: str) -> BinPlace:

@@ -30,6 +30,8 @@ class Sighting:
         xy: block centre on the table, base frame [m].
         yaw: edge direction about z, modulo 90 deg, in [-45, 45) deg [rad]; None if unknown.
         from_square: the estimate came from the block's fiducial square (else the box ray).
+        t: when the frame was taken [s, the rig's clock] (on a moving table, where the
+            block was then: :mod:`picker.task.moving`).
     """
 
     label: str
@@ -38,6 +40,7 @@ class Sighting:
     xy: np.ndarray
     yaw: float | None
     from_square: bool
+    t: float = 0.0
 
 
 def _inside(box: tuple[float, float, float, float], p: np.ndarray) -> bool:
@@ -64,8 +67,9 @@ def locate(
     fiducials: FiducialConfig,
     square_side: float,
     block_side: float,
+    t: float = 0.0,
 ) -> list[Sighting]:
-    """Table positions of the detected blocks seen with the arm at ``q``."""
+    """Table positions of the detected blocks seen with the arm at ``q``, at time ``t``."""
     T_base_camera = model.fk(q, "camera")
     squares = find_squares(image, fiducials, camera)
     # Pair boxes and squares nearest first: a box may hold a neighbour's square too.
@@ -96,6 +100,7 @@ def locate(
             centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
             sighting = _from_ray(d, centre, T_base_camera, camera, block_side)
         if sighting is not None:
+            sighting.t = t
             out.append(sighting)
     return out
 

@@ -10,7 +10,6 @@ Ctrl-C — sends the machine to FAULT, which stops the arm where it is.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -23,16 +22,11 @@ from picker.task.alignment import near_enough, save_figure, task_align_config
 from picker.task.bins import full_reason, place_yaw
 from picker.task.config import Request, Table, TaskConfig
 from picker.task.feasibility import tool_yaw
-from picker.task.grasping import (
-    look_closer,
-    plan_grasp,
-    settle_gripper,
-    still_held,
-    verify_grasp,
-    vertical_to,
-)
+from picker.task.grasp_step import grasp
+from picker.task.grasping import settle_gripper, still_held, vertical_to
 from picker.task.locate import Sighting, locate
 from picker.task.motion import Mover, UnsafeCommandError, tool_down
+from picker.task.moving import TableClock, solve_on_arrival, tracking_config, tracking_law
 from picker.task.plan import plan_blocks
 from picker.task.relabel import bin_full, confirm_class
 from picker.task.report import BlockReport, RunReport
@@ -60,6 +54,10 @@ class PickAndPlace(StateMachine):
         measure: passed to each alignment's :class:`~picker.visual_servo.align.Aligner`.
     """
 
+    #: On a moving table, time the grasp from the table's motion (off: grasp where the
+    #: block was last seen, as on a still table; for showing what the prediction does).
+    predict_grasp = True
+
     def __init__(
         self,
         rig: Rig,
@@ -80,6 +78,7 @@ class PickAndPlace(StateMachine):
         self.fiducials = load_config()
         self.camera = FreshFrames(rig.camera, rig.clock, self.cfg.frame_timeout_s)
         self.mover = Mover(rig, self.cfg, self._held_depth)
+        self.table_clock = TableClock(table.motion)  # where blocks are when (a moving table)
         self.report = RunReport()
         self.interrupted = False
         self._state = State.INIT
@@ -151,7 +150,7 @@ class PickAndPlace(StateMachine):
         t = self.table
         self._sightings += locate(
             dets, frame.image, self._q(), self.rig.model, self.rig.camera_model,
-            self.fiducials, t.square_side, t.block_side,
+            self.fiducials, t.square_side, t.block_side, frame.t,
         )  # fmt: skip
         self._pose_i += 1
         self._why = f"{len(dets)} blocks found in survey view {self._pose_i}"
@@ -163,12 +162,15 @@ class PickAndPlace(StateMachine):
 
     def _plan(self) -> None:
         self._placed_at_plan = self.report.placed
-        q0 = self._q()
+        q0, now = self._q(), self.rig.clock.now()
         n = len(self._survey_qs or ())
+        self.table_clock.refresh(self.report.blocks, now)  # all at one time, the survey's too
         self._queue = plan_blocks(
-            self.report, self._sightings, self.table, self.request, self.mover, q0,
-            self.rig.model.fk(q0, "tool")[:2, 3], f"after {n} survey poses",
+            self.report, self.table_clock.sightings_at(self._sightings, now), self.table,
+            self.request, self.mover, q0, self.rig.model.fk(q0, "tool")[:2, 3],
+            f"after {n} survey poses",
         )  # fmt: skip
+        self.table_clock.refresh(self.report.blocks, now)
 
     def _select(self) -> Event:
         self._current = None
@@ -205,7 +207,11 @@ class PickAndPlace(StateMachine):
         b = self._current
         assert b is not None
         h = self.table.block_side + self.cfg.approach_height
-        q = self.mover.solve_camera_above(np.array(b.xy), h, self._q())
+        tc = self.table_clock
+        q = solve_on_arrival(
+            self.mover, self.rig.servo_map, self.rig.clock.now(), lambda t: tc.xy(b, t), h,
+            self._q(), tc.moving,
+        )  # fmt: skip
         self.mover.move(q, f"above {b.name}")
 
     def _approach(self) -> Event:
@@ -220,13 +226,18 @@ class PickAndPlace(StateMachine):
         b = self._current
         assert b is not None
         b.attempts += 1
+        acfg, tc = task_align_config(self.table, self.cfg), self.table_clock
         aligner = Aligner.from_rig(
-            self.rig, task_align_config(self.table, self.cfg), fiducials=self.fiducials,
-            measure=self.measure, on_frame=self._on_align_frame, camera=self.camera,
+            self.rig, tracking_config(acfg, self.cfg) if tc.moving else acfg,
+            fiducials=self.fiducials, measure=self.measure, on_frame=self._on_align_frame,
+            camera=self.camera,
         )  # fmt: skip
+        if tc.moving:
+            aligner.law = tracking_law(aligner)
         try:
+            xy = tuple(tc.xy(b, self.rig.clock.now())) if tc.moving else b.xy
             choose = choose_near(
-                self.rig.model, self.rig.camera_model, self._q(), b.xy, self.table.block_side
+                self.rig.model, self.rig.camera_model, self._q(), xy, self.table.block_side
             )
             r = aligner.run(choose=choose)
         except AlignError as e:
@@ -244,6 +255,10 @@ class PickAndPlace(StateMachine):
                 return stop
             b.final_rms_px = r.final_error_px
             self._aligned = r
+            if tc.moving:  # where the block is, from close up, and when
+                s = r.steps[-1]
+                T = grasp_pose(self.rig.model, self.rig.camera_model, s, self.table.block_side)
+                tc.seen(b, T[:2, 3], s.t)
             self._why = f"RMS {r.final_error_px:.3f} px"
             return E.OK
         if r.outcome is AlignOutcome.LOST:
@@ -282,50 +297,7 @@ class PickAndPlace(StateMachine):
         return E.LOST
 
     def _grasp(self) -> Event:
-        b = self._current
-        assert b is not None and self._aligned is not None
-        side, cfg, arm = self.table.block_side, self.cfg, self.rig.arm
-        T_grasp = look_closer(
-            self.mover, self.rig.camera_model, self._read, self.fiducials,
-            grasp_pose(self.rig.model, self.rig.camera_model, self._aligned.steps[-1], side),
-            side, self.cfg.look_height,
-        )  # fmt: skip
-        arm.set_gripper(self.rig.servo_map.gripper.max_opening)
-        try:
-            plan = plan_grasp(
-                self.mover, self.rig.model, T_grasp, side, cfg.pregrasp_clearance, self._q()
-            )
-            self.mover.move(plan.q_pre, "pre-grasp")
-        except UnreachableError as e:
-            self._fail(f"grasp pose out of reach: {e}")
-            return E.FAILED
-        if plan.jaw_offset > cfg.yaw_tolerance:  # known only now, from the aligned view
-            b.outcome = "infeasible"
-            deg = math.degrees(plan.jaw_offset)
-            b.reason = f"block turned {deg:.0f} deg from the jaws (seen when aligned)"
-            self._why = b.reason
-            return E.FAILED
-        self.mover.follow(plan.descent, "descend to grasp")
-        arm.set_gripper(max(0.0, side - cfg.squeeze))
-        check = verify_grasp(
-            settle_gripper(arm, self.rig.clock), side, cfg.grasp_opening_tol, cfg.grasp_min_load
-        )
-        if check.held:
-            self._holding = True
-            self._why = check.reason
-            return E.OK
-        # not verified: open, back up, and (once) align again
-        arm.set_gripper(self.rig.servo_map.gripper.max_opening)
-        settle_gripper(arm, self.rig.clock)
-        self.mover.follow(self.mover.line(plan.T_grasp, plan.T_pre, self._q()), "back off")
-        fails = self._grasp_fails[b.name] = self._grasp_fails.get(b.name, 0) + 1
-        if fails <= cfg.grasp_retries:
-            self.report.events.append(f"{b.name}: {check.reason}; opened, aligning again")
-            self._why = check.reason
-            self._camera_above_block()
-            return E.RETRY
-        self._fail(check.reason)
-        return E.FAILED
+        return grasp(self)
 
     def _still_held(self) -> bool:
         s = self.rig.arm.read_gripper()

@@ -1,0 +1,172 @@
+"""The task on a moving table (the scene's ``[motion]``: a turntable or a belt).
+
+What the survey saw is stale by the time the arm gets there: every position the task keeps
+is stamped with the time it was true, and read back through the table's known motion
+(:meth:`picker.sim.table_motion.TableMotion.advance`) at the time it is needed:
+
+* the survey's sightings (from frames taken seconds apart) are carried to one time before
+  they are merged and planned, and the blocks already reported with them (so a block seen
+  again is the same block);
+* the camera is sent above where the block will be when the arm arrives (the move's
+  duration estimated from the servos' velocity and acceleration limits, :func:`move_time`);
+* the alignment tracks (a tracking law, ``TaskConfig.moving_law``, kalman by default; no
+  fine phase, which assumes a still scene: :func:`tracking_config`);
+* the grasp is an interception (:mod:`picker.task.grasp_step`): the fingers go down, open,
+  where the block will be a little after they get there, and close when it arrives.
+
+On a still table (no ``[motion]``) every function here is the identity: the task is the
+one it always was.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from picker.dynamixel.servo_map import ServoMap
+from picker.sim.table_motion import TableMotion
+from picker.task.config import TaskConfig
+from picker.task.locate import Sighting, wrap_quarter
+from picker.task.motion import Mover, tool_down
+from picker.task.report import BlockReport
+from picker.visual_servo.align import AlignConfig, Aligner
+from picker.visual_servo.law_registry import make_law
+from picker.visual_servo.servo_law import JointActuation, LawSettings, ServoLaw
+
+#: The tracking law's process noise on a table [(1/s^2)^2 s]: a block carried at a steady
+#: speed moves its features at a nearly constant rate, so the Kalman law's filter may trust
+#: its velocity estimate longer than the registry's 0.01 (tuned on seed 002's railway,
+#: curving at 0.7 rad/s). With 0.01 the estimate of a 1 cm/s block stays under the law's
+#: 2-sigma gate and nothing is fed forward (arm5, sim/turntable.toml seed 1: 7 px of lag,
+#: no alignment in 10 s); with 1e-4 it aligned all 4 blocks in 1.0-1.2 s.
+TABLE_KALMAN_ACCEL = 1e-4
+
+#: Time a move takes to settle within the task's tolerance after the profile ends [s]
+#: (the shafts' first-order lag, and the wait's polling).
+SETTLE_S = 0.15
+
+
+def move_time(servo_map: ServoMap, q0: np.ndarray, q1: np.ndarray) -> float:
+    """How long the arm takes from ``q0`` to ``q1`` [s]: the slowest joint's trapezoidal
+    profile at its velocity and acceleration limits (``d / v + v / a``, or ``2 sqrt(d / a)``
+    when it never reaches ``v``), plus :data:`SETTLE_S`.
+
+    Example:
+        >>> from picker.dynamixel.servo_map import load_servo_map
+        >>> from picker.paths import data_path
+        >>> sm = load_servo_map(data_path("hardware", "arm4.toml"))
+        >>> round(move_time(sm, np.zeros(4), np.array([0.0, 0.0, 0.0, 0.03])), 3)
+        0.26
+    """
+    t = 0.0
+    for j, d in zip(servo_map.joints, np.abs(np.asarray(q1) - np.asarray(q0)), strict=True):
+        v, a = j.max_velocity, j.max_acceleration
+        t = max(t, d / v + v / a if d > v * v / a else 2.0 * math.sqrt(d / a))
+    return t + SETTLE_S
+
+
+def tracking_config(align: AlignConfig, cfg: TaskConfig) -> AlignConfig:
+    """The task's alignment settings on a moving table: the tracking law, no fine phase
+    (it stands still and averages frames, which only a still scene allows), and aligned
+    at 3 px (1 mm at 0.24 m: the interception looks again from close up, and the
+    fingers take 8 mm)."""
+    return replace(
+        align, law=cfg.moving_law or cfg.align_law, fine_enter_px=-1.0, tol_px=3.0, hold_frames=3
+    )
+
+
+def tracking_law(aligner: Aligner) -> ServoLaw:
+    """The aligner's law (``aligner.cfg.law``) built for a table's steady motion
+    (:data:`TABLE_KALMAN_ACCEL`), on the same joints, limits and gain as its own."""
+    c = aligner.cfg
+    settings = LawSettings(
+        gain=c.gain, interaction=c.interaction, square_side=aligner.side,
+        kalman_accel=TABLE_KALMAN_ACCEL,
+    )  # fmt: skip
+    return make_law(
+        c.law, settings, JointActuation(aligner.model, aligner.qdot_max, c.dt, c.damping)
+    )
+
+
+def predict_tool(motion: TableMotion | None, T: np.ndarray, dt: float) -> np.ndarray:
+    """A tool pose over a block (``T_base_tool``, straight down), carried ``dt`` [s] on by
+    the table: its position with the block's centre, its yaw turned as the block turns."""
+    if motion is None or dt <= 0:
+        return np.array(T, float)
+    yaw = math.atan2(T[1, 0], T[0, 0])
+    xy, yaw1 = motion.advance(T[:2, 3], yaw, dt)
+    return tool_down(float(xy[0]), float(xy[1]), float(T[2, 3]), yaw1)
+
+
+class TableClock:
+    """Where the task's blocks are at a given time, from where and when each was seen.
+
+    Args:
+        motion: the table's motion (None: a still table; nothing here changes a position).
+    """
+
+    def __init__(self, motion: TableMotion | None) -> None:
+        self.motion = motion
+        self._t: dict[str, float] = {}  # block name -> when its report's xy was true
+
+    @property
+    def moving(self) -> bool:
+        return self.motion is not None
+
+    def at(self, xy: np.ndarray, t0: float, t: float) -> np.ndarray:
+        """A block seen at ``xy`` at time ``t0``, at time ``t`` (no queue at a belt's end)."""
+        xy = np.asarray(xy, float)
+        if self.motion is None:
+            return xy.copy()
+        return self.motion.advance(xy, 0.0, t - t0)[0]
+
+    def sightings_at(self, sightings: list[Sighting], t: float) -> list[Sighting]:
+        """The sightings carried to time ``t`` (their yaws turned with a turntable)."""
+        if self.motion is None:
+            return sightings
+        out = []
+        for s in sightings:
+            xy, yaw = self.motion.advance(s.xy, s.yaw or 0.0, t - s.t)
+            out.append(replace(s, xy=xy, yaw=None if s.yaw is None else wrap_quarter(yaw), t=t))
+        return out
+
+    def refresh(self, blocks: list[BlockReport], t: float) -> None:
+        """Carry the reported blocks still on the table (not placed) to time ``t``; a block
+        not stamped yet is taken as seen at ``t``."""
+        for b in blocks:
+            t0 = self._t.get(b.name, t)
+            if self.motion is not None and b.outcome != "placed":
+                b.xy = tuple(float(v) for v in self.at(np.array(b.xy), t0, t))  # type: ignore[assignment]
+            self._t[b.name] = t
+
+    def seen(self, b: BlockReport, xy: np.ndarray, t: float) -> None:
+        """The block was seen at ``xy`` at time ``t`` (from the aligned view, say)."""
+        if self.motion is not None:
+            b.xy = (float(xy[0]), float(xy[1]))
+            self._t[b.name] = t
+
+    def xy(self, b: BlockReport, t: float) -> np.ndarray:
+        """Where the block is at time ``t``."""
+        return self.at(np.array(b.xy), self._t.get(b.name, t), t)
+
+
+def solve_on_arrival(
+    mover: Mover,
+    servo_map: ServoMap,
+    now: float,
+    where: Callable[[float], np.ndarray],
+    height: float,
+    q0: np.ndarray,
+    moving: bool,
+) -> np.ndarray:
+    """Joint angles for the camera ``height`` [m] above where a block will be when the arm
+    gets there: ``where(t)`` is its position at time ``t``; the arrival is estimated
+    (:func:`move_time`) and the pose solved again for it, twice. Still: ``where(now)``.
+    """
+    q = mover.solve_camera_above(where(now), height, q0)
+    for _ in range(2 if moving else 0):
+        q = mover.solve_camera_above(where(now + move_time(servo_map, q0, q)), height, q0)
+    return q
