@@ -2,7 +2,9 @@
 
 Each trial draws a table from seed ``seed + i``: by default one with 3 of the default
 scene's classes, 2 blocks each; with ``scene`` that scene's own tables (``sim/crowded.toml``:
-12-20 blocks). The controller's camera intrinsics and mount are perturbed and 0.3 px
+12-20 blocks); with ``moving`` (``--moving SPEED``) on a table moving at that speed (the
+scene's ``[motion]``; without ``scene``, the default tables on ``sim/turntable.toml``). The
+controller's camera intrinsics and mount are perturbed and 0.3 px
 centroid noise added, as in ``bench align``; the rig is built with those beliefs. A block
 counts as placed when the simulator finds it in the bin of its *true* class resting on the
 bin's floor (a mislabelled block in the wrong bin, or one set down on another block, is a
@@ -38,8 +40,8 @@ from picker.bench.align import BENCH_NOISE_PX
 from picker.bench.cycle import cycle_bounds, record_moves
 from picker.bench.trials import BENCH_PERTURBATION, perturbed_models, pixel_noise
 from picker.interfaces import Rig, WorldSource
-from picker.paths import default_scene_path
-from picker.sim.scene import Scene, load_scene
+from picker.paths import data_path, default_scene_path
+from picker.sim.scene import Scene, at_speed, load_scene
 from picker.sim.world import World
 from picker.task.bins import capacity
 from picker.task.config import Table
@@ -153,10 +155,17 @@ def trial_scene(base: Scene, rng: np.random.Generator, default: bool = True) -> 
 
 
 def run_pick_trial(
-    seed: int, arm: str | None, hil: bool, detector, detector_spec: str, scene: Path | None = None
+    seed: int,
+    arm: str | None,
+    hil: bool,
+    detector,
+    detector_spec: str,
+    scene: Path | None = None,
+    moving: float | None = None,
 ) -> dict:
-    """One sorting task; returns its scores (see the module docstring)."""
-    base = load_scene(scene or default_scene_path())
+    """One sorting task; returns its scores (see the module docstring). ``moving``: the
+    table's speed [m/s] (the scene's ``[motion]``; default scene ``sim/turntable.toml``)."""
+    base = at_speed(load_scene(scene or _scene_path(moving)), moving)
     rng = np.random.default_rng(seed + 7_000_001)
     scene_ = trial_scene(base, rng, scene is None)
     t_wall = time.perf_counter()
@@ -244,6 +253,10 @@ def cycle_summary(
     }
 
 
+def _scene_path(moving: float | None) -> Path:
+    return default_scene_path() if moving is None else data_path("sim", "turntable.toml")
+
+
 def bench_pick(
     trials: int = 30,
     seed: int = 0,
@@ -252,10 +265,12 @@ def bench_pick(
     detector: str = "blocks",
     progress: bool = True,
     scene: Path | None = None,
+    moving: float | None = None,
 ) -> dict:
     """Sorting tasks on randomised tables (see the module docstring); one JSON-ready dict."""
-    if scene is not None:
-        load_scene(scene)  # a bad file is one error before any trial, not one per trial
+    if scene is not None or moving is not None:
+        # a bad file is one error before any trial, not one per trial
+        at_speed(load_scene(scene or _scene_path(moving)), moving)
     det = None if detector == "truth" else load_detector(detector, None)  # type: ignore[arg-type]
     counts = ("placed", "feasible", "infeasible", "unseen_infeasible", "bin_full", "stacked")
     tot = dict.fromkeys((*counts, "blocks"), 0)
@@ -269,7 +284,7 @@ def bench_pick(
     walls: list[float] = []
     for i in range(trials):
         try:
-            r = run_pick_trial(seed + i, arm, hil, det, detector, scene)
+            r = run_pick_trial(seed + i, arm, hil, det, detector, scene, moving)
         except Exception as e:  # the target is none: count it, keep going
             unhandled += 1
             failures.append(
@@ -298,6 +313,7 @@ def bench_pick(
         "arm": arm or "arm4",
         "hil": hil,
         "scene": str(scene) if scene is not None else None,
+        "moving_m_s": moving,
         "trials": trials,
         "blocks_placed_rate": round(tot["placed"] / tot["feasible"], 4)
         if tot["feasible"]

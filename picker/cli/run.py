@@ -134,6 +134,13 @@ def _register_bench(bench: argparse._SubParsersAction) -> None:
     b.add_argument(
         "--scene", metavar="FILE", help="that scene's tables as drawn (e.g. sim/crowded.toml)"
     )
+    b.add_argument(
+        "--moving",
+        metavar="SPEED",
+        type=float,
+        help="the table moves at SPEED m/s (the scene's [motion]; without --scene the "
+        "default tables on sim/turntable.toml, SPEED at its rim; 0: still)",
+    )
     b.set_defaults(func=cmd_bench_pick)
 
 
@@ -141,7 +148,10 @@ def cmd_bench_pick(args: argparse.Namespace) -> int:
     from picker.bench.pick import bench_pick
 
     scene = None if args.scene is None else Path(args.scene)
-    r = bench_pick(args.trials, args.seed, args.arm, args.hil, args.detector, scene=scene)
+    r = bench_pick(
+        args.trials, args.seed, args.arm, args.hil, args.detector, scene=scene,
+        moving=args.moving,
+    )  # fmt: skip
     print(json.dumps(r))
     return 0
 

@@ -377,3 +377,20 @@ def reach_radius(arm: str, z: float) -> float:
 
 def sample_uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
     return float(rng.uniform(*lo_hi)) if lo_hi[1] > lo_hi[0] else float(lo_hi[0])
+
+
+def at_speed(scene: Scene, speed: float | None) -> Scene:
+    """The scene with its table moving at ``speed`` [m/s] (0: still; None: as it is), for
+    ``picker bench pick --moving``.
+
+    Raises:
+        ConfigError: the scene has no ``[motion]`` to set the speed of, or the speed is
+            negative or over 0.5 m/s.
+    """
+    if speed is None:
+        return scene
+    if scene.motion is None:
+        raise config_error(scene.path, "motion", "--moving needs a scene with a [motion] table")
+    if not 0 <= speed <= 0.5:
+        raise config_error(scene.path, "motion.speed", f"--moving {speed}: expected 0-0.5 m/s")
+    return replace(scene, motion=replace(scene.motion, speed=speed) if speed > 0 else None)
