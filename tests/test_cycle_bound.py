@@ -62,7 +62,9 @@ def test_bounds_share_the_moves_of_no_block() -> None:
     v = np.array([j.max_velocity for j in sm.joints])
     a = np.array([j.max_acceleration for j in sm.joints])
     z, q1 = np.zeros(n), np.full(n, 0.3)
-    log = MoveLog([(None, z, q1), ("b1", q1, z), ("b2", z, q1), ("b2", q1, z), (None, q1, z)])
+    log = MoveLog(
+        [(None, [z, q1]), ("b1", [q1, z]), ("b2", [z, q1]), ("b2", [q1, z]), (None, [q1, z])]
+    )
     t = move_time(z, q1, v, a)
     grip = gripper_time(sm, 0.03)
     b1, b2 = cycle_bounds(log, ["b1", "b2"], sm, 0.03)
@@ -84,7 +86,8 @@ def test_simulated_arm_is_never_faster_than_the_bound() -> None:
         rig.arm.move_to(q, timeout=5.0, tol=0.01)
     took = rig.clock.now() - t0
     assert [k for k, *_ in log.moves] == ["b", "b", "b"]
-    np.testing.assert_allclose(log.moves[0][1], q0)  # the start is the last reading
+    np.testing.assert_allclose(log.moves[0][1][0], q0)  # the start is the last reading
+    assert all(len(qs) == 2 for _, qs in log.moves)  # three moves, each rest to rest
     sm = rig.servo_map
     v = np.array([j.max_velocity for j in sm.joints])
     a = np.array([j.max_acceleration for j in sm.joints])

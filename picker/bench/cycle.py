@@ -12,8 +12,13 @@ a position servo can make it, starting and ending at rest. For one joint travell
     t(d) = 2 sqrt(d / a)        otherwise         (triangle: never reaches v)
 
 The joints move independently (each Dynamixel runs its own profile), so a move takes
-``max_i t_i(d_i)``, and a path the sum over its moves: the task stops at every waypoint, and
-so does the bound (it is the bound of *these* moves, not of a blended path). The gripper's
+``max_i t_i(d_i)``. Where the task passes waypoints without stopping (the Cartesian lines of
+:meth:`~picker.task.motion.Mover.follow`), the motion from rest to rest counts as one, with
+``d_i`` the joint's whole travel through the waypoints, ``D_i = sum_k |dq_ik|``: a joint
+starting and ending at rest, with ``|v| <= v`` and ``|dv/dt| <= a``, has ``|v(t)| <=
+min(v, a t, a (T - t))``, so it covers at most the trapezoid's distance in a time T, and
+``T >= t(D_i)``. A path is the sum over its motions: the bound stops where the task stops
+(it is the bound of *these* moves, not of another path). The gripper's
 close and open add ``2 (o_max - side) / v_o`` per block, the fingers' travel from fully open
 to the block's width and back at their top speed ``v_o = v_g o_max / span`` [m/s] (the
 gripper servo's velocity limit through its span; no acceleration phase, as the simulated
@@ -93,43 +98,69 @@ def gripper_time(servo_map: ServoMap, side: float) -> float:
 
 @dataclass
 class MoveLog:
-    """The moves a task sent, each ``(key, q_from, q_to)``: key names the block whose
-    cycle it belongs to (None: no block's, e.g. home and survey poses)."""
+    """The motions a task sent, each ``(key, [q_0, ..., q_k])`` from rest to rest (a move
+    is two points; a passed waypoint adds one); key names the block whose cycle it belongs
+    to (None: no block's, e.g. home and survey poses)."""
 
-    moves: list[tuple[str | None, np.ndarray, np.ndarray]] = field(default_factory=list)
+    moves: list[tuple[str | None, list[np.ndarray]]] = field(default_factory=list)
+    _open: list[np.ndarray] | None = None  # waypoints passed since the last stop
 
     def times(self, v: np.ndarray, a: np.ndarray) -> dict[str | None, float]:
-        """Each key's moves at the limits [s] (:func:`move_time` summed)."""
+        """Each key's motions at the limits [s] (module docstring: ``max_i t(D_i)`` each)."""
         out: dict[str | None, float] = {}
-        for key, q0, q1 in self.moves:
-            out[key] = out.get(key, 0.0) + move_time(q0, q1, v, a)
+        for key, qs in self.moves:
+            travel = np.sum(np.abs(np.diff(np.asarray(qs, float), axis=0)), axis=0)
+            out[key] = out.get(key, 0.0) + move_time(np.zeros_like(travel), travel, v, a)
         return out
 
 
-def record_moves(arm: Arm, key: Callable[[], str | None]) -> MoveLog:
-    """Log every ``arm.move_to`` from now on, with ``key()`` at the time it is sent.
+def record_moves(
+    arm: Arm, key: Callable[[], str | None], skip: Callable[[], bool] = lambda: False
+) -> MoveLog:
+    """Log every motion sent to ``arm`` from now on, with ``key()`` at the time it starts.
 
-    The start of a move is the arm's last joint reading (the task reads the joints before
-    each move it checks, and the aligner every cycle), so no extra bus read is made and the
-    clock is not touched. The arm's methods are wrapped on the instance.
+    ``arm.move_to`` ends a motion (it waits for the arm to stop); an ``arm.command_positions``
+    outside a ``move_to`` is a waypoint passed on the way (unless ``skip()``: e.g. the
+    aligner's commands, as the bound lets the alignment take no time). The start of a motion
+    is the arm's last joint reading (the task reads the joints before each move it checks,
+    and the aligner every cycle), so no extra bus read is made and the clock is not touched.
+    The arm's methods are wrapped on the instance.
     """
     log = MoveLog()
-    read, move_to = arm.read_positions, arm.move_to
-    last: list[np.ndarray | None] = [None]  # no reading yet: the first move reads one
+    read, move_to, command = arm.read_positions, arm.move_to, arm.command_positions
+    last: list[np.ndarray | None] = [None]  # no reading yet: the first motion reads one
+    in_move = [False]
 
     def read_positions() -> np.ndarray:
         q = read()
         last[0] = np.asarray(q, float)
         return q
 
+    def start() -> list[np.ndarray]:
+        if log._open is None:
+            q0 = last[0] if last[0] is not None else np.asarray(read(), float)
+            log._open = [q0.copy()]
+            log.moves.append((key(), log._open))
+        return log._open
+
+    def command_positions(q: np.ndarray) -> None:
+        if not in_move[0] and not skip():
+            start().append(np.asarray(q, float).copy())
+        command(q)
+
     def move(q: np.ndarray, **kw: float) -> np.ndarray:
-        q_from = last[0] if last[0] is not None else np.asarray(read(), float)
-        log.moves.append((key(), q_from.copy(), np.asarray(q, float).copy()))
-        out = move_to(q, **kw)
+        start().append(np.asarray(q, float).copy())
+        log._open = None
+        in_move[0] = True
+        try:
+            out = move_to(q, **kw)
+        finally:
+            in_move[0] = False
         last[0] = np.asarray(out, float)
         return out
 
     arm.read_positions = read_positions  # type: ignore[method-assign]
+    arm.command_positions = command_positions  # type: ignore[method-assign]
     arm.move_to = move  # type: ignore[method-assign]
     return log
 

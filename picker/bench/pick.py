@@ -177,8 +177,13 @@ def run_pick_trial(
             rig, det, table, make_request(table, None, None, None),
             measure=pixel_noise(BENCH_NOISE_PX, rng),
         )  # fmt: skip
-        # each move keyed by the block whose cycle it is in, as its phase_s are
-        moves = record_moves(rig.arm, lambda: getattr(task._current, "name", None))
+        # each move keyed by the block whose cycle it is in, as its phase_s are; the
+        # aligner's commands left out (the bound's alignment takes no time)
+        moves = record_moves(
+            rig.arm,
+            lambda: getattr(task._current, "name", None),
+            lambda: task._state is State.ALIGN,
+        )
         report = task.run()
         truth_bins = {b.label: b.name for b in scene_.bins}
         stacked = stacked_blocks(rig.world)

@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from picker.errors import PickerError, UnreachableError
+from picker.errors import MotionTimeoutError, PickerError, UnreachableError
 from picker.geometry import make_T, rot_z
 from picker.interfaces import Rig
 from picker.poses import R_DOWN, camera_down, reach_camera_pose
@@ -148,11 +148,39 @@ class Mover:
         return qs
 
     def follow(self, qs: list[np.ndarray], what: str) -> np.ndarray:
-        """Move through waypoints (each checked)."""
+        """Move through waypoints (each checked), stopping only at the last.
+
+        An intermediate waypoint is passed, not stopped at: the next goal is sent once
+        every joint has covered half its way to it (or is within ``move_tol``, the
+        tolerance of a move's arrival), so the servos' own profiles, within their velocity
+        and acceleration limits, carry the arm on; stopping and settling at each cost a
+        ramp down and up per waypoint. The waypoints are close (a line's are 1-2 cm apart),
+        so the tool stays within a millimetre or so of the line.
+        """
         q = self.rig.arm.read_positions()
-        for q_next in qs:
-            q = self.move(q_next, what)
-        return q
+        for q_next in qs[:-1]:
+            q = self._pass(q_next, what)
+        return self.move(qs[-1], what) if qs else q
+
+    def _pass(self, q: np.ndarray, what: str) -> np.ndarray:
+        """Send ``q`` (path checked, as :meth:`move`) and wait until every joint has covered
+        half its way there or is within ``move_tol`` of it; returns the reading then."""
+        arm, clock, cfg = self.rig.arm, self.rig.clock, self.cfg
+        q = np.asarray(q, float)
+        q_now = arm.read_positions()
+        for s in np.linspace(0.0, 1.0, 9)[1:]:
+            self.check(q_now + s * (q - q_now), what)
+        arm.command_positions(q)
+        tol = np.maximum(cfg.move_tol, 0.5 * np.abs(q - q_now))
+        t0 = clock.now()
+        while np.any((off := np.abs(q_now - q)) > tol):
+            if clock.now() - t0 >= cfg.move_timeout_s:
+                j = int(np.argmax(off))
+                name = arm.joint_names[j]
+                raise MotionTimeoutError(name, float(q_now[j]), float(q[j]), cfg.move_timeout_s)
+            clock.sleep(0.01)
+            q_now = arm.read_positions()
+        return q_now
 
 
 __all__ = ["R_DOWN", "R_TOOL_DOWN", "Mover", "UnreachableError", "UnsafeCommandError", "tool_down"]
