@@ -24,6 +24,7 @@ from torchvision.models import mobilenet_v3_small
 
 from picker.detection.card import check_state, read_torch_file
 from picker.detection.data import LabelledSet, load_datasets
+from picker.detection.distributed import Dist, barrier, from_env, sync_buffers, wrap
 from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.evaluate import iou_matrix
 from picker.detection.model import BN_MOMENTUM, ModelConfig
@@ -182,11 +183,18 @@ def pretrain(
     model = BackboneClassifier(len(data.classes))
     if opts.init:
         _init_features(model, Path(opts.init))
+    d = from_env()
+    device = torch.device("cuda", d.local_rank) if d.backend == "nccl" else torch.device("cpu")
+    model.to(device)  # before the optimiser: a resumed state follows its parameters
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=1e-4)
     run = {"step": 0, "seconds": 0.0, "hits": [], "rng": None}
     if resume and ckpt_path is not None:
         run = _resume(ckpt_path, model, optim)
-    run = _loop(model, optim, crops, labels, tr_idx, opts, run, ckpt_path)
+    ckpt_path = ckpt_path if d.main else None  # one rank writes
+    sample = (crops, labels, tr_idx)
+    run = _loop(model, wrap(model, d, device), optim, sample, opts, run, ckpt_path, d)
+    model.cpu()
+    barrier(d)
     if run["step"] < opts.steps:
         return {"steps": run["step"], "stopped": True}
     cfg = ModelConfig(classes=data.classes)
@@ -201,9 +209,13 @@ def pretrain(
         "seed": opts.seed,
         "init": opts.init,
     }
-    buf = io.BytesIO()
-    torch.save({"config": cfg.as_dict(), "state_dict": state, "pretrain": report}, buf)
-    atomic_write_bytes(out, buf.getvalue())
+    if d.active:
+        report["distributed"] = {"world_size": d.world, "backend": d.backend}
+    if d.main:
+        buf = io.BytesIO()
+        torch.save({"config": cfg.as_dict(), "state_dict": state, "pretrain": report}, buf)
+        atomic_write_bytes(out, buf.getvalue())
+    barrier(d)  # written before any rank reads it
     return report
 
 
@@ -219,21 +231,28 @@ def _init_features(model: BackboneClassifier, init: Path) -> None:
 
 def _loop(
     model: BackboneClassifier,
+    ddp: nn.Module,
     optim: torch.optim.Optimizer,
-    crops: np.ndarray,
-    labels: np.ndarray,
-    tr_idx: np.ndarray,
+    sample: tuple[np.ndarray, np.ndarray, np.ndarray],
     opts: PretrainOptions,
     run: dict[str, Any],
     ckpt_path: Path | None,
+    d: Dist,
 ) -> dict[str, Any]:
-    """Train from ``run["step"]`` to the end (or ``max_steps``); the run's state after."""
-    rng = np.random.default_rng([opts.seed, 5])
+    """Train from ``run["step"]`` to the end (or ``max_steps``); the run's state after.
+
+    ``sample``: (crops, labels, training indices). Under several processes each rank
+    draws its own batches (its generator seeded with its rank too) and DDP averages the
+    gradients; every rank ends with rank 0's BatchNorm statistics.
+    """
+    crops, labels, tr_idx = sample
+    rng = np.random.default_rng([opts.seed, 5, *([d.rank] if d.active else [])])
+    dev = next(model.parameters()).device
     if run["rng"] is not None:
         rng.bit_generator.state = run["rng"]
     stop = opts.steps if opts.max_steps is None else min(opts.steps, opts.max_steps)
     step, hits = run["step"], list(run["hits"])
-    bar = Progress(stop, "pretrain", unit="step", start=step) if opts.progress else None
+    bar = Progress(stop, "pretrain", unit="step", start=step) if opts.progress and d.main else None
     t0, t_ckpt = time.perf_counter() - run["seconds"], time.perf_counter()
     model.train()
     while step < stop:
@@ -243,7 +262,8 @@ def _loop(
             g["lr"] = lr
         idx = rng.choice(tr_idx, opts.batch_size, replace=False)
         x, y = _batch(crops, labels, idx, rng)
-        logits = model(x)
+        x, y = x.to(dev), y.to(dev)
+        logits = ddp(x)
         loss = F.cross_entropy(logits, y)
         optim.zero_grad(set_to_none=True)
         loss.backward()
@@ -263,6 +283,7 @@ def _loop(
             t_ckpt = time.perf_counter()
     if bar:
         bar.close()
+    sync_buffers(model, d)
     return {"step": step, "seconds": time.perf_counter() - t0, "hits": hits}
 
 

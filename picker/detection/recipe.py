@@ -28,6 +28,7 @@ from typing import Any
 import torch
 
 from picker.detection.card import read_card, write_card
+from picker.detection.distributed import Dist, barrier, device_for, from_env
 from picker.detection.errors import ModelCardError
 from picker.detection.pretrain import PretrainOptions, pretrain
 from picker.detection.stages import STATE, Stage, run_stages
@@ -68,15 +69,16 @@ def run_recipe(
     """
     out = Path(out)
     _training_data(data_paths)  # refused before any stage: no labelled box, unreadable
+    d = from_env(want_cuda=device_for(Dist(), opts.detector.device).type == "cuda")
     if resume and not (out / STATE).is_file():
-        _legacy_state(out, opts, command)
+        _legacy_state(out, opts, command, d.main)
     stages = [
         Stage(name, lambda r, n=name: _STAGE_FUNCS[n](data_paths, out, opts, r, command))
         for name in STAGES
         if name in opts.stages
     ]
     t0 = time.perf_counter()
-    state = run_stages(out, stages, resume, command)
+    state = run_stages(out, stages, resume, command, write=d.main, barrier=lambda: barrier(d))
     if state.get("stopped"):
         return {"stopped": state["stopped"], "out": str(out)}
     if not (out / "model.json").is_file():  # pre-training alone: no detector, no card
@@ -90,11 +92,13 @@ def run_recipe(
         "seconds_this_run": round(time.perf_counter() - t0, 1),
         "hardware": hardware_name(torch.device(opts.detector.device or "cpu")),
     }
-    write_card(out, card)
+    if d.main:
+        write_card(out, card)
+    barrier(d)
     return card
 
 
-def _legacy_state(out: Path, opts: RecipeOptions, command: str) -> None:
+def _legacy_state(out: Path, opts: RecipeOptions, command: str, write: bool) -> None:
     """A detector-only run from before the recipe (``checkpoint.pt``, no ``stages.json``)
     resumed: recorded as its detector stage in progress.
 
@@ -112,7 +116,8 @@ def _legacy_state(out: Path, opts: RecipeOptions, command: str) -> None:
         else command
     )
     state = {"command": first, "resumed_with": [], "done": {}, "current": "detector"}
-    atomic_write_text(out / STATE, json.dumps(state, indent=1) + "\n")
+    if write:
+        atomic_write_text(out / STATE, json.dumps(state, indent=1) + "\n")
 
 
 def _pretrain(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: str) -> dict:

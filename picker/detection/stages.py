@@ -51,7 +51,12 @@ def read_state(out: Path) -> dict[str, Any]:
 
 
 def run_stages(
-    out: Path, stages: list[Stage], resume: bool, command: str, write: bool = True
+    out: Path,
+    stages: list[Stage],
+    resume: bool,
+    command: str,
+    write: bool = True,
+    barrier: Callable[[], None] = lambda: None,
 ) -> dict[str, Any]:
     """Run ``stages`` in order, skipping those a resumed run already finished.
 
@@ -61,6 +66,8 @@ def run_stages(
         resume: continue the recipe recorded in ``out``.
         command: this command line (the first is kept; resumes are listed).
         write: record the state (only one process of a distributed run writes).
+        barrier: waits for every process (after each stage, and before it starts: the
+            state is written before any process reads a stage's output).
 
     Returns:
         The state: ``command``, ``resumed_with``, ``done`` (stage name -> report; one
@@ -79,6 +86,7 @@ def run_stages(
         resume_stage = resume and state.get("current") == stage.name
         state["current"] = stage.name
         _write(out, state, write)
+        barrier()
         t0 = time.perf_counter()
         report = stage.run(resume_stage)
         report.setdefault("seconds", round(time.perf_counter() - t0, 1))
@@ -88,6 +96,7 @@ def run_stages(
         state["done"][stage.name] = report
         state["current"] = None
         _write(out, state, write)
+        barrier()
     state.pop("stopped", None)
     return state
 

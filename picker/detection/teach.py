@@ -18,6 +18,7 @@ few hundred steps let it see that, while the class stage must learn new silhouet
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -46,6 +47,7 @@ from picker.detection.train_classifier import (
     save_classifier,
     train_classifier,
 )
+from picker.errors import PickerError
 from picker.sim.scene import load_scene
 
 HELDOUT_SEED = 9001  # added to the seed: the held-out render never repeats a training image
@@ -110,6 +112,8 @@ def teach(
         ModelCardError: ``source`` is not a model folder; ``resume`` with nothing to resume.
         DatasetError: a collected set with a class the scene does not have.
     """
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:  # each rank would render the same files
+        raise PickerError("picker detector teach runs in one process, not under torchrun")
     opts = opts or TeachOptions()
     out, work = Path(out), Path(work)
     sc = load_scene(scene)

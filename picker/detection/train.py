@@ -31,6 +31,16 @@ from picker.detection.card import (
     write_card,
 )
 from picker.detection.data import LabelledSet, check_classes, load_datasets
+from picker.detection.distributed import (
+    Dist,
+    barrier,
+    device_for,
+    digests,
+    from_env,
+    rank_slice,
+    sync_buffers,
+    wrap,
+)
 from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.evaluate import evaluate, predict_records
 from picker.detection.model import (
@@ -132,7 +142,8 @@ def train(
         raise ModelCardError(ckpt_path, "no checkpoint to resume from")
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(opts.threads)
-    device = torch.device(opts.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    d = from_env(want_cuda=device_for(Dist(), opts.device).type == "cuda")
+    device = device_for(d, opts.device)
     data = _training_data(data_paths)
     ckpt = read_torch_file(ckpt_path, "picker detector checkpoint") if resume else None
     cfg = _config(data, opts, ckpt)
@@ -141,51 +152,99 @@ def train(
     if opts.val_max and len(val_set) > opts.val_max:
         val_set.images = val_set.images[: opts.val_max]
     model, optim, init_report = _start(cfg, opts, device, ckpt)
-    per_epoch = max(len(train_set) // opts.batch_size, 1)
+    per_epoch = max(len(train_set) // (opts.batch_size * d.world), 1)
     total = opts.steps or opts.epochs * per_epoch
-    step, seconds, last_eval = 0, 0.0, None
+    run = _Run(model, wrap(model, d, device), optim, cfg, opts, device, d, out, per_epoch, total)
     if ckpt is not None:
-        step, seconds, last_eval = ckpt["step"], ckpt["seconds"], ckpt.get("last_eval")
-    stop = total if opts.max_steps is None else min(total, opts.max_steps)
+        run.step, run.seconds, run.last_eval = ckpt["step"], ckpt["seconds"], ckpt.get("last_eval")
     command = command or shlex.join(["picker", *sys.argv[1:]])
     card = new_card(cfg, data, opts, command, model, out)
     card["training"]["total_steps"] = total
     card_history(card, opts, out, command, resumed=ckpt is not None, init_report=init_report)
-    bar = Progress(stop, "train", unit="step", start=step) if opts.progress else None
-    ema = None
-    losses: list[float] = []
-    t_last_ckpt = time.perf_counter()
-    t_run = time.perf_counter()
-    seconds_at_start = seconds
-    model.train()
-    while step < stop:
-        epoch = step // per_epoch
-        value = _step(model, optim, train_set, cfg, opts, step, per_epoch, total, device)
-        step += 1
-        losses.append(value)
-        ema = value if ema is None else 0.95 * ema + 0.05 * value
-        seconds = seconds_at_start + time.perf_counter() - t_run
-        if bar:
-            ips = bar.rate * opts.batch_size
-            bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{opts.epochs}")
-        due_eval = step % opts.eval_every == 0 or step == stop
-        if due_eval:
-            last_eval = _validate(model, train_set, val_set, cfg, opts, device) or last_eval
-            if bar and last_eval is not None and len(val_set):
-                bar.stream.write(
-                    f"\nstep {step}: val mAP@0.5 {last_eval['map50']} mAP@[.5:.95] "
-                    f"{last_eval['map50_95']} class accuracy {last_eval['class_accuracy']}\n"
-                )
-            card = finish_card(card, step, per_epoch, opts, seconds, device, last_eval)
-            _save(out, model, cfg, card, device)
-        if due_eval or time.perf_counter() - t_last_ckpt > 60 * opts.checkpoint_minutes:
-            _checkpoint(ckpt_path, model, optim, cfg, step, seconds, last_eval)
-            t_last_ckpt = time.perf_counter()
-    if bar:
-        bar.close(f"loss {ema if ema is not None else float('nan'):.3f}")
+    losses = _loop(run, train_set, val_set, card)
+    sync_buffers(model, d)
+    if d.active:
+        _record_ranks(run, digests(model, d))
+    barrier(d)  # the weights and card are written before any rank goes on
     card = read_card(out) if (out / "model.json").is_file() else card
     card["loss_history"] = {"first": losses[:20], "last": losses[-20:]}
     return card
+
+
+@dataclass
+class _Run:
+    """One training run's network, optimiser, where it writes and how far it got."""
+
+    model: torch.nn.Module
+    ddp: torch.nn.Module  # ``model``, in DistributedDataParallel when several processes
+    optim: torch.optim.AdamW
+    cfg: ModelConfig
+    opts: TrainOptions
+    device: torch.device
+    d: Dist
+    out: Path
+    per_epoch: int
+    total: int
+    step: int = 0
+    seconds: float = 0.0
+    last_eval: dict | None = None
+
+
+def _loop(run: _Run, train_set: LabelledSet, val_set: LabelledSet, card: dict) -> list[float]:
+    """Train from ``run.step`` to the end (or ``max_steps``): validation, the weights and
+    card at each evaluation, checkpoints (rank 0 writes); the losses of these steps."""
+    opts, d = run.opts, run.d
+    stop = run.total if opts.max_steps is None else min(run.total, opts.max_steps)
+    bar = Progress(stop, "train", unit="step", start=run.step) if opts.progress and d.main else None
+    ema, losses = None, []
+    t_last_ckpt = t_run = time.perf_counter()
+    seconds_at_start = run.seconds
+    run.model.train()
+    while run.step < stop:
+        epoch = run.step // run.per_epoch
+        value = _step(run, train_set)
+        run.step += 1
+        losses.append(value)
+        ema = value if ema is None else 0.95 * ema + 0.05 * value
+        run.seconds = seconds_at_start + time.perf_counter() - t_run
+        if bar:
+            ips = bar.rate * opts.batch_size * d.world
+            bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{opts.epochs}")
+        due_eval = run.step % opts.eval_every == 0 or run.step == stop
+        if due_eval:
+            ev = _validate(run.model, train_set, val_set, run.cfg, opts, run.device, d.main)
+            run.last_eval = ev or run.last_eval
+            if bar and run.last_eval is not None and len(val_set):
+                ev = run.last_eval
+                bar.stream.write(
+                    f"\nstep {run.step}: val mAP@0.5 {ev['map50']} mAP@[.5:.95] "
+                    f"{ev['map50_95']} class accuracy {ev['class_accuracy']}\n"
+                )
+            card = finish_card(
+                card, run.step, run.per_epoch, opts, run.seconds, run.device, run.last_eval
+            )
+            if d.main:
+                _save(run.out, run.model, run.cfg, card, run.device)
+        if due_eval or time.perf_counter() - t_last_ckpt > 60 * opts.checkpoint_minutes:
+            if d.main:
+                _checkpoint(run.out / CHECKPOINT, run, run.step)
+            t_last_ckpt = time.perf_counter()
+    if bar:
+        bar.close(f"loss {ema if ema is not None else float('nan'):.3f}")
+    return losses
+
+
+def _record_ranks(run: _Run, ranks: list[str]) -> None:
+    """Rank 0 adds the processes and each rank's weights digest to the card."""
+    if not run.d.main or not (run.out / "model.json").is_file():
+        return
+    card = read_card(run.out)
+    card["training"]["distributed"] = {
+        "world_size": run.d.world,
+        "backend": run.d.backend,
+        "state_digests": ranks,  # equal: every rank ended with the same weights
+    }
+    write_card(run.out, card)
 
 
 def _training_data(data_paths: list[str | Path]) -> LabelledSet:
@@ -234,39 +293,31 @@ def _optimizer(model: torch.nn.Module, opts: TrainOptions) -> torch.optim.AdamW:
     )
 
 
-def _step(
-    model,
-    optim,
-    train_set: LabelledSet,
-    cfg: ModelConfig,
-    opts: TrainOptions,
-    step: int,
-    per_epoch: int,
-    total: int,
-    device: torch.device,
-) -> float:
-    """One optimiser step on step ``step``'s batch (epoch order and flips from (seed,
-    epoch)); its weighted loss."""
-    epoch, pos = divmod(step, per_epoch)
+def _step(run: _Run, train_set: LabelledSet) -> float:
+    """One optimiser step on step ``run.step``'s batch (epoch order and flips from (seed,
+    epoch); this rank's share of it); its weighted loss."""
+    opts, cfg = run.opts, run.cfg
+    epoch, pos = divmod(run.step, run.per_epoch)
     order, flips = _order(len(train_set), opts.seed, epoch)
-    idx = order[pos * opts.batch_size : (pos + 1) * opts.batch_size]
+    size = opts.batch_size * run.d.world
+    idx = rank_slice(list(order[pos * size : (pos + 1) * size]), run.d)
     images, targets = [], []
     for i in idx:
         t, tg = record_tensors(train_set.images[i], cfg.classes, cfg.input_size, bool(flips[i]))
-        images.append(t.to(device))
-        targets.append({k: v.to(device) for k, v in tg.items()})
-    for g in optim.param_groups:
-        g["lr"] = opts.lr * g["scale"] * lr_factor(step, total, opts.warmup_steps)
-    loss_dict = model(images, targets)
+        images.append(t.to(run.device))
+        targets.append({k: v.to(run.device) for k, v in tg.items()})
+    for g in run.optim.param_groups:
+        g["lr"] = opts.lr * g["scale"] * lr_factor(run.step, run.total, opts.warmup_steps)
+    loss_dict = run.ddp(images, targets)
     loss = sum(
         v * (opts.cls_weight if k == "loss_classifier" else 1.0) for k, v in loss_dict.items()
     )
-    optim.zero_grad(set_to_none=True)
+    run.optim.zero_grad(set_to_none=True)
     loss.backward()
     # the head's parameters first, as the order was when they were listed here
-    params = [p for g in reversed(optim.param_groups) for p in g["params"]]
+    params = [p for g in reversed(run.optim.param_groups) for p in g["params"]]
     torch.nn.utils.clip_grad_norm_(params, 10.0)
-    optim.step()
+    run.optim.step()
     return float(loss.detach())
 
 
@@ -315,11 +366,12 @@ def _recalibrate(model, train_set: LabelledSet, cfg: ModelConfig, opts: TrainOpt
 
 
 def _validate(
-    model, train_set: LabelledSet, val_set: LabelledSet, cfg: ModelConfig, opts, device
+    model, train_set: LabelledSet, val_set: LabelledSet, cfg: ModelConfig, opts, device, main=True
 ) -> dict | None:
-    """BatchNorm statistics recomputed, then the figures on ``val_set`` (None if empty)."""
+    """BatchNorm statistics recomputed (by every rank, on the same images), then the
+    figures on ``val_set`` (None if empty, or not the ``main`` rank)."""
     _recalibrate(model, train_set, cfg, opts)
-    if not len(val_set):
+    if not len(val_set) or not main:
         return None
     model.to("cpu") if device.type != "cpu" else None
     preds = predict_records(model, val_set.images, cfg.classes, cfg.input_size)
@@ -329,16 +381,16 @@ def _validate(
     return res
 
 
-def _checkpoint(path: Path, model, optim, cfg: ModelConfig, step, seconds, last_eval) -> None:
+def _checkpoint(path: Path, run: _Run, step: int) -> None:
     buf = io.BytesIO()
     torch.save(
         {
-            "config": cfg.as_dict(),
-            "model": model.state_dict(),
-            "optim": optim.state_dict(),
+            "config": run.cfg.as_dict(),
+            "model": run.model.state_dict(),
+            "optim": run.optim.state_dict(),
             "step": step,
-            "seconds": seconds,
-            "last_eval": last_eval,
+            "seconds": run.seconds,
+            "last_eval": run.last_eval,
             "torch_rng": torch.get_rng_state(),
         },
         buf,

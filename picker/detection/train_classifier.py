@@ -39,6 +39,14 @@ from picker.detection.classifier import (
     warp_crop,
 )
 from picker.detection.data import LabelledSet, check_classes, load_datasets
+from picker.detection.distributed import (
+    Dist,
+    barrier,
+    digests,
+    from_env,
+    sync_buffers,
+    wrap,
+)
 from picker.detection.errors import DatasetError, ModelCardError
 from picker.detection.progress import Progress
 from picker.detection.tensors import read_record
@@ -154,7 +162,8 @@ def accuracy(model: CropClassifier, crops: CropSet, batch: int = 256) -> float:
                 for i in sel
             ]
         )
-        pred = model(patches_to_tensor(patches)).argmax(1).numpy()
+        x = patches_to_tensor(patches).to(next(model.parameters()).device)
+        pred = model(x).argmax(1).cpu().numpy()
         hits += int((pred == crops.labels[list(sel)]).sum())
     model.train()
     return hits / max(len(crops.labels), 1)
@@ -218,72 +227,102 @@ def train_classifier(
     model = CropClassifier(cfg)
     if init is not None and not resume:
         model.load_state_dict(init.state_dict())
+    d = from_env()
+    device = torch.device("cuda", d.local_rank) if d.backend == "nccl" else torch.device("cpu")
+    model.to(device)  # before the optimiser: a resumed state follows its parameters
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
-    train_set, val_set = collect(data, cfg, progress=opts.progress)
+    train_set, val_set = collect(data, cfg, progress=opts.progress and d.main)
     if len(train_set.labels) == 0:
         raise DatasetError(data_paths[0], "no labelled (not ignored) boxes to train on")
     step, seconds, history = 0, 0.0, list[dict[str, Any]]()
     if resume:
         step, seconds, history, command = _resume(ckpt_path, model, optim, command)
+    run = {"step": step, "seconds": seconds, "history": history, "command": command}
+    run = _loop(model, wrap(model, d, device), optim, train_set, val_set, opts, run, d, model_dir)
+    model.cpu()
+    report = {
+        "command": run["command"],
+        "seed": opts.seed,
+        "init": opts.init,
+        "steps": run["step"],
+        "batch_size": opts.batch_size,
+        "crops_train": len(train_set.labels),
+        "crops_val": len(val_set.labels),
+        "val_accuracy": run["history"][-1]["val_accuracy"] if run["history"] else None,
+        "history": run["history"],
+        "seconds": round(run["seconds"], 1),
+        "hardware": hardware_name(device),
+        "data": _provenance(data),
+        "config": cfg.as_dict(),
+    }
+    if d.active:
+        report["distributed"] = {"world_size": d.world, "backend": d.backend}
+        report["distributed"]["state_digests"] = digests(model, d)
+    if d.main:
+        save_classifier(model_dir / CLASSIFIER, model, report)
+        card = read_card(model_dir)
+        card["classifier"] = report | {"weights_bytes": (model_dir / CLASSIFIER).stat().st_size}
+        write_card(model_dir, card)
+    barrier(d)  # written before any rank goes on
+    return report
+
+
+def _loop(model, ddp, optim, train_set, val_set, opts, run: dict, d: Dist, model_dir: Path) -> dict:
+    """Train from ``run["step"]`` to the end (or ``max_steps``), validating and writing
+    checkpoints (rank 0); the run's state after, every rank's BatchNorm statistics rank 0's."""
+    step, history, command = run["step"], run["history"], run["command"]
     stop = opts.steps if opts.max_steps is None else min(opts.steps, opts.max_steps)
-    bar = Progress(stop, "classifier", unit="step", start=step) if opts.progress else None
-    t0, t_ckpt, ema = time.perf_counter() - seconds, time.perf_counter(), None
+    bar = (
+        Progress(stop, "classifier", unit="step", start=step) if opts.progress and d.main else None
+    )
+    t0, t_ckpt, ema = time.perf_counter() - run["seconds"], time.perf_counter(), None
     model.train()
     while step < stop:
-        value = _step(model, optim, train_set, opts, step)
+        value = _step(ddp, model.cfg, optim, train_set, opts, step, d)
         step += 1
         ema = value if ema is None else 0.95 * ema + 0.05 * value
         if bar:
-            bar.update(1, f"loss {ema:.3f} {bar.rate * opts.batch_size:.0f} crops/s")
+            bar.update(1, f"loss {ema:.3f} {bar.rate * opts.batch_size * d.world:.0f} crops/s")
         due = step % opts.eval_every == 0 or step == stop
-        if due:
+        if due and d.main:
             history.append({"step": step, "val_accuracy": round(accuracy(model, val_set), 4)})
             if bar:
                 bar.stream.write(f"\nstep {step}: val accuracy {history[-1]['val_accuracy']}\n")
         if due or time.perf_counter() - t_ckpt > 60 * opts.checkpoint_minutes:
-            seconds = time.perf_counter() - t0
-            _checkpoint(ckpt_path, model, optim, step, seconds, history, command)
+            if d.main:
+                seconds = time.perf_counter() - t0
+                _checkpoint(model_dir / CHECKPOINT, model, optim, step, seconds, history, command)
             t_ckpt = time.perf_counter()
     if bar:
         bar.close()
-    seconds = time.perf_counter() - t0
-    report = {
-        "command": command,
-        "seed": opts.seed,
-        "init": opts.init,
-        "steps": step,
-        "batch_size": opts.batch_size,
-        "crops_train": len(train_set.labels),
-        "crops_val": len(val_set.labels),
-        "val_accuracy": history[-1]["val_accuracy"] if history else None,
+    sync_buffers(model, d)
+    return {
+        "step": step,
+        "seconds": time.perf_counter() - t0,
         "history": history,
-        "seconds": round(seconds, 1),
-        "hardware": hardware_name(torch.device("cpu")),
-        "data": _provenance(data),
-        "config": cfg.as_dict(),
+        "command": command,
     }
-    save_classifier(model_dir / CLASSIFIER, model, report)
-    card = read_card(model_dir)
-    card["classifier"] = report | {"weights_bytes": (model_dir / CLASSIFIER).stat().st_size}
-    write_card(model_dir, card)
-    return report
 
 
 def _step(
-    model: CropClassifier,
+    model: torch.nn.Module,
+    cfg: ClassifierConfig,
     optim: torch.optim.Optimizer,
     crops: CropSet,
     opts: ClassifierOptions,
     step: int,
+    d: Dist,
 ) -> float:
-    """One optimiser step on step ``step``'s batch (drawn from (seed, step)); its loss."""
+    """One optimiser step on step ``step``'s batch (drawn from (seed, step), and the rank
+    when there are several processes: each draws its own); its loss."""
     n = len(crops.labels)
-    rng = np.random.default_rng([opts.seed, step])
+    rng = np.random.default_rng([opts.seed, step, *([d.rank] if d.active else [])])
     idx = rng.choice(n, opts.batch_size, replace=n < opts.batch_size)
-    x, y = jittered_batch(crops, idx, model.cfg, rng)
+    x, y = jittered_batch(crops, idx, cfg, rng)
+    dev = next(model.parameters()).device
     for g in optim.param_groups:
         g["lr"] = opts.lr * lr_factor(step, opts.steps, opts.warmup_steps, floor=0.02)
-    loss = F.cross_entropy(model(x), y, label_smoothing=opts.label_smoothing)
+    loss = F.cross_entropy(model(x.to(dev)), y.to(dev), label_smoothing=opts.label_smoothing)
     optim.zero_grad(set_to_none=True)
     loss.backward()
     optim.step()
