@@ -47,7 +47,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "stages; one seed gives the same weights on the CPU. The defaults are the "
             "recipe. Before the recipe, this command trained the detector only: "
             "--stages detector does that (with --init, --reset-head, --epochs, ... as "
-            "before); picker detector pretrain / train-classifier still run one stage."
+            "before); picker detector pretrain / train-classifier still run one stage. "
+            "The detector flags' defaults are now the recipe's: --epochs 2 (was 10), --lr "
+            "1e-3 (2e-3), --cls-weight 2 (1), --box-positive-fraction 0.5 (0.25), "
+            "--input-size 320x240 (was the data's image size). Under torchrun each process "
+            "trains its share (see the README, 'Train on a GPU box')."
         ),
     )
     t.add_argument("--data", nargs="+", required=True, help="dataset folders or COCO files")

@@ -59,7 +59,8 @@ def from_env(want_cuda: bool | None = None) -> Dist:
         if cuda:
             torch.cuda.set_device(local)
         tdist.init_process_group(backend=backend)
-    return Dist(tdist.get_rank(), tdist.get_world_size(), local, backend)
+    # joined already (an earlier stage): the group's backend decides where models go
+    return Dist(tdist.get_rank(), tdist.get_world_size(), local, str(tdist.get_backend()))
 
 
 def device_for(d: Dist, device: str | None) -> torch.device:
