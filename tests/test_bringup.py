@@ -66,11 +66,13 @@ def test_joints_step_recovers_the_worn_arms_offsets_on_sim(tmp_path) -> None:
     setup = _setup(tmp_path)
     r = step_joints(setup)
     assert r.passed, r.advice
-    assert r.data["offset_ticks"] == WORN_OFFSETS
+    assert r.data["offset_ticks"] == {**WORN_OFFSETS, "gripper": 12}
     assert r.data["error_ticks_max"] == 0
-    new = load_servo_map(setup.path("servo_map"))
-    for j, d in zip(new.joints, load_servo_map(ARM4).joints, strict=True):
+    new, drawn = load_servo_map(setup.path("servo_map")), load_servo_map(ARM4)
+    for j, d in zip(new.joints, drawn.joints, strict=True):
         assert j.zero_offset_ticks == d.zero_offset_ticks + WORN_OFFSETS[j.name]
+    g, d = new.gripper, drawn.gripper
+    assert (g.closed_ticks, g.open_ticks) == (d.closed_ticks + 12, d.open_ticks + 12)
 
 
 def test_brought_up_servo_map_reads_true_angles_on_the_same_hardware(tmp_path) -> None:
@@ -87,8 +89,13 @@ def test_brought_up_servo_map_reads_true_angles_on_the_same_hardware(tmp_path) -
     assert spec.servo_map == setup.path("servo_map") and spec.drawing == ARM4
     with open_rig(spec, 1) as rig:
         err = rig.arm.read_positions() - rig.arm.q_true
+        rig.arm.set_gripper(0.02)
+        rig.arm.move_to(rig.q_home)
+        rig.clock.sleep(1.0)
+        grip = rig.arm.read_gripper().opening - rig.arm.opening
     tick = 2 * np.pi / 4096
     assert np.all(np.abs(err) <= tick), err
+    assert abs(grip) < 1e-4 and abs(rig.arm.opening - 0.02) < 1e-3, grip
     nominal = load_rig_spec(setup.path("rig"))
     from dataclasses import replace
 
@@ -106,7 +113,7 @@ def test_bus_and_joints_steps_on_the_hil_rig(tmp_path) -> None:
     state, ok = bring_up(setup, steps={"intrinsics": lambda s: stop})
     assert not ok
     assert state.steps["port-and-bus"].passed and state.steps["joints"].passed
-    assert state.steps["joints"].data["offset_ticks"] == WORN_OFFSETS
+    assert state.steps["joints"].data["offset_ticks"] == {**WORN_OFFSETS, "gripper": 12}
     assert "intrinsics" in state.steps and "hand-eye" not in state.steps
 
 

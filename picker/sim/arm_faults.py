@@ -1,4 +1,5 @@
-"""Faults of the simulated arm: injected servo alarms and a block slipping from the fingers.
+"""Faults of the simulated arm: injected servo alarms and a block slipping from the fingers
+(and the fingers moved by hand, torque off, for a scripted bring-up).
 
 A mixin of :class:`picker.sim.arm.SimArm` (its state lives there); split out so that the arm
 module holds the motion and grasping alone.
@@ -25,6 +26,8 @@ class SimArmFaults:
     _fault_raised: bool
     _enabled: bool
     _grasp: Grasp | None
+    _opening: float
+    _opening_goal: float
 
     def _advance(self) -> None:
         raise NotImplementedError
@@ -56,6 +59,14 @@ class SimArmFaults:
         block = self._grasp.held
         self._grasp.release()
         return block
+
+    def guide_gripper(self, opening: float) -> None:
+        """Hand-guiding with torque off (a bring-up's scripted person): the fingers are put
+        at true ``opening`` [m], clamped to their travel."""
+        self._advance()
+        self._opening = self._opening_goal = min(
+            max(opening, 0.0), self.servo_map.gripper.max_opening
+        )
 
     def clear_alarms(self) -> None:
         """The alarms are gone (a reboot); ``enable()`` then clears the fault."""
