@@ -143,11 +143,15 @@ def test_an_interrupted_bringup_resumes_at_the_step_it_was_in(tmp_path) -> None:
     state, ok = bring_up(setup.folder, resume=True, steps=_stubs(calls))
     assert ok and calls == ["intrinsics", "hand-eye", "verify"]
     calls.clear()
-    bring_up(setup.folder, redo="joints", steps=_stubs(calls))
-    assert calls == ["joints"]
-    calls.clear()
     bring_up(setup.folder, start="hand-eye", steps=_stubs(calls))
     assert calls == ["hand-eye", "verify"]
+    calls.clear()
+    state, _ = bring_up(setup.folder, redo="joints", steps=_stubs(calls))
+    assert calls == ["joints"]  # the later steps were made from the old joints: dropped
+    assert list(state.steps) == ["port-and-bus", "joints"]
+    calls.clear()
+    bring_up(setup.folder, resume=True, steps=_stubs(calls))
+    assert calls == ["intrinsics", "hand-eye", "verify"]
     rig = (setup.folder / "rig.toml").read_text()
     assert "steps passed: port-and-bus, joints, intrinsics, hand-eye, verify" in rig
 

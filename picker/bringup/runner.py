@@ -3,7 +3,9 @@
 A new folder runs every step. A folder that holds a bring-up (``bringup.json``) is refused
 unless the request says what to do with it: ``resume`` runs from the first step that has
 not passed (an interrupted one is marked ``running``: it runs again), ``redo=STEP`` runs
-that step alone, ``start=STEP`` runs it and every step after it. The run stops at the first
+that step alone, ``start=STEP`` runs it and every step after it. A step run again drops
+the results of every later step (they were made from its files: a mount solved with the
+old servo map is stale), so ``redo`` is followed by ``resume``. The run stops at the first
 step that fails (the later ones build on it). Before and after every step the state file
 is rewritten and the rig file names what is calibrated so far.
 """
@@ -104,6 +106,12 @@ def run_steps(
     Returns:
         True when every step run passed.
     """
+    # a step run again invalidates every later one (its files were made from this one's)
+    first = STEPS.index(names[0]) if names else len(STEPS)
+    for later in STEPS[first:]:
+        state.steps.pop(later, None)
+    if names:
+        write_rig_file(setup, [s for s in STEPS if state.passed(s)])
     for name in names:
         before = [s for s in STEPS if state.passed(s)]
         missing = [s for s in STEPS[: STEPS.index(name)] if s not in before]
