@@ -80,6 +80,7 @@ def test_card_lists_the_command_and_figures(
     assert len(card["data"]) == 2  # the render and the collected frames not held out
     readme = (out / "README.md").read_text()
     assert f"Made by one command: `{card['command']}`" in readme
+    assert "(stages: render, heldout, collected, detector 2 steps, classifier 3 steps;" in readme
     assert (
         f"- mAP@0.5: {ev['map50']}" in readme and "fine-tuned by `picker detector teach`" in readme
     )

@@ -64,6 +64,8 @@ def test_one_command_runs_every_stage(straight: Path) -> None:
     assert card["command"].startswith("picker detector train --data")
     readme = (straight / "README.md").read_text()
     assert f"Made by one command: `{card['command']}`" in readme
+    assert "(stages: pretrain 2 steps, detector 4 steps, classifier 2 steps;" in readme
+    assert "The class stage, not the box head, names the blocks" in readme
 
 
 def test_one_seed_gives_the_same_weights(tiny: Path, straight: Path, tmp_path: Path) -> None:

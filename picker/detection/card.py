@@ -223,14 +223,25 @@ def _one_command(card: dict[str, Any]) -> list[str]:
         lines.append(f"(resumed with `{c}`)")
     t = card.get("teach") or card.get("recipe") or {}
     if t:
+        stages = ", ".join(
+            f"{name} {r['steps']} steps" if "steps" in r else name
+            for name, r in (t.get("stages") or {}).items()
+        )
         lines.append(
-            f"({t.get('seconds_this_run', 0) / 60:.1f} min in its last run on {t.get('hardware')}"
+            f"(stages: {stages}; {t.get('seconds', 0) / 60:.1f} min in all, "
+            f"{t.get('seconds_this_run', 0) / 60:.1f} in its last run, on {t.get('hardware')}"
             + (
                 f"; fine-tuned from `{t['from']}`, classes {t.get('from_classes')}"
                 if "from" in t
                 else ""
             )
             + ")"
+        )
+    if card.get("recipe") and "classifier" in (card["recipe"].get("stages") or {}):
+        lines.append(
+            "The class stage, not the box head, names the blocks: the box head's 7x7 RoI "
+            "features at stride 16-32 are too coarse for the glyphs (class-agnostic, the "
+            "detector found the blocks at AP@0.5 0.998 but its box head named 88 % right)."
         )
     return [*lines, ""]
 

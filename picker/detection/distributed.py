@@ -17,10 +17,13 @@ from __future__ import annotations
 import hashlib
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from torch import distributed as tdist
 from torch import nn
+
+from picker.detection.card import read_card, write_card
 
 
 @dataclass(frozen=True)
@@ -117,3 +120,17 @@ def digests(model: nn.Module, d: Dist) -> list[str]:
     out: list[str] = [""] * d.world
     tdist.all_gather_object(out, mine)
     return out
+
+
+def record_ranks(out: Path, d: Dist, ranks: list[str]) -> None:
+    """Rank 0 adds the processes and each rank's weights digest to the card in ``out``
+    (``training.distributed``)."""
+    if not d.main or not (out / "model.json").is_file():
+        return
+    card = read_card(out)
+    card["training"]["distributed"] = {
+        "world_size": d.world,
+        "backend": d.backend,
+        "state_digests": ranks,  # equal: every rank ended with the same weights
+    }
+    write_card(out, card)

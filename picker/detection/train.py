@@ -10,6 +10,7 @@ for shipping), ``model.pt`` + ``model.json`` + ``README.md`` (the latest validat
 
 from __future__ import annotations
 
+import copy
 import io
 import math
 import shlex
@@ -38,6 +39,7 @@ from picker.detection.distributed import (
     digests,
     from_env,
     rank_slice,
+    record_ranks,
     sync_buffers,
     wrap,
 )
@@ -164,7 +166,7 @@ def train(
     losses = _loop(run, train_set, val_set, card)
     sync_buffers(model, d)
     if d.active:
-        _record_ranks(run, digests(model, d))
+        record_ranks(out, d, digests(model, d))
     barrier(d)  # the weights and card are written before any rank goes on
     card = read_card(out) if (out / "model.json").is_file() else card
     card["loss_history"] = {"first": losses[:20], "last": losses[-20:]}
@@ -232,19 +234,6 @@ def _loop(run: _Run, train_set: LabelledSet, val_set: LabelledSet, card: dict) -
     if bar:
         bar.close(f"loss {ema if ema is not None else float('nan'):.3f}")
     return losses
-
-
-def _record_ranks(run: _Run, ranks: list[str]) -> None:
-    """Rank 0 adds the processes and each rank's weights digest to the card."""
-    if not run.d.main or not (run.out / "model.json").is_file():
-        return
-    card = read_card(run.out)
-    card["training"]["distributed"] = {
-        "world_size": run.d.world,
-        "backend": run.d.backend,
-        "state_digests": ranks,  # equal: every rank ended with the same weights
-    }
-    write_card(run.out, card)
 
 
 def _training_data(data_paths: list[str | Path]) -> LabelledSet:
@@ -322,11 +311,16 @@ def _step(run: _Run, train_set: LabelledSet) -> float:
 
 
 def _save(out: Path, model, cfg: ModelConfig, card: dict, device: torch.device) -> None:
-    """The weights (from the CPU) and the card with their size."""
-    save_weights(out, model.to("cpu"), cfg)
-    model.to(device)
+    """The weights (a CPU copy: the model, which DDP may hold, stays where it is) and
+    the card with their size."""
+    save_weights(out, _on_cpu(model, device), cfg)
     card["weights_bytes"] = (out / WEIGHTS).stat().st_size
     write_card(out, card)
+
+
+def _on_cpu(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """``model`` itself on the CPU, else a CPU copy (moving a DDP-held model breaks it)."""
+    return model if device.type == "cpu" else copy.deepcopy(model).cpu()
 
 
 def _init_from(model, cfg: ModelConfig, path: str, reset_head: bool) -> dict | None:
@@ -373,9 +367,7 @@ def _validate(
     _recalibrate(model, train_set, cfg, opts)
     if not len(val_set) or not main:
         return None
-    model.to("cpu") if device.type != "cpu" else None
-    preds = predict_records(model, val_set.images, cfg.classes, cfg.input_size)
-    model.to(device)
+    preds = predict_records(_on_cpu(model, device), val_set.images, cfg.classes, cfg.input_size)
     res = evaluate(val_set, preds, cfg.classes)
     res["data"] = "validation split"
     return res
