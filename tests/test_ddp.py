@@ -65,3 +65,14 @@ def test_one_process_without_torchrun(monkeypatch: pytest.MonkeyPatch) -> None:
     d = from_env()
     assert (d.rank, d.world, d.active, d.main) == (0, 1, False, True)
     assert not torch.distributed.is_initialized()
+
+
+def test_teach_refuses_torchrun(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Every rank would render the same files: teach is one process."""
+    from picker.detection.teach import teach
+    from picker.errors import PickerError
+
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    with pytest.raises(PickerError, match="runs in one process, not under torchrun"):
+        teach("sim/default.toml", "models/blocks", tmp_path / "m", tmp_path / "w")
+    assert not (tmp_path / "w").exists()

@@ -9,6 +9,7 @@ Tiny settings (a few images, a few steps): the figures are not meant to be good,
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -179,3 +180,12 @@ def test_a_trained_out_or_a_foreign_collected_class_is_refused(
     render_dataset("sim/default.toml", 1, 2, shipped, progress=False, command="c")
     line = _error(capsys, _teach(tmp_path / "m", work, "--collected", str(shipped)))
     assert "are not in the model's classes" in line and "astronaut" in line
+
+
+def test_out_equal_to_from_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = tmp_path / "src"  # a copy: were the check broken, the test would not touch models/
+    shutil.copytree("models/blocks", src)
+    before = (src / "model.pt").read_bytes()
+    line = _error(capsys, _teach(src, tmp_path / "w", "--from", str(src), "--overwrite"))
+    assert "is --from; teach writes a new model folder" in line
+    assert (src / "model.pt").read_bytes() == before

@@ -93,3 +93,16 @@ def test_resume_across_a_stage_boundary_matches_a_straight_run(
     _same(straight, out)
     card = json.loads((out / "model.json").read_text())
     assert len(card["history"]) == 2 and card["history"][1].endswith("--resume")
+
+
+def test_bad_stages_and_resume_without_a_recipe_are_one_line_errors(
+    tiny: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["detector", "train", "--data", str(tiny), "--out", "o", "--stages", "detector,x"])
+    assert e.value.code == 2
+    assert "expected a comma list of pretrain, detector, classifier" in capsys.readouterr().err
+    (tmp_path / "m").mkdir()
+    rc = main(["detector", "train", "--data", str(tiny), "--out", str(tmp_path / "m"), "--resume"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and err[-1].endswith("checkpoint.pt: no checkpoint to resume from"), err
