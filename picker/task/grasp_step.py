@@ -19,6 +19,7 @@ import numpy as np
 
 from picker.errors import UnreachableError
 from picker.fiducials import find_squares
+from picker.task.feasibility import tool_yaw
 from picker.task.grasping import (
     GraspPlan,
     look_closer,
@@ -26,6 +27,7 @@ from picker.task.grasping import (
     settle_gripper,
     verify_grasp,
 )
+from picker.task.locate import wrap_quarter
 from picker.task.moving import move_time, predict_tool, solve_on_arrival
 from picker.task.states import Event
 from picker.task.targeting import choose_near, grasp_pose
@@ -69,6 +71,8 @@ def grasp(m: PickAndPlace) -> Event:
         b.reason = f"block turned {deg:.0f} deg from the jaws (seen when aligned)"
         m._why = b.reason
         return E.FAILED
+    if moving:
+        _hover(m, plan, t_close)
     m.mover.follow(plan.descent, "descend to grasp")
     if moving:
         _wait_for_block(m, plan, T_seen, t_seen, t_close)
@@ -121,7 +125,45 @@ def _plan(
         t_close = clock.now() + t_moves + INTERCEPT_MARGIN_S
         T = predict_tool(motion, T_seen, t_close - t_seen)
         plan = plan_grasp(m.mover, m.rig.model, T, side, cfg.pregrasp_clearance, q)
+    if plan.jaw_offset > cfg.yaw_tolerance and m.table_clock.turns:
+        t_ok = jaw_window(m, T_seen, t_seen, t_close, q)
+        if t_ok is not None:  # the turntable brings the block round to the jaws then
+            t_close = t_ok
+            T = predict_tool(motion, T_seen, t_close - t_seen)
+            plan = plan_grasp(m.mover, m.rig.model, T, side, cfg.pregrasp_clearance, q)
     return plan, t_close
+
+
+def jaw_window(
+    m: PickAndPlace, T_seen: np.ndarray, t_seen: float, t0: float, q: np.ndarray
+) -> float | None:
+    """The first time from ``t0`` on (0.2 s steps, up to a quarter turn of the table) at
+    which the turning block lies within 3/4 of ``yaw_tolerance`` of the jaws the arm gives
+    at its predicted place (a 4-joint arm's waist sets the jaws' yaw); None if never."""
+    motion, model, mover = m.table_clock.motion, m.rig.model, m.mover
+    assert motion is not None
+    tol = 0.75 * m.cfg.yaw_tolerance
+    for k in range(int((math.pi / 2) / abs(motion.omega) / 0.2) + 1):
+        t = t0 + 0.2 * k
+        T = predict_tool(motion, T_seen, t - t_seen)
+        try:
+            jaw = tool_yaw(model.fk(mover.solve_tool(T, q), "tool"))
+        except UnreachableError:
+            continue
+        if abs(wrap_quarter(math.atan2(T[1, 0], T[0, 0]) - jaw)) <= tol:
+            return t
+    return None
+
+
+def _hover(m: PickAndPlace, plan: GraspPlan, t_close: float) -> None:
+    """Wait at the pre-grasp pose while the block is still far off (a grasp timed for the
+    block's turn): go down only in time to close on it."""
+    sm, clock = m.rig.servo_map, m.rig.clock
+    qs = [plan.q_pre, *plan.descent]
+    t_down = sum(move_time(sm, a, b) for a, b in zip(qs, qs[1:], strict=False))
+    wait = t_close - INTERCEPT_MARGIN_S - t_down - clock.now()
+    if wait > 0:
+        clock.sleep(wait)
 
 
 def fingers_time(m: PickAndPlace) -> float:

@@ -26,7 +26,13 @@ from picker.task.grasp_step import grasp
 from picker.task.grasping import settle_gripper, still_held, vertical_to
 from picker.task.locate import Sighting, locate
 from picker.task.motion import Mover, UnsafeCommandError, tool_down
-from picker.task.moving import TableClock, solve_on_arrival, tracking_config, tracking_law
+from picker.task.moving import (
+    TableClock,
+    follow_rotation,
+    solve_on_arrival,
+    tracking_config,
+    tracking_law,
+)
 from picker.task.plan import plan_blocks
 from picker.task.relabel import bin_full, confirm_class
 from picker.task.report import BlockReport, RunReport
@@ -166,7 +172,9 @@ class PickAndPlace(StateMachine):
         n = len(self._survey_qs or ())
         self.table_clock.refresh(self.report.blocks, now)  # all at one time, the survey's too
         self._queue = plan_blocks(
-            self.report, self.table_clock.sightings_at(self._sightings, now), self.table,
+            self.report,
+            self.table_clock.sightings_at(self._sightings, now, self.rig.model.has_wrist_roll),
+            self.table,
             self.request, self.mover, q0, self.rig.model.fk(q0, "tool")[:2, 3],
             f"after {n} survey poses",
         )  # fmt: skip
@@ -234,6 +242,8 @@ class PickAndPlace(StateMachine):
         )  # fmt: skip
         if tc.moving:
             aligner.law = tracking_law(aligner)
+            if tc.turns and not self.rig.model.has_wrist_roll:
+                follow_rotation(aligner)
         try:
             xy = tuple(tc.xy(b, self.rig.clock.now())) if tc.moving else b.xy
             choose = choose_near(

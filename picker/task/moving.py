@@ -91,6 +91,46 @@ def tracking_law(aligner: Aligner) -> ServoLaw:
     )
 
 
+def derotated(px: np.ndarray, ref_px: np.ndarray) -> np.ndarray:
+    """A square's corners (4 x 2 px) turned about their centroid to the rotation of
+    ``ref_px`` (the angle that best maps one onto the other, 2-D Procrustes:
+    ``atan2(sum(a x b), sum(a . b))`` over the centred corners a, b).
+
+    Example:
+        >>> sq = np.array([[1.0, 1], [-1, 1], [-1, -1], [1, -1]])
+        >>> c, s = math.cos(0.2), math.sin(0.2)
+        >>> ref = sq @ np.array([[c, -s], [s, c]]).T  # turned by 0.2 rad
+        >>> bool(np.allclose(derotated(sq + 5, ref), ref + 5))
+        True
+    """
+    c = px.mean(axis=0)
+    a, b = px - c, ref_px - ref_px.mean(axis=0)
+    th = math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a * b)))
+    R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    return c + a @ R.T
+
+
+def follow_rotation(aligner: Aligner) -> None:
+    """Make the aligner blind to the square's turn about the optical axis: each cycle's
+    corners are turned to s*'s rotation before anything reads them.
+
+    For an arm without a wrist roll on a turntable: it cannot turn the camera about its
+    axis without moving it (the waist does both), so a block turning under it leaves an
+    error the law cannot remove, and chasing it drags the camera off the block (arm4,
+    sim/turntable.toml seed 1: 40 px and growing after 10 s). The grasp takes the block's
+    turn from the close look (:func:`picker.task.grasp_step.look_closer_moving`)."""
+    inner = aligner.measure
+
+    def measure(px: np.ndarray) -> np.ndarray:
+        px = px if inner is None else inner(px)
+        loop = aligner._loop
+        if loop is None or not np.all(np.isfinite(loop.desired.pixels_px)):
+            return px
+        return derotated(px, loop.desired.pixels_px)
+
+    aligner.measure = measure
+
+
 def predict_tool(motion: TableMotion | None, T: np.ndarray, dt: float) -> np.ndarray:
     """A tool pose over a block (``T_base_tool``, straight down), carried ``dt`` [s] on by
     the table: its position with the block's centre, its yaw turned as the block turns."""
@@ -116,6 +156,11 @@ class TableClock:
     def moving(self) -> bool:
         return self.motion is not None
 
+    @property
+    def turns(self) -> bool:
+        """The table turns its blocks (a turntable)."""
+        return self.motion is not None and self.motion.omega != 0.0
+
     def at(self, xy: np.ndarray, t0: float, t: float) -> np.ndarray:
         """A block seen at ``xy`` at time ``t0``, at time ``t`` (no queue at a belt's end)."""
         xy = np.asarray(xy, float)
@@ -123,14 +168,22 @@ class TableClock:
             return xy.copy()
         return self.motion.advance(xy, 0.0, t - t0)[0]
 
-    def sightings_at(self, sightings: list[Sighting], t: float) -> list[Sighting]:
-        """The sightings carried to time ``t`` (their yaws turned with a turntable)."""
+    def sightings_at(
+        self, sightings: list[Sighting], t: float, keep_yaw: bool = True
+    ) -> list[Sighting]:
+        """The sightings carried to time ``t`` (their yaws turned with a turntable).
+
+        ``keep_yaw`` False on a turntable: the yaws left unknown, so that the plan does not
+        turn a block away for its yaw now (a 4-joint arm's jaws), which the turn changes;
+        the grasp waits for it to come round (:func:`picker.task.grasp_step.jaw_window`).
+        """
         if self.motion is None:
             return sightings
         out = []
         for s in sightings:
             xy, yaw = self.motion.advance(s.xy, s.yaw or 0.0, t - s.t)
-            out.append(replace(s, xy=xy, yaw=None if s.yaw is None else wrap_quarter(yaw), t=t))
+            known = s.yaw is not None and (keep_yaw or not self.turns)
+            out.append(replace(s, xy=xy, yaw=wrap_quarter(yaw) if known else None, t=t))
         return out
 
     def refresh(self, blocks: list[BlockReport], t: float) -> None:
