@@ -22,6 +22,7 @@ from picker.bench.baseline import hsv_components_ms
 from picker.bench.miscalibration import Miscalibration, miscalibration_rng
 from picker.bench.trials import BENCH_PERTURBATION, Perturbation, align_config, run_trial
 from picker.visual_servo.align import AlignError
+from picker.visual_servo.fine_phase import PHASES, phase_durations
 from picker.visual_servo.law_registry import LAW_NAMES
 
 BENCH_NOISE_PX = 0.3
@@ -53,6 +54,7 @@ def bench_align(
     ok: list[bool] = []
     rms: list[float] = []
     conv: list[float] = []
+    phases: list[dict[str, float]] = []
     failed: list[int] = []
     reasons: Counter[str] = Counter()
     for i in range(trials):
@@ -76,6 +78,7 @@ def bench_align(
         rms.append(tr.true_final_rms_px)
         if tr.result.converged:
             conv.append(tr.result.duration_s)
+            phases.append(phase_durations(tr.result))
         else:
             reasons[tr.result.outcome.value] += 1
             failed.append(seed + i)
@@ -96,6 +99,11 @@ def bench_align(
         "final_rms_px_median": round(float(np.median(finite)), 4),
         "final_rms_px_p95": round(float(np.percentile(finite, 95)), 4),
         "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
+        # of the aligned trials: time in each phase (coarse: servoing on the first plan of
+        # s*; servo: on the replanned s*; fine: tick steps at rest), median of each
+        "phase_s_median": {k: round(float(np.median([p[k] for p in phases])), 3) for k in PHASES}
+        if phases
+        else None,
         "failures": dict(reasons),
         # each reruns alone: picker servo align --sim --seed N --arm A --perturb --noise 0.3
         # --start-jitter 0.08 --law L (--miscalibrate F in place of --perturb)

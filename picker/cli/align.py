@@ -102,7 +102,12 @@ def _register_benches(bench: argparse._SubParsersAction) -> None:
     b = bench.add_parser(
         "align",
         help="alignment accuracy over random trials (JSON: success_rate, final_rms_px_*)",
-        description="Random block placements and start poses, 0.3 px noise, perturbed models.",
+        description=(
+            "Random block placements and start poses, 0.3 px noise, perturbed models. JSON: "
+            "success_rate, final_rms_px_median/p95, converge_s_median and phase_s_median "
+            "(coarse: servoing on the first plan of s*, servo: on the replanned s*, fine: "
+            "tick steps at rest)."
+        ),
     )
     b.add_argument("--trials", type=positive_int, default=200)
     b.add_argument("--seed", type=seed, default=0)

@@ -127,7 +127,10 @@ def _register_bench(bench: argparse._SubParsersAction) -> None:
         help="whole sorting tasks on random tables (JSON: blocks_placed_rate, block_s_median)",
         description=(
             "Random tables of 3 classes x 2 blocks, perturbed calibration and 0.3 px centroid "
-            "noise as in `bench align`, the shipped detector; scored on the simulator's truth."
+            "noise as in `bench align`, the shipped detector; scored on the simulator's truth. "
+            "Times per placed block: block_s_median, phase_s_median (each state, and the "
+            "survey's share), cycle_bound_s_median (the same moves at the servos' limits, "
+            "alignment taking no time) and block_s_over_bound_median."
         ),
     )
     add_task_bench_options(b, "trials", 30)

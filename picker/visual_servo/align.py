@@ -18,11 +18,12 @@ measurement noise, amplified along the arm's weakly observable tilt/shift direct
 it wander. So the loop has two phases. *Servo*: the law above, until the error is under
 ``fine_enter_px``. *Fine*: the arm holds still; the error is averaged over
 ``fine_average`` frames at rest; the tick-grid goal with the smallest predicted error (of
-the grid points within a tick of the least-squares step) is sent; repeat. While the arm
-stands still the feature estimate is the running mean of the frames since it stopped (a
-static scene makes them repeated measurements), which is also what the stopping rule reads.
-An error over ``fine_exit_px`` returns to servoing. Alignment ends when ``hold_frames``
-consecutive frames are within ``tol_px``, in either phase.
+the grid points within a tick of the least-squares step) is sent if the step is worth it
+(:mod:`~picker.visual_servo.fine_phase`: error over ``fine_goal_px``, predicted gain over
+``fine_z`` standard errors); repeat. While the arm stands still the feature estimate is the
+running mean of the frames since it stopped (repeated measurements of a static scene),
+which is also what the stopping rule reads. An error over ``fine_exit_px`` returns to
+servoing. Alignment ends when ``hold_frames`` consecutive frames are within ``tol_px``.
 
 s* is planned from the square's estimated pose when the block is acquired, and planned
 once more when the error first falls under ``replan_px``: the estimate from close up and
@@ -70,11 +71,11 @@ from picker.visual_servo.align_result import (
 )
 from picker.visual_servo.depth import square_depths, square_pose
 from picker.visual_servo.desired import DesiredFeatures, desired_features, with_rotation_of
-from picker.visual_servo.features import PointFeatures, normalized_from_pixels, stack
-from picker.visual_servo.interaction import estimate_interaction
+from picker.visual_servo.features import PointFeatures, normalized_from_pixels
+from picker.visual_servo.fine_phase import fine_goal
 from picker.visual_servo.law_registry import make_law
 from picker.visual_servo.servo_law import JointActuation, LawSettings, ServoLaw
-from picker.visual_servo.ticks import best_tick_goal, same_ticks
+from picker.visual_servo.ticks import same_ticks
 
 __all__ = [
     "AlignConfig",
@@ -297,7 +298,6 @@ class Aligner:
         if lp is None:
             raise RuntimeError("Aligner.step() before start()")
         cfg = self.cfg
-        n = len(lp.q_cmd)
         pred = lp.tracker.predicted_px
         m = cfg.roi_margin_px
         roi = (*(pred.min(axis=0) - m), *(pred.max(axis=0) + m))
@@ -307,9 +307,7 @@ class Aligner:
         if not track.ok:
             lp.lost_run += 1
             lp.held = 0
-            lp.steps.append(
-                AlignStep(self.clock.now(), track.corners_px, math.inf, q_meas, np.zeros(n))
-            )
+            self._record(lp, track.corners_px, math.inf, q_meas)
             if lp.lost_run > cfg.lost_frames_max:
                 return self._result(
                     AlignOutcome.LOST, f"corners {track.lost} missing for {lp.lost_run} frames"
@@ -336,14 +334,20 @@ class Aligner:
             err_px = _rms(meas, lp.desired.pixels_px)
         lp.held = lp.held + 1 if (lp.replanned and err_px <= cfg.tol_px) else 0
         if lp.held >= cfg.hold_frames:
-            lp.steps.append(AlignStep(self.clock.now(), meas, err_px, q_meas, np.zeros(n)))
+            self._record(lp, meas, err_px, q_meas)
             return self._result(
                 AlignOutcome.ALIGNED, f"RMS error <= {cfg.tol_px} px for {lp.held} frames"
             )
         q_dot = self._command(lp, xy, meas, err_px, q_meas, still)
         lp.q_prev = q_meas
-        lp.steps.append(AlignStep(self.clock.now(), meas, err_px, q_meas, q_dot))
+        self._record(lp, meas, err_px, q_meas, q_dot)
         return None
+
+    def _record(self, lp: LoopState, px: np.ndarray, err_px: float, q: np.ndarray,
+                q_dot: np.ndarray | None = None) -> None:  # fmt: skip
+        """One step in the result, with the loop's phase (``q_dot`` None: zeros)."""
+        q_dot = np.zeros(len(q)) if q_dot is None else q_dot
+        lp.steps.append(AlignStep(self.clock.now(), px, err_px, q, q_dot, lp.phase))
 
     def _command(
         self,
@@ -372,18 +376,9 @@ class Aligner:
             self.arm.command_positions(lp.q_cmd)  # stop here
         if lp.fine:
             if still and len(lp.rest) >= cfg.fine_average and len(lp.rest) % cfg.fine_average == 0:
-                L = estimate_interaction(cfg.interaction, xy, Z, lp.desired.xy, lp.desired.Z)
-                if lp.desired.yaw_free and not lp.rotation_matched:
-                    # at rest next to s*, the averaged image shows the final rotation best
-                    lp.desired = with_rotation_of(lp.desired, self.camera_model, meas)
-                    lp.rotation_matched = True
-                e = stack(xy) - stack(lp.desired.xy)  # from the averaged features already
-                eJe = self.model.jacobian(q_meas, "camera", "local")
-                q_next = best_tick_goal(
-                    L @ eJe, e, q_meas, self.tick, self.model.lower, self.model.upper,
-                    cfg.fine_damping,
-                )  # fmt: skip
-                if not same_ticks(q_next, q_meas, self.tick):
+                q_next = fine_goal(lp, cfg, xy, Z, meas, q_meas, self.model, self.camera_model,
+                                   self.tick)  # fmt: skip
+                if q_next is not None:
                     lp.q_cmd = q_next
                     self.arm.command_positions(lp.q_cmd)
             return q_dot

@@ -48,8 +48,10 @@ class AlignConfig:
     min_height: float = 0.12  # ... or as high as reachable down to this
     yaw_free_height: float = 0.24  # start height for 4-joint arms (no wrist roll)
     dt: float = 1.0 / 30.0  # control period = camera frame period [s]
+    # lambda 3-4 /s (it was 1.2-4: at ~1.5 /s far from s*, the servo phase took 1.5-2 s of
+    # the 2.3-3.5 s median; 5 and above near s* set arm5 oscillating, 6 arm4 too)
     gain: Gain = field(
-        default_factory=lambda: AdaptiveGain(lambda0=4.0, lambda_inf=1.2, slope0=40.0)
+        default_factory=lambda: AdaptiveGain(lambda0=4.0, lambda_inf=3.0, slope0=40.0)
     )
     law: str = "ibvs"
     interaction: str = "mean"
@@ -58,15 +60,21 @@ class AlignConfig:
     hold_frames: int = 5  # ... for this many consecutive frames
     timeout_s: float = 10.0
     lost_frames_max: int = 5  # consecutive frames with a corner missing before giving up
-    replan_px: float = 4.0
+    replan_px: float = 10.0  # 3.5 mm off at 0.2 m: close up already (at 4 px: 0.3-0.5 s more)
     qdot_fraction: float = 0.5  # of each joint's max velocity
     damping: float = 1e-3
     leash: float = 0.05  # max |q_cmd - q_measured| [rad]
     roi_margin_px: float = 30.0
-    fine_enter_px: float = 1.5  # below this (after the replan) the fine phase starts
-    fine_exit_px: float = 3.0  # above this the fine phase gives way to servoing again
+    # below this (after the replan) the fine phase starts: one least-squares tick step from
+    # 4 px lands within the model's few per cent (servoing from 4 to 1.5 px took 0.3-1 s)
+    fine_enter_px: float = 4.0
+    fine_exit_px: float = 8.0  # above this the fine phase gives way to servoing again
     fine_average: int = 4  # frames at rest averaged before each tick step
     fine_damping: float = 0.01
+    # no tick step once the averaged error is within this [px], nor one whose predicted gain
+    # is within fine_z standard errors of the average (picker.visual_servo.fine_phase)
+    fine_goal_px: float = 0.25
+    fine_z: float = 1.0
     # Centroids corrected for the lens's distortion bias (picker.fiducials) in the loop's
     # tracking: off. (Acquisition always corrects: picker.fiducials.find_squares.)
     # Near the image centre, where s* lies, the bias is under 0.05 px; with it on, bench
@@ -100,6 +108,7 @@ class AlignStep:
     error_rms_px: float
     q: np.ndarray
     q_dot: np.ndarray
+    phase: str = ""  # the loop's phase (picker.visual_servo.fine_phase.PHASES); "" outside it
 
 
 @dataclass
@@ -152,6 +161,11 @@ class LoopState:
     fine: bool = False  # fine phase: the arm holds still, errors are averaged, tick steps
     rotation_matched: bool = False
     rest: list[np.ndarray] = field(default_factory=list)  # measurements since it stood still
+
+    @property
+    def phase(self) -> str:
+        """The phase now (:data:`picker.visual_servo.fine_phase.PHASES`)."""
+        return "fine" if self.fine else ("servo" if self.replanned else "coarse")
 
     def result(self, outcome: AlignOutcome, reason: str, t_end: float) -> AlignResult:
         """The alignment's result, ended at ``t_end`` [s]."""

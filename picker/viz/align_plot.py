@@ -109,6 +109,15 @@ def error_image(
     )  # fmt: skip
     _, ytol = xy(0, tol_px)
     cv2.line(img, (left, ytol), (w - right, ytol), (40, 40, 220), 1, cv2.LINE_AA)
+    # the loop's phases (AlignStep.phase): a grey line and the name where each begins
+    for i, s in enumerate(result.steps):
+        if s.phase and (i == 0 or s.phase != result.steps[i - 1].phase):
+            x, _ = xy(float(t[i]), 10.0**lo)
+            cv2.line(img, (x, top), (x, h - bottom), (170, 170, 170), 1)
+            cv2.putText(
+                img, s.phase, (x + 3, top + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (90, 90, 90), 1,
+                cv2.LINE_AA,
+            )  # fmt: skip
     pts = np.array([xy(a, b) for a, b in zip(t[good], e[good], strict=True)], np.int32)
     cv2.polylines(img, [pts], False, (120, 60, 0), 1, cv2.LINE_AA)
     cv2.putText(
