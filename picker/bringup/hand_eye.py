@@ -33,7 +33,11 @@ MIN_SPREAD_DEG = 30.0
 MAX_MEAN_DEG, MAX_MEAN_MM = 0.3, 1.5
 #: The issue's targets for the recovered mount against the truth [mm, deg].
 MAX_MOUNT_MM, MAX_MOUNT_DEG = 1.0, 0.3
-SPREAD = (0.6, 0.35, 0.35, 0.6)
+#: Joint perturbations around the view above the board [rad], configurations drawn, and
+#: how far inside the image the board must be predicted [px] (the mount is not known yet).
+SPREAD = (0.7, 0.45, 0.45, 0.8)
+CANDIDATES = 1000
+MARGIN_PX = 30.0
 
 
 def _rotvec(R: np.ndarray) -> np.ndarray:
@@ -79,8 +83,8 @@ def _capture(setup: Setup, camera: CameraModel) -> tuple[list, list, list, list,
         parent = model.mount_parent("camera")
         qs = plan_views(
             s.predict, s.q_center, model.lower, model.upper, camera,
-            spread=np.resize(np.asarray(SPREAD), model.nq), n_candidates=400, n_views=120,
-            margin_px=20.0, seed=setup.seed + 1,
+            spread=np.resize(np.asarray(SPREAD), model.nq), n_candidates=CANDIDATES,
+            n_views=CANDIDATES // 3, margin_px=MARGIN_PX, seed=setup.seed + 1,
         )  # fmt: skip
         poses = choose_poses(model, parent, qs, T_wb, VIEWS + HOLDOUT)
         names, T_flange, T_board, q_used = [], [], [], []
