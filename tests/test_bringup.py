@@ -167,6 +167,12 @@ def test_a_folder_with_a_bringup_is_not_started_over(tmp_path, capsys) -> None:
     assert "holds no bring-up" in capsys.readouterr().err
     assert main(["bringup", "--redo", "jionts", "--out", out]) == 2
     assert "did you mean 'joints'" in capsys.readouterr().err
+    hand = tmp_path / "hand"
+    hand.mkdir()
+    (hand / "rig.toml").write_text('backend = "sim"\n')
+    assert main(["bringup", "--sim", "--out", str(hand)]) == 2
+    assert "no bring-up wrote" in capsys.readouterr().err
+    assert (hand / "rig.toml").read_text() == 'backend = "sim"\n'
     (tmp_path / "file").write_text("x")
     assert main(["bringup", "--sim", "--out", str(tmp_path / "file")]) == 2
     assert "is a file" in capsys.readouterr().err

@@ -70,6 +70,9 @@ def open_state(
             flag = "--resume" if resume else "--redo" if redo else "--from"
             raise BringupError(f"{flag}: {folder} holds no bring-up ({STATE_FILE}); start one "
                                "without it")  # fmt: skip
+        if (folder / "rig.toml").exists():  # a rig made by hand: never overwritten
+            raise BringupError(f"--out {folder}: holds a rig.toml that no bring-up wrote; "
+                               "choose a new folder")  # fmt: skip
         return None
     state = load_state(path, STEPS)
     if not (resume or redo or start):
