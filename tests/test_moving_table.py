@@ -169,3 +169,56 @@ def test_the_hil_rig_steps_the_table_with_its_wall_clock() -> None:
         rig.camera.read()  # a frame shows the table where it has carried the blocks
         moved = float(rig.world.blocks[0].T_world_block[0, 3]) - x0
         assert 0.01 * (t_read - t_made) <= moved <= 0.01 * (wall.now() - t_before)
+
+
+def test_the_task_carries_what_it_saw_to_the_time_it_needs_it() -> None:
+    """Sightings from frames taken at different times are carried by the known motion to
+    one time (a belt: speed x time along it; a turntable: yaw turned too); reported blocks
+    are carried from the time they were stamped; a still table changes nothing."""
+    from picker.task.locate import Sighting
+    from picker.task.moving import TableClock, predict_tool
+    from picker.task.report import BlockReport
+
+    belt = TableClock(load_scene(BELT).motion)
+    s = [Sighting("cat", 0.9, (0, 0, 1, 1), np.array([0.15, 0.02]), 0.1, True, t=1.0)]
+    (now,) = belt.sightings_at(s, 3.0)
+    assert now.xy.tolist() == pytest.approx([0.17, 0.02]) and now.t == 3.0
+    assert now.yaw == pytest.approx(0.1)  # a belt does not turn it
+    b = BlockReport("cat-1", "cat", "cat bin", (0.15, 0.02))
+    belt.refresh([b], 3.0)  # stamped at 3 s
+    assert belt.xy(b, 5.0).tolist() == pytest.approx([0.17, 0.02])
+    belt.refresh([b], 5.0)
+    assert b.xy == pytest.approx((0.17, 0.02))
+    turn = TableClock(load_scene(TURNTABLE).motion)
+    (t1,) = turn.sightings_at(s, 3.0)
+    w = 0.01 / 0.085
+    assert t1.yaw == pytest.approx(0.1 + 2.0 * w)
+    assert turn.sightings_at(s, 3.0, keep_yaw=False)[0].yaw is None  # left to the grasp
+    T = predict_tool(turn.motion, np.eye(4), 0.0)
+    assert np.array_equal(T, np.eye(4))
+    still = TableClock(None)
+    assert still.sightings_at(s, 9.0) is s and still.xy(b, 99.0).tolist() == list(b.xy)
+
+
+def test_bench_pick_moving_needs_a_scene_with_motion(capsys: pytest.CaptureFixture[str]) -> None:
+    from picker.cli import main
+
+    code = main(
+        ["bench", "pick", "--moving", "0.01", "--scene", str(data_path("sim", "default.toml"))]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "default.toml" in err and "[motion]" in err, err
+    from picker.sim.scene import at_speed
+
+    assert at_speed(load_scene(TURNTABLE), 0.0).motion is None  # --moving 0: the same tables still
+    assert at_speed(load_scene(TURNTABLE), 0.005).motion.speed == 0.005  # type: ignore[union-attr]
+
+
+def test_a_law_asked_for_is_the_law_on_a_moving_table_too() -> None:
+    from picker.task.alignment import task_align_config
+    from picker.task.config import Table, TaskConfig
+    from picker.task.moving import tracking_config
+
+    table = Table.from_scene(load_scene(BELT))
+    for cfg, law in ((TaskConfig(), "kalman"), (TaskConfig(align_law="pi", moving_law=None), "pi")):
+        assert tracking_config(task_align_config(table, cfg), cfg).law == law
