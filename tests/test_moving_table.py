@@ -222,3 +222,30 @@ def test_a_law_asked_for_is_the_law_on_a_moving_table_too() -> None:
     table = Table.from_scene(load_scene(BELT))
     for cfg, law in ((TaskConfig(), "kalman"), (TaskConfig(align_law="pi", moving_law=None), "pi")):
         assert tracking_config(task_align_config(table, cfg), cfg).law == law
+
+
+def test_the_report_says_where_blocks_left_on_a_moving_table_are_at_the_end() -> None:
+    """A block not picked (here: not requested) is reported where the belt has carried it
+    by the end of the run, where the bench looks for it, not where it was seen."""
+    from picker.rigs.sim import make_rig
+    from picker.rigs.truth_detector import TruthDetector
+    from picker.task.config import Table
+    from picker.task.launch import make_request
+    from picker.task.machine import PickAndPlace
+    from picker.task.report import BlockReport
+
+    scene = replace(load_scene(BELT), block_count=(1, 1))
+    with make_rig(scene, seed=2) as rig:
+        table = Table.from_scene(scene)
+        m = PickAndPlace(
+            rig, TruthDetector(rig.camera), table, make_request(table, None, None, None)
+        )
+        b = rig.world.blocks[0]
+        xy0 = tuple(float(v) for v in b.T_world_block[:2, 3])
+        r = BlockReport("cat-1", b.label, "cat bin", xy0, outcome="not_requested")
+        m.report.blocks.append(r)
+        m.table_clock.refresh(m.report.blocks, rig.clock.now())  # seen now
+        rig.clock.sleep(3.0)
+        m._done()
+        assert r.xy == pytest.approx(tuple(b.T_world_block[:2, 3]), abs=1e-9)
+        assert r.xy[0] > xy0[0] + 0.02

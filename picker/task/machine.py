@@ -364,6 +364,8 @@ class PickAndPlace(StateMachine):
 
     def _done(self) -> Event:
         self.mover.move(self.rig.q_home, "home")
+        # the report says where the blocks left on a moving table are now, not when seen
+        self.table_clock.refresh(self.report.blocks, self.rig.clock.now())
         return E.OK
 
     def _fault(self) -> Event:
