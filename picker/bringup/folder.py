@@ -178,6 +178,8 @@ def write_rig_file(setup: Setup, done: Collection[str]) -> Path:
     """
     path = setup.path("rig")
     atomic_write_text(path, rig_file_text(setup, done))
+    if setup.backend == "real" and "intrinsics" not in done:
+        return path  # the real arm's rig file is whole only once its lens is calibrated
     try:
         setup.rig_spec()
     except Exception as e:  # noqa: BLE001 (a bug here must name the file, not trace back)

@@ -30,7 +30,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
         if backend == "real" and not args.yes:
             input(f"bring-up moves the arm on {args.port}: clear its reach, then press Enter ")
         arm = args.arm or "arm4"
-        detector = args.detector
+        detector = args.detector or ("blocks" if backend == "real" else "truth")
         if detector != "truth":
             detector = str(resolve(detector, "models"))
         setup = new_setup(
@@ -110,9 +110,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--arm", help="arm description in hardware/ (default: arm4)")
     p.add_argument("--scene", help="scene of the first pick (default: sim/default.toml)")
     p.add_argument(
-        "--detector", default="truth",
-        help="the rig's detector: a model folder in models/, or 'truth' (sim/HIL ground "
-        "truth; default)",
+        "--detector",
+        help="the rig's detector: a model folder in models/, or 'truth' (the simulator's "
+        "ground truth; the default on --sim/--hil; the real arm's: blocks)",
     )  # fmt: skip
     again = p.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="go on from the first step not passed")
