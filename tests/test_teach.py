@@ -189,3 +189,16 @@ def test_out_equal_to_from_is_refused(tmp_path: Path, capsys: pytest.CaptureFixt
     line = _error(capsys, _teach(src, tmp_path / "w", "--from", str(src), "--overwrite"))
     assert "is --from; teach writes a new model folder" in line
     assert (src / "model.pt").read_bytes() == before
+
+
+def test_a_changed_photo_is_a_new_render(tmp_path: Path) -> None:
+    """Renders in --work are reused only while the scene and its photos are unchanged."""
+    from picker.detection.teach import render_key
+
+    faces = tmp_path / "faces"
+    shutil.copytree(FACES.parent, faces)
+    key = render_key(faces / "scene.toml", 3, 0, (640, 480))
+    assert render_key(faces / "scene.toml", 3, 0, (640, 480)) == key
+    assert render_key(faces / "scene.toml", 3, 1, (640, 480)) != key
+    shutil.copy(faces / "camera.jpg", faces / "rocket.jpg")  # same name, another photo
+    assert render_key(faces / "scene.toml", 3, 0, (640, 480)) != key

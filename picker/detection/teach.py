@@ -17,6 +17,7 @@ few hundred steps let it see that, while the class stage must learn new silhouet
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -48,8 +49,10 @@ from picker.detection.train_classifier import (
     train_classifier,
 )
 from picker.errors import PickerError
+from picker.fileio import atomic_write_text
 from picker.sim.scene import load_scene
 
+RENDER_KEY = "teach_render.json"  # beside a render: what it is (see render_key)
 HELDOUT_SEED = 9001  # added to the seed: the held-out render never repeats a training image
 
 
@@ -155,20 +158,18 @@ def _render(
     scene: str | Path, n: int, seed: int, folder: Path, opts: TeachOptions
 ) -> dict[str, Any]:
     """Render ``n`` images of ``scene`` into ``folder``, or keep the set there when it is
-    this render already (same scene, seed, count, size; not interrupted)."""
+    this render already (:func:`render_key`: the same scene and photos, seed, count and
+    size) and complete."""
+    key = render_key(scene, n, seed, opts.image_size)
     try:
+        done = json.loads((folder / RENDER_KEY).read_text()) == key
         info = json.loads((folder / "annotations.json").read_text()).get("info", {})
     except (OSError, ValueError):
-        info = {}
-    same = (info.get("scene"), info.get("seed"), info.get("n"), info.get("image_size")) == (
-        str(scene),
-        seed,
-        n,
-        list(opts.image_size),
-    )
-    if same and not info.get("interrupted"):
+        done, info = False, {}
+    if done and not info.get("interrupted"):
         return {"folder": str(folder), "images": n, "reused": True}
     prepare_out(folder, overwrite=True)
+    (folder / RENDER_KEY).unlink(missing_ok=True)
     render_dataset(
         scene,
         n,
@@ -179,7 +180,17 @@ def _render(
         progress=opts.progress,
         image_size=opts.image_size,
     )
+    atomic_write_text(folder / RENDER_KEY, json.dumps(key) + "\n")
     return {"folder": str(folder), "images": n, "reused": False}
+
+
+def render_key(scene: str | Path, n: int, seed: int, size: tuple[int, int]) -> dict[str, Any]:
+    """What makes a render: SHA-256 of the scene file and of its face photos, the seed,
+    the count and the image size (a photo replaced under the same name is a new render)."""
+    h = hashlib.sha256(Path(scene).read_bytes())
+    for cls, photo in load_scene(scene, warn=False).faces:
+        h.update(cls.encode() + Path(photo).read_bytes())
+    return {"scene": h.hexdigest(), "seed": seed, "n": n, "image_size": list(size)}
 
 
 def _split_collected(
