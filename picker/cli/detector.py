@@ -19,6 +19,7 @@ from picker.cli._detector_args import (
     int_in,
     positive_int,
 )
+from picker.cli.detector_train import add_train
 from picker.task.interrupts import sigterm_raises
 
 
@@ -26,6 +27,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     """The ``picker detector ...`` commands and ``picker bench detector``."""
     g = group(commands, "detector")
     _add_dataset(g)
+    add_train(g)
     _add_pretrain(g)
     _add_train_classifier(g)
     _add_eval(g)

@@ -8,7 +8,6 @@ import argparse
 import json
 from pathlib import Path
 
-from picker.cli import group
 from picker.cli._detector_args import (
     BATCH,
     LR,
@@ -33,9 +32,10 @@ def _stages(s: str) -> tuple[str, ...]:
     return tuple(n for n in _STAGES if n in names)  # always in the recipe's order
 
 
-def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
-    """``picker detector train``."""
-    t = group(commands, "detector").add_parser(
+def add_train(g: argparse._SubParsersAction) -> None:
+    """``picker detector train`` (added by :mod:`picker.cli.detector`, in its place in the
+    group's --help: this module has no ``register`` of its own)."""
+    t = g.add_parser(
         "train",
         help="train a detector from random init: the whole recipe in one command",
         description=(
