@@ -41,9 +41,12 @@ def test_two_gloo_ranks_end_with_the_same_weights_and_one_writer(tmp_path: Path)
         [*cmd, str(WORKER), str(logs), *args], env=env, capture_output=True, text=True, timeout=300
     )
     assert p.returncode == 0, p.stderr[-3000:]
+    assert len(p.stdout.strip().splitlines()) == 1  # one summary, from rank 0
+    assert "Grad strides" not in p.stderr  # DDP's false alarm on depthwise kernels
     card = json.loads((out / "model.json").read_text())
     ddp = card["training"]["distributed"]
     assert (ddp["world_size"], ddp["backend"]) == (2, "gloo")
+    assert "1 threads x 2 processes (gloo))" in (out / "README.md").read_text()
     cfg, state = load_weights(out)
     model = build_model(cfg)
     model.load_state_dict(state)

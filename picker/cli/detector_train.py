@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 from picker.cli._detector_args import (
@@ -138,7 +139,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     opts = recipe_options(args)
     with sigterm_raises():  # checkpoints are atomic: exit 143, --resume continues
         card = run_recipe(args.data, args.out, opts, args.resume, args.command_line)
-    print(json.dumps({"out": args.out, **_figures(card)}))
+    if os.environ.get("RANK", "0") == "0":  # under torchrun, one summary
+        print(json.dumps({"out": args.out, **_figures(card)}))
     return 0
 
 

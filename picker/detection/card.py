@@ -222,6 +222,7 @@ def _one_command(card: dict[str, Any]) -> list[str]:
     for c in card.get("history", [])[1:]:
         lines.append(f"(resumed with `{c}`)")
     t = card.get("teach") or card.get("recipe") or {}
+    dist = (card.get("training") or {}).get("distributed")
     if t:
         stages = ", ".join(
             f"{name} {r['steps']} steps" if "steps" in r else name
@@ -230,6 +231,7 @@ def _one_command(card: dict[str, Any]) -> list[str]:
         lines.append(
             f"(stages: {stages}; {t.get('seconds', 0) / 60:.1f} min in all, "
             f"{t.get('seconds_this_run', 0) / 60:.1f} in its last run, on {t.get('hardware')}"
+            + (f" x {dist['world_size']} processes ({dist['backend']})" if dist else "")
             + (
                 f"; fine-tuned from `{t['from']}`, classes {t.get('from_classes')}"
                 if "from" in t

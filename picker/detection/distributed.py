@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,6 +79,9 @@ def wrap(model: nn.Module, d: Dist, device: torch.device) -> nn.Module:
     """``model`` in DistributedDataParallel when the run has several processes."""
     if not d.active:
         return model
+    # MobileNet's depthwise kernels (C x 1 x k x k) get gradients whose stride over the
+    # size-1 dimension differs from the bucket's: the same memory layout, a false alarm
+    warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")
     ids = [device.index] if device.type == "cuda" else None
     return nn.parallel.DistributedDataParallel(model, device_ids=ids)
 
