@@ -7,7 +7,9 @@ the frame's time ``t_seen``) the closing time is chosen, ``t_close = now + (the 
 pre-grasp pose and down, estimated) + margin``; the fingers go down, open, where the block
 will be at ``t_close`` (position, and yaw on a turntable), wait there, and start closing
 ``t_fingers`` before it, the time they take from open to the block's side. An arm that
-arrives late re-targets along the table at the grasp height (at most twice).
+arrives late re-targets along the table at the grasp height (at most twice). On a turntable
+a block turned too far from the jaws is waited for (:func:`jaw_window`): the closing time is
+put off until the turn brings it round, the arm hovering at the pre-grasp pose meanwhile.
 """
 
 from __future__ import annotations
