@@ -41,9 +41,10 @@ MIN_VIEWS, MAX_VIEWS, EVERY = 12, 36, 3
 MAX_FOCAL_ERROR_PERCENT = 0.3
 #: Half-width of the joint perturbations around the view straight above the board [rad].
 SPREAD = (0.5, 0.35, 0.35, 0.8)
-#: How far inside the image the planned corners must fall [px] (the lens and mount are
-#: not yet known: a view aimed at the border often misses the board).
-MARGIN_PX = 30.0
+#: How far inside the image the planned corners must fall [px]. With the lens and mount
+#: not yet known a third of the views aimed this near the border miss the board, but 30 px
+#: lost the corners' coverage: worn arm seed 1, focal 0.25 % off the truth, not 0.10 %.
+MARGIN_PX = 12.0
 
 
 def _calibrate(selector: ViewSelector, size: tuple[int, int]) -> IntrinsicsResult | None:
