@@ -249,3 +249,22 @@ def test_the_report_says_where_blocks_left_on_a_moving_table_are_at_the_end() ->
         m._done()
         assert r.xy == pytest.approx(tuple(b.T_world_block[:2, 3]), abs=1e-9)
         assert r.xy[0] > xy0[0] + 0.02
+
+
+def test_a_waiting_block_the_survey_missed_is_kept_on_a_moving_table() -> None:
+    """A queued block the new survey did not see (carried out of its views) is put back,
+    to be picked where the motion says it is; other failures and new blocks stay as they are."""
+    from picker.task.moving import NOT_FOUND_AGAIN, out_of_view
+    from picker.task.report import BlockReport
+
+    waiting = BlockReport("cat-1", "cat", "cat bin", (0.2, 0.07))
+    given_up = BlockReport("fish-1", "fish", "fish bin", (0.2, 0.0), "failed", "grasp failed")
+    pending = {id(waiting), id(given_up)}
+    waiting.outcome, waiting.reason, waiting.failed_in = "failed", NOT_FOUND_AGAIN, "DETECT"
+    assert out_of_view([waiting, given_up], pending) == [waiting]
+    assert waiting.outcome is None and waiting.reason == "" and given_up.outcome == "failed"
+    new = BlockReport("bird-1", "bird", "bird bin", (0.2, 0.0), "failed", NOT_FOUND_AGAIN)
+    assert out_of_view([new], set()) == []
+    import picker.task.plan as plan
+
+    assert f'"{NOT_FOUND_AGAIN}"' in Path(plan.__file__).read_text()  # the plan's own words

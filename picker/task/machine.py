@@ -29,6 +29,7 @@ from picker.task.motion import Mover, UnsafeCommandError, tool_down
 from picker.task.moving import (
     TableClock,
     follow_rotation,
+    out_of_view,
     solve_on_arrival,
     tracking_config,
     tracking_law,
@@ -171,6 +172,7 @@ class PickAndPlace(StateMachine):
         q0, now = self._q(), self.rig.clock.now()
         n = len(self._survey_qs or ())
         self.table_clock.refresh(self.report.blocks, now)  # all at one time, the survey's too
+        pending = {id(b) for b in self.report.blocks if b.outcome is None}
         self._queue = plan_blocks(
             self.report,
             self.table_clock.sightings_at(self._sightings, now, self.rig.model.has_wrist_roll),
@@ -179,6 +181,8 @@ class PickAndPlace(StateMachine):
             f"after {n} survey poses",
         )  # fmt: skip
         self.table_clock.refresh(self.report.blocks, now)
+        if self.table_clock.moving and self.request.count is None:  # carried out of view
+            self._queue += out_of_view(self.report.blocks, pending)
 
     def _select(self) -> Event:
         self._current = None

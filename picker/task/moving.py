@@ -223,3 +223,23 @@ def solve_on_arrival(
     for _ in range(2 if moving else 0):
         q = mover.solve_camera_above(where(now + move_time(servo_map, q0, q)), height, q0)
     return q
+
+
+#: plan.py's reason for a queued block that a new survey did not see.
+NOT_FOUND_AGAIN = "not found again when the table was surveyed"
+
+
+def out_of_view(blocks: list[BlockReport], pending: set[int]) -> list[BlockReport]:
+    """The blocks that were waiting (ids in ``pending``) and that the survey just failed
+    for not seeing them, put back to be picked where the motion says they are.
+
+    The survey's views cover the block region as drawn; a turntable carries blocks to the
+    edge of its disc, out of those views, and the known motion still says where they are
+    (an alignment that does not find one there re-surveys, at most ``align_retries`` times).
+    """
+    back = []
+    for b in blocks:
+        if id(b) in pending and b.outcome == "failed" and b.reason == NOT_FOUND_AGAIN:
+            b.outcome, b.reason, b.failed_in = None, "", ""
+            back.append(b)
+    return back
