@@ -216,3 +216,28 @@ def test_truth_random_is_drawn_into_the_folder(tmp_path) -> None:
     assert len(t.servos) == 5 and any(s.offset_ticks for s in t.servos)
     doc = json.loads(json.dumps(setup.to_json()))
     assert doc["truth"] == "truth.toml" and doc["backend"] == "sim"
+
+
+def test_cli_prints_each_step_against_its_threshold(tmp_path, capsys, monkeypatch) -> None:
+    """The command's summary and exit code, the steps replaced by quick ones (the real
+    steps are tested above and in test_bringup_sim.py)."""
+    import picker.bringup as bu
+    from picker.bringup import hand_eye, intrinsics, joints, verify
+
+    ok = StepResult("pass", "figure vs limit")
+    monkeypatch.setattr(bu, "step_bus", lambda s: ok)
+    monkeypatch.setattr(joints, "step_joints", lambda s: ok)
+    monkeypatch.setattr(intrinsics, "step_intrinsics", lambda s: ok)
+    monkeypatch.setattr(hand_eye, "step_hand_eye", lambda s: StepResult("fail", "1.9 mm", "add"))
+    monkeypatch.setattr(verify, "step_verify", lambda s, d, pick=True: ok)
+    out = tmp_path / "rig"
+    args = ["bringup", "--sim", "--truth", str(WORN), "--out", str(out), "--quiet"]
+    assert main(args) == 1
+    text = capsys.readouterr().out
+    assert "PASS joints        figure vs limit" in text
+    assert "FAIL hand-eye      1.9 mm" in text and "advice: add" in text
+    assert (out / "truth.toml").is_file() and (out / "rig.toml").is_file()
+    monkeypatch.setattr(hand_eye, "step_hand_eye", lambda s: ok)
+    assert main(["bringup", "--resume", "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert doc["ok"] and list(doc["steps"]) == list(STEPS)
