@@ -72,9 +72,10 @@ class AlignConfig:
     fine_average: int = 4  # frames at rest averaged before each tick step
     fine_damping: float = 0.01
     # no tick step once the averaged error is within this [px], nor one whose predicted gain
-    # is within fine_z standard errors of the average (picker.visual_servo.fine_phase)
+    # is within fine_z standard errors of the average (picker.visual_servo.fine_phase);
+    # z 0.5 against 1: same medians of time, arm5's final error 0.224 px against 0.25
     fine_goal_px: float = 0.25
-    fine_z: float = 1.0
+    fine_z: float = 0.5
     # Centroids corrected for the lens's distortion bias (picker.fiducials) in the loop's
     # tracking: off. (Acquisition always corrects: picker.fiducials.find_squares.)
     # Near the image centre, where s* lies, the bias is under 0.05 px; with it on, bench
