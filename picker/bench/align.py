@@ -29,6 +29,14 @@ BENCH_NOISE_PX = 0.3
 BENCH_START_JITTER = 0.08  # rad, per joint, around the survey pose
 
 
+def phase_medians(phases: list[dict[str, float]]) -> dict[str, float] | None:
+    """Median time [s] in each phase over the aligned trials (coarse: servoing on the first
+    plan of s*; servo: on the replanned s*; fine: tick steps at rest); None without any."""
+    if not phases:
+        return None
+    return {k: round(float(np.median([p[k] for p in phases])), 3) for k in PHASES}
+
+
 def bench_align(
     trials: int = 200,
     seed: int = 0,
@@ -52,8 +60,7 @@ def bench_align(
     mis = Miscalibration(miscalibrate) if miscalibrate is not None else None
     perturbation = BENCH_PERTURBATION if mis is None else Perturbation()
     ok: list[bool] = []
-    rms: list[float] = []
-    conv: list[float] = []
+    rms, conv = [], []  # final true RMS [px] of every trial; time to aligned [s]
     phases: list[dict[str, float]] = []
     failed: list[int] = []
     reasons: Counter[str] = Counter()
@@ -99,11 +106,7 @@ def bench_align(
         "final_rms_px_median": round(float(np.median(finite)), 4),
         "final_rms_px_p95": round(float(np.percentile(finite, 95)), 4),
         "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
-        # of the aligned trials: time in each phase (coarse: servoing on the first plan of
-        # s*; servo: on the replanned s*; fine: tick steps at rest), median of each
-        "phase_s_median": {k: round(float(np.median([p[k] for p in phases])), 3) for k in PHASES}
-        if phases
-        else None,
+        "phase_s_median": phase_medians(phases),
         "failures": dict(reasons),
         # each reruns alone: picker servo align --sim --seed N --arm A --perturb --noise 0.3
         # --start-jitter 0.08 --law L (--miscalibrate F in place of --perturb)
