@@ -187,7 +187,7 @@ def pretrain(
     device = torch.device("cuda", d.local_rank) if d.backend == "nccl" else torch.device("cpu")
     model.to(device)  # before the optimiser: a resumed state follows its parameters
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=1e-4)
-    run = {"step": 0, "seconds": 0.0, "hits": [], "rng": None}
+    run: dict[str, Any] = {"step": 0, "seconds": 0.0, "hits": [], "rng": None}
     if resume and ckpt_path is not None:
         run = _resume(ckpt_path, model, optim)
     ckpt_path = ckpt_path if d.main else None  # one rank writes

@@ -20,6 +20,7 @@ remake of ``models/blocks`` with them has not been measured (see the issue's not
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -73,7 +74,7 @@ def run_recipe(
     if resume and not (out / STATE).is_file():
         _legacy_state(out, opts, command, d.main)
     stages = [
-        Stage(name, lambda r, n=name: _STAGE_FUNCS[n](data_paths, out, opts, r, command))
+        Stage(name, functools.partial(_run_stage, name, data_paths, out, opts, command))
         for name in STAGES
         if name in opts.stages
     ]
@@ -115,7 +116,12 @@ def _legacy_state(out: Path, opts: RecipeOptions, command: str, write: bool) -> 
         if (out / "model.json").is_file()
         else command
     )
-    state = {"command": first, "resumed_with": [], "done": {}, "current": "detector"}
+    state: dict[str, Any] = {
+        "command": first,
+        "resumed_with": [],
+        "done": {},
+        "current": "detector",
+    }
     if write:
         atomic_write_text(out / STATE, json.dumps(state, indent=1) + "\n")
 
@@ -147,6 +153,12 @@ def _classifier(data_paths, out: Path, opts: RecipeOptions, resume: bool, comman
     report = train_classifier(data_paths, out, opts.classifier, resume, command)
     report = {k: v for k, v in report.items() if k in ("steps", "val_accuracy", "seconds")}
     return report | {"stopped": report["steps"] < opts.classifier.steps}
+
+
+def _run_stage(
+    name: str, data_paths, out: Path, opts: RecipeOptions, command: str, resume: bool
+) -> dict:
+    return _STAGE_FUNCS[name](data_paths, out, opts, resume, command)
 
 
 _STAGE_FUNCS = {"pretrain": _pretrain, "detector": _detector, "classifier": _classifier}

@@ -237,7 +237,7 @@ def train_classifier(
     step, seconds, history = 0, 0.0, list[dict[str, Any]]()
     if resume:
         step, seconds, history, command = _resume(ckpt_path, model, optim, command)
-    run = {"step": step, "seconds": seconds, "history": history, "command": command}
+    run: dict[str, Any] = {"step": step, "seconds": seconds, "history": history, "command": command}
     run = _loop(model, wrap(model, d, device), optim, train_set, val_set, opts, run, d, model_dir)
     model.cpu()
     report = {
