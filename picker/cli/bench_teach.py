@@ -1,0 +1,60 @@
+"""``picker bench teach``: one ``detector teach`` end to end, timed and scored (JSON). Thin:
+parse, call :func:`picker.bench.teach.bench_teach`, print JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from picker.cli._detector_args import SEED, THREADS, image_size, int_in, positive_int
+from picker.task.interrupts import sigterm_raises
+
+
+def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAction) -> None:
+    b = bench.add_parser(
+        "teach",
+        help="detector teach end to end on a scene (JSON: teach_s, map50, class_accuracy)",
+        description=(
+            "Run `picker detector teach` on SCENE from --from into a fresh folder under "
+            "--root (renders included, nothing reused), then report teach_s (wall), map50 "
+            "and class_accuracy on its held-out render, images, threads, each stage's "
+            "seconds, and render_s with teach_s_over_render_s (the run's own rendering as "
+            "the machine-speed baseline). Targets: map50 >= 0.95, class_accuracy >= 0.97, "
+            "teach_s <= 1200 on 2 CPU cores. The folder is removed unless --keep."
+        ),
+    )
+    b.add_argument("--scene", required=True, help="scene file whose blocks to learn")
+    b.add_argument("--from", dest="source", default="models/blocks", help="(%(default)s)")
+    b.add_argument("--seed", type=SEED, default=0)
+    b.add_argument("--threads", type=THREADS, default=2, help="CPU threads (%(default)s)")
+    b.add_argument("--images", type=int_in(1, 1_000_000, "images"), default=300)
+    b.add_argument("--heldout", type=int_in(1, 1_000_000, "images"), default=60)
+    b.add_argument("--image-size", type=image_size, default=(640, 480), metavar="WxH")
+    b.add_argument("--detector-steps", type=positive_int, default=150)
+    b.add_argument("--classifier-steps", type=positive_int, default=600)
+    b.add_argument("--workers", type=int_in(1, 64, "workers"), default=1, help="renderers")
+    b.add_argument("--root", default="out/bench_teach", help="work folder (%(default)s)")
+    b.add_argument("--keep", action="store_true", help="keep the taught model and renders")
+    b.set_defaults(func=cmd_bench_teach)
+
+
+def cmd_bench_teach(args: argparse.Namespace) -> int:
+    from picker.bench.teach import bench_teach
+    from picker.detection.teach import TeachOptions
+    from picker.paths import resolve
+
+    opts = TeachOptions(
+        images=args.images,
+        heldout=args.heldout,
+        image_size=args.image_size,
+        seed=args.seed,
+        workers=args.workers,
+        detector_steps=args.detector_steps,
+        classifier_steps=args.classifier_steps,
+        threads=args.threads,
+    )
+    scene, source = resolve(args.scene, "sim"), resolve(args.source, "models")
+    with sigterm_raises():
+        r = bench_teach(scene, source, opts, args.root, args.keep, args.command_line)
+    print(json.dumps(r))
+    return 0
