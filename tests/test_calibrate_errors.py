@@ -153,6 +153,24 @@ def test_wrong_board_for_hand_eye(refdata: Path, tmp_path: Path, cam_file: Path,
     assert "--size" in msg
 
 
+def test_hand_eye_on_images_without_the_board_names_size(
+    refdata: Path, tmp_path: Path, cam_file: Path, capsys
+) -> None:
+    """No image shows the board: the error says what to check (before: 'needs at least 3
+    views, got 0', which names nothing the user can change)."""
+    import cv2
+
+    d = _subset(refdata / "visp-eye-in-hand", tmp_path / "d", 4)
+    for img in d.glob("img*.png"):
+        cv2.imwrite(str(img), np.full((480, 640), 128, np.uint8))  # a blank wall
+    msg = run_error(
+        ["calibrate", "hand-eye", "--images", str(d), "--poses", str(d),
+         "--calibration", str(cam_file), "--quiet"],
+        capsys,
+    )  # fmt: skip
+    assert "no board found in any of its 4 images" in msg and "--size" in msg
+
+
 def test_camera_device_that_does_not_open(capsys) -> None:
     # No webcam on the test machines: index 37 never opens here, nor on a desk with one.
     msg = run_error(["camera", "check", "--device", "37"], capsys)

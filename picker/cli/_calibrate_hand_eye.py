@@ -119,6 +119,11 @@ def _folder_views(args: argparse.Namespace, board, log) -> HandEyeViews:
         views.names.append(rec.name)
         views.detections.append(rec.detection)
         views.T_flange.append(he.load_pose_file(pose_dir / pose_name))
+    if not views.detections:  # the board asked for is in none of them: name what to check
+        raise PickerError(
+            f"{args.images}: no board found in any of its {len(paths)} images: check --size "
+            "(inner corners), --pattern and --square"
+        )
     return views
 
 
