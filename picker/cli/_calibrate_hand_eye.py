@@ -132,7 +132,7 @@ def _board_poses(views: HandEyeViews, max_rms: float, log) -> tuple[list, list[f
     dropped from ``views`` (logged).
 
     Raises:
-        PickerError: fewer than 3 of 3 or more views fit.
+        PickerError: fewer than 3 views fit.
     """
     from picker.calibration import hand_eye as he
     from picker.errors import PickerError
@@ -148,7 +148,7 @@ def _board_poses(views: HandEyeViews, max_rms: float, log) -> tuple[list, list[f
         keep.append(i)
         T_board.append(T)
         rms.append(r)
-    if len(keep) < 3 <= len(views.detections):
+    if len(keep) < 3:  # hand-eye needs 3; too few fits is most often the wrong board
         raise PickerError(
             f"only {len(keep)} of {len(views.detections)} views give a board pose that fits "
             f"(reprojection RMS <= {max_rms:g} px): check --size (inner corners), --square and "
