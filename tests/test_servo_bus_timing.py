@@ -114,7 +114,9 @@ def test_waiting_for_a_status_packet_leaves_the_cpu_free() -> None:
         arm.bus.read(1, reg)
         wall, cpu = time.monotonic() - wall, time.thread_time() - cpu
     assert wall >= 0.1 and arm.stats.timeouts == 0
-    assert cpu < 0.1 * wall, f"{cpu * 1e3:.1f} ms of CPU in a {wall * 1e3:.0f} ms wait"
+    # a spinning wait costs about the whole wall time; a sleeping one measured 10 ms of 102
+    # (the SDK's per-byte bookkeeping), once just over a 10 % bound: a third separates them
+    assert cpu < 0.3 * wall, f"{cpu * 1e3:.1f} ms of CPU in a {wall * 1e3:.0f} ms wait"
 
 
 def test_an_emulator_slower_than_real_time_still_answers_in_time() -> None:
