@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from picker.cli._detector_args import SEED, THREADS, image_size, int_in, positive_int
+from picker.cli.detector_teach import add_teach_options, teach_options
 from picker.task.interrupts import sigterm_raises
 
 
@@ -25,14 +25,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     b.add_argument("--scene", required=True, help="scene file whose blocks to learn")
     b.add_argument("--from", dest="source", default="models/blocks", help="(%(default)s)")
-    b.add_argument("--seed", type=SEED, default=0)
-    b.add_argument("--threads", type=THREADS, default=2, help="CPU threads (%(default)s)")
-    b.add_argument("--images", type=int_in(1, 1_000_000, "images"), default=300)
-    b.add_argument("--heldout", type=int_in(1, 1_000_000, "images"), default=60)
-    b.add_argument("--image-size", type=image_size, default=(640, 480), metavar="WxH")
-    b.add_argument("--detector-steps", type=positive_int, default=150)
-    b.add_argument("--classifier-steps", type=positive_int, default=600)
-    b.add_argument("--workers", type=int_in(1, 64, "workers"), default=1, help="renderers")
+    add_teach_options(b)
+    b.set_defaults(threads=2)  # the bench's machine: 2 cores
     b.add_argument("--root", default="out/bench_teach", help="work folder (%(default)s)")
     b.add_argument("--keep", action="store_true", help="keep the taught model and renders")
     b.set_defaults(func=cmd_bench_teach)
@@ -40,19 +34,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 def cmd_bench_teach(args: argparse.Namespace) -> int:
     from picker.bench.teach import bench_teach
-    from picker.detection.teach import TeachOptions
     from picker.paths import resolve
 
-    opts = TeachOptions(
-        images=args.images,
-        heldout=args.heldout,
-        image_size=args.image_size,
-        seed=args.seed,
-        workers=args.workers,
-        detector_steps=args.detector_steps,
-        classifier_steps=args.classifier_steps,
-        threads=args.threads,
-    )
+    opts = teach_options(args)
     scene, source = resolve(args.scene, "sim"), resolve(args.source, "models")
     with sigterm_raises():
         r = bench_teach(scene, source, opts, args.root, args.keep, args.command_line)

@@ -33,6 +33,15 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--out", required=True, help="model folder to write, e.g. models/NAME")
     p.add_argument("--collected", nargs="+", default=[], metavar="DIR", help="collected sets")
     p.add_argument("--work", default=None, help="renders go here (default: out/teach/NAME)")
+    add_teach_options(p)
+    p.add_argument("--max-steps", type=positive_int, default=None, help="stop a stage early")
+    p.add_argument("--resume", action="store_true", help="continue the teach in --out")
+    p.add_argument("--overwrite", action="store_true", help="replace the model in --out")
+    p.set_defaults(func=cmd_teach)
+
+
+def add_teach_options(p: argparse.ArgumentParser) -> None:
+    """The teach's data and training options (``detector teach`` and ``bench teach``)."""
     p.add_argument("--images", type=int_in(1, 1_000_000, "images"), default=300)
     p.add_argument("--heldout", type=int_in(1, 1_000_000, "images"), default=60)
     p.add_argument("--image-size", type=image_size, default=(640, 480), metavar="WxH")
@@ -54,27 +63,13 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     p.add_argument("--threads", type=THREADS, default=1, help="CPU threads (%(default)s)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when present)")
-    p.add_argument("--max-steps", type=positive_int, default=None, help="stop a stage early")
-    p.add_argument("--resume", action="store_true", help="continue the teach in --out")
-    p.add_argument("--overwrite", action="store_true", help="replace the model in --out")
-    p.set_defaults(func=cmd_teach)
 
 
-def cmd_teach(args: argparse.Namespace) -> int:
-    from picker.detection.teach import TeachOptions, describe, teach
-    from picker.errors import OutputError
-    from picker.paths import resolve
+def teach_options(args: argparse.Namespace):
+    """:class:`TeachOptions` from the options of :func:`add_teach_options`."""
+    from picker.detection.teach import TeachOptions
 
-    out = Path(args.out)
-    if (out / "model.pt").exists() and not (args.resume or args.overwrite):
-        raise OutputError(
-            f"--out {out}: holds a trained model (model.pt); give --resume to continue "
-            "its teach or --overwrite to replace it"
-        )
-    source = resolve(args.source, "models")
-    if out.resolve() == Path(source).resolve():
-        raise OutputError(f"--out {out}: is --from; teach writes a new model folder")
-    opts = TeachOptions(
+    return TeachOptions(
         images=args.images,
         heldout=args.heldout,
         image_size=args.image_size,
@@ -89,8 +84,25 @@ def cmd_teach(args: argparse.Namespace) -> int:
         class_views=args.class_views,
         threads=args.threads,
         device=args.device,
-        max_steps=args.max_steps,
+        max_steps=getattr(args, "max_steps", None),
     )
+
+
+def cmd_teach(args: argparse.Namespace) -> int:
+    from picker.detection.teach import describe, teach
+    from picker.errors import OutputError
+    from picker.paths import resolve
+
+    out = Path(args.out)
+    if (out / "model.pt").exists() and not (args.resume or args.overwrite):
+        raise OutputError(
+            f"--out {out}: holds a trained model (model.pt); give --resume to continue "
+            "its teach or --overwrite to replace it"
+        )
+    source = resolve(args.source, "models")
+    if out.resolve() == Path(source).resolve():
+        raise OutputError(f"--out {out}: is --from; teach writes a new model folder")
+    opts = teach_options(args)
     work = args.work or Path("out") / "teach" / out.name
     scene = resolve(args.scene, "sim")
     with sigterm_raises():  # checkpoints are atomic: exit 143, --resume continues
