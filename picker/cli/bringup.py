@@ -27,6 +27,10 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     if state is None:
         if args.port and not args.camera:
             raise PickerError("--port needs --camera (the wrist camera's device)")
+        if args.port == "find":  # the unplug-and-replug difference (picker hw find-port)
+            from picker.hardware.find_port import find_port
+
+            args.port = find_port(say=log)
         if backend == "real" and not args.yes:
             input(f"bring-up moves the arm on {args.port}: clear its reach, then press Enter ")
         arm = args.arm or "arm4"
@@ -98,7 +102,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     src = p.add_mutually_exclusive_group()
     src.add_argument("--sim", action="store_true", help="the simulated arm (default)")
     src.add_argument("--hil", action="store_true", help="the real driver on the emulated bus")
-    src.add_argument("--port", help="the real arm's serial port, e.g. /dev/ttyUSB0")
+    src.add_argument(
+        "--port",
+        help="the real arm's serial port, e.g. /dev/ttyUSB0; 'find': found by unplugging and "
+        "replugging the arm's USB adapter when asked (as picker hw find-port)",
+    )
     p.add_argument("--camera", help="the real arm's camera (device index, video or folder)")
     p.add_argument("--out", required=True, metavar="rigs/NAME", help="the rig folder to fill")
     p.add_argument(

@@ -103,6 +103,14 @@ def cmd_scan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_find_port(args: argparse.Namespace) -> int:
+    from picker.hardware.find_port import find_port
+
+    port = find_port()
+    print(f"the arm's port: {port}  (picker bringup --port {port} ..., or arm.port in rig.toml)")
+    return 0
+
+
 def _torque_line(status: ArmStatus) -> str:
     """The header: torque as the servos report it (an alarm may have switched one off)."""
     known = [s for s in status.servos if s.torque_enabled is not None]
@@ -236,6 +244,18 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--latency-ms", type=_LATENCY, default=SDK_LATENCY_MS)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_scan)
+
+    p = hw.add_parser(
+        "find-port",
+        help="find the arm's serial port: the one that goes away when its USB adapter is unplugged",
+        description=(
+            "Lists the serial ports (serial.tools.list_ports), asks you to unplug the arm's "
+            "USB adapter and press Enter, lists them again, then asks you to plug it back "
+            "in. Exactly one port gone is the arm's (printed; exit 0). None gone or several "
+            "gone is an error saying what to do (exit 2). As LeRobot's find-port."
+        ),
+    )
+    p.set_defaults(func=cmd_find_port)
 
     p = hw.add_parser("status", help="live table of positions, temperatures, loads, errors")
     add_arm_args(p)
