@@ -141,6 +141,7 @@ def run_trial(
     on_frame: Callable[[Frame, SimRig], None] | None = None,
     desired_px: np.ndarray | None = None,
     truth: Callable[[ServoMap, CameraModel], Truth] | None = None,
+    rig: SimRig | None = None,
 ) -> Trial:
     """Build a rig from ``seed``, perturb the controller, jitter the start pose, align.
 
@@ -153,15 +154,18 @@ def run_trial(
         start_jitter: uniform +-range added to each survey joint angle [rad].
         truth: the hardware as built, from the nominal servo map and camera (e.g. a
             :class:`~picker.bench.miscalibration.Miscalibration`'s); default: as drawn.
+        rig: the simulated rig to align on, already opened (``servo align --rig``: a rig
+            file's, through :func:`picker.rigs.open.open_rig`), in place of one built
+            from ``seed``, ``arm``, ``scene`` and ``truth``.
 
     Raises:
         ValueError: ``config.square_side`` is not the scene's fiducial square.
     """
     rng = np.random.default_rng(seed + 1_000_003)
-    if truth is not None:
+    if rig is None and truth is not None:
         scene, servo_map, _, camera = load_rig_parts(scene, arm, None)
         rig = make_rig(scene, seed, arm=servo_map, truth=truth(servo_map, camera))
-    else:
+    elif rig is None:
         rig = make_rig(scene, seed, arm=arm)
     if start_jitter > 0:
         q0 = rig.model.clamp(

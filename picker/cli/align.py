@@ -10,10 +10,12 @@ from functools import partial
 import numpy as np
 
 from picker.cli import group
+from picker.cli._rig_args import add_rig_option, rig_spec
 from picker.cli.options import float_range, positive_int, seed
 from picker.cli.sim import add_rerun_args, open_rerun
 from picker.errors import PickerError
 from picker.fileio import check_destination
+from picker.rigs.spec import RigSpec
 from picker.visual_servo.law_registry import LAW_HELP, LAW_NAMES
 
 
@@ -34,11 +36,7 @@ def _register_align(servo: argparse._SubParsersAction) -> None:
             "a PNG of the feature trajectories in the image plane and the error over time."
         ),
     )
-    p.add_argument(
-        "--sim",
-        action="store_true",
-        help="simulated arm and camera (required; the real arm aligns in `picker run`)",
-    )
+    _add_sim_or_rig(p)
     p.add_argument(
         "--seed", type=seed, default=0, help="world and lighting seed (default: %(default)s)"
     )
@@ -87,11 +85,7 @@ def _register_teach(servo: argparse._SubParsersAction) -> None:
             "the block nearest the image centre."
         ),
     )
-    t.add_argument(
-        "--sim",
-        action="store_true",
-        help="simulated arm and camera (required; the real arm aligns in `picker run`)",
-    )
+    _add_sim_or_rig(t)
     t.add_argument("--seed", type=seed, default=0)
     t.add_argument("--arm", help="arm description in hardware/")
     t.add_argument("--out", default="s_star.json", help="file to write (previous kept as .bak)")
@@ -147,16 +141,40 @@ def _add_miscalibrate(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _need_sim(args: argparse.Namespace, what: str) -> None:
-    if not args.sim:
+def _add_sim_or_rig(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--sim",
+        action="store_true",
+        help="simulated arm and camera (required without a sim --rig; the real arm aligns "
+        "in `picker run`)",
+    )
+    add_rig_option(p)
+
+
+def _sim_spec(args: argparse.Namespace, what: str) -> RigSpec:
+    """The simulated rig to run on: ``--rig``'s file (a sim rig, or any with ``--sim``:
+    its files on the simulator) with ``--arm``/``--scene`` on top, else ``--sim``'s.
+
+    Raises:
+        PickerError: neither ``--sim`` nor a sim rig file.
+        ConfigError: the rig file is bad (naming it and the key).
+    """
+    if not args.sim and not args.rig:
         raise PickerError(
-            f"{what} runs on the simulated arm and camera only: use --sim (on the real arm "
-            "the alignment runs inside `picker run --port PORT`)"
+            f"{what} runs on the simulated arm and camera only: use --sim or --rig FILE (on "
+            "the real arm the alignment runs inside `picker run --port PORT`)"
         )
+    spec = rig_spec(args)
+    if spec.backend != "sim":
+        raise PickerError(
+            f"{what} runs on the simulated arm only: {args.rig} is a {spec.backend} rig "
+            "(add --sim to run its files on the simulator)"
+        )
+    return spec
 
 
 def cmd_align(args: argparse.Namespace) -> int:
-    _need_sim(args, "picker servo align")
+    spec = _sim_spec(args, "picker servo align")
     from picker.bench.miscalibration import Miscalibration, miscalibration_rng
     from picker.bench.trials import BENCH_PERTURBATION, Perturbation, align_config, run_trial
     from picker.visual_servo.teach import load_taught
@@ -169,6 +187,11 @@ def cmd_align(args: argparse.Namespace) -> int:
         check_destination(args.rerun_save, (".rrd",), what="--rerun-save")
     if args.perturb and args.miscalibrate is not None:
         raise PickerError("--perturb and --miscalibrate are two ways to be off: give one")
+    if args.rig and args.miscalibrate is not None:
+        raise PickerError(
+            "--miscalibrate builds its own hardware truth; a rig file has its own (sim.truth): "
+            "give one"
+        )
     desired = load_taught(args.desired) if args.desired else None
     mis = None if args.miscalibrate is None else Miscalibration(args.miscalibrate)
     truth = None if mis is None else partial(mis.truth, rng=miscalibration_rng(args.seed))
@@ -178,18 +201,22 @@ def cmd_align(args: argparse.Namespace) -> int:
         if rec is not None:
             log_sim_frame(rec, frame, rig)
 
+    sim_rig = _open_sim_rig(spec, args.seed) if args.rig else None
+    scene = sim_rig.scene if sim_rig is not None else args.scene
     tr = run_trial(
         args.seed,
         arm=args.arm,
-        scene=args.scene,
-        config=align_config(args.scene, law=args.law),
+        scene=scene,
+        config=align_config(scene, law=args.law),
         noise_px=args.noise,
         perturbation=BENCH_PERTURBATION if args.perturb else Perturbation(),
         on_frame=log,
         desired_px=desired,
         start_jitter=args.start_jitter,
         truth=truth,
+        rig=sim_rig,
     )
+    tr.rig.close()
     r = tr.result
     if rec is not None:
         log_alignment(rec, r)
@@ -217,15 +244,24 @@ def cmd_align(args: argparse.Namespace) -> int:
     return 0 if r.converged else 1
 
 
+def _open_sim_rig(spec: RigSpec, seed: int):
+    """The simulated rig ``spec`` describes, opened through :func:`open_rig`."""
+    from picker.rigs.open import open_rig
+    from picker.rigs.sim import SimRig
+
+    rig = open_rig(spec, seed)
+    assert isinstance(rig, SimRig)  # _sim_spec: backend sim
+    return rig
+
+
 def cmd_teach(args: argparse.Namespace) -> int:
-    _need_sim(args, "picker servo teach")
+    spec = _sim_spec(args, "picker servo teach")
     from picker.bench.trials import scene_square_side
-    from picker.rigs.sim import make_rig
     from picker.visual_servo.teach import save_taught, teach_at_planned_pose
 
     check_destination(args.out, (".json",), what="--out")
-    rig = make_rig(None, args.seed, arm=args.arm)
-    pixels, q = teach_at_planned_pose(rig, scene_square_side(rig.scene))
+    with _open_sim_rig(spec, args.seed) as rig:
+        pixels, q = teach_at_planned_pose(rig, scene_square_side(rig.scene))
     save_taught(args.out, pixels, arm=rig.servo_map.name, seed=args.seed, q=q.round(6).tolist())
     print(f"taught s* {np.round(pixels, 2).tolist()} -> {args.out}", file=sys.stdout)
     return 0
