@@ -100,12 +100,14 @@ def bring_up(
     pick: bool = True,
     log: Callable[[str], None] = print,
     steps: dict | None = None,
+    ask: Callable[[str], object] | None = None,
 ) -> tuple[BringupState, bool]:
     """Run the bring-up (a new :func:`new_setup`, or a folder that holds one).
 
     Args:
         pick: verify ends with a first pick (the benchmark and tests may leave it out).
         steps: replace step functions by name (tests: an interruption).
+        ask: a folder's run on the real arm: how the person is asked (``Setup.ask``).
 
     Returns:
         (the state, True when every step run passed).
@@ -122,6 +124,7 @@ def bring_up(
             raise BringupError(f"{folder} holds no bring-up ({STATE_FILE})")
         state = loaded
         setup = Setup.from_json(folder, state.setup, log)
+        setup.ask = ask
         names = steps_to_run(state, resume, redo, start)
     from picker.bringup.hand_eye import step_hand_eye
     from picker.bringup.intrinsics import step_intrinsics

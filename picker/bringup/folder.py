@@ -7,7 +7,11 @@ Files in the folder (``rigs/NAME/``):
   the one drawn by ``--truth random --seed S``); the controller never reads it;
 - ``servo_map.toml`` (joints), ``camera.yaml`` (intrinsics), ``camera_mount.yaml``
   (hand-eye): the controller's calibrated files;
-- ``rig.toml``: rewritten after every step to name what is calibrated so far.
+- ``rig.toml``: rewritten after every step to name what is calibrated so far;
+- ``rig_aiming.toml``: the real arm only, while its lens is not calibrated: the rig file
+  with the drawn lens (``calibration/sim_camera.yaml``) as a guess, which the intrinsics
+  step aims the camera with. ``rig.toml`` never names the guess, so ``picker run --rig``
+  refuses the real rig until the lens is calibrated.
 
 On sim/HIL the truth is written against the *drawn* servo map (``hardware/arm4.toml``);
 once ``servo_map.toml`` is calibrated the rig file names the drawing as ``sim.drawing``,
@@ -24,6 +28,7 @@ from pathlib import Path
 from picker.bringup.state import BringupError
 from picker.dynamixel.servo_map import ServoMap, load_servo_map
 from picker.fileio import atomic_write_text
+from picker.interfaces import Camera
 from picker.paths import sim_camera_path
 from picker.rigs.spec import RigSpec, load_rig_spec
 from picker.sim.truth import Truth, load_truth
@@ -38,6 +43,7 @@ FILES = {
     "intrinsics": "camera.yaml",
     "mount": "camera_mount.yaml",
     "log": "bringup.log",
+    "aiming": "rig_aiming.toml",
 }
 
 
@@ -55,6 +61,11 @@ class Setup:
         port, camera: the real arm's serial port and camera device.
         has_truth: sim/HIL: ``truth.toml`` is in the folder.
         log: where progress lines go (besides ``bringup.log``).
+        ask: the real arm: shows the person an instruction and waits for Enter (None:
+            ``input``; ``--yes``: the progress log, which does not wait).
+        open_camera: the real arm: opens its camera from the device (None: the USB camera,
+            :class:`~picker.hardware.opencv_camera.OpenCVCamera`; tests: a mock of it).
+        board_laid: the person has confirmed the board at its mark in this run.
     """
 
     folder: Path
@@ -67,15 +78,26 @@ class Setup:
     camera: str | None = None
     has_truth: bool = False
     log: Callable[[str], None] = field(default=print, repr=False)
+    ask: Callable[[str], object] | None = field(default=None, repr=False)
+    open_camera: Callable[[str], Camera] | None = field(default=None, repr=False)
+    board_laid: bool = field(default=False, repr=False)
 
     def path(self, what: str) -> Path:
         return self.folder / FILES[what]
+
+    def confirm(self, text: str) -> None:
+        """Ask the person to do ``text`` and wait for Enter (``ask``); logged to
+        ``bringup.log`` (the prompt itself is shown even with ``--quiet``)."""
+        with open(self.path("log"), "a", encoding="utf-8") as f:
+            f.write(text + "\n")
+        (self.ask or input)(f"{text}; then press Enter ")
 
     def say(self, line: str) -> None:
         """One progress line: to ``log`` and appended to ``bringup.log``."""
         self.log(line)
         with open(self.path("log"), "a", encoding="utf-8") as f:
             f.write(line + "\n")
+
 
     def drawing_map(self) -> ServoMap:
         return load_servo_map(self.drawing)
@@ -117,9 +139,23 @@ class Setup:
     def _rel(self, p: Path) -> str:
         return os.path.relpath(Path(p).resolve(), self.folder.resolve())
 
-    def rig_spec(self) -> RigSpec:
-        """The rig file as written so far, read back (every named file checked)."""
-        return load_rig_spec(self.path("rig"))
+    def rig_spec(self, *, lens_guess: bool = False) -> RigSpec:
+        """The rig file as written so far, read back (every named file checked).
+
+        Args:
+            lens_guess: the real arm whose rig file names no intrinsics yet: the rig file
+                with the drawn lens in their place, written as ``rig_aiming.toml`` (to aim
+                the camera with before the lens is calibrated).
+        """
+        path = self.path("rig")
+        if lens_guess and self.backend == "real":
+            text = path.read_text(encoding="utf-8")
+            if not any(line.startswith("intrinsics =") for line in text.splitlines()):
+                guess = f'intrinsics = "{self._rel(sim_camera_path())}"   # the drawn lens: a guess'
+                text = text.replace("[camera]\n", f"[camera]\n{guess}\n", 1)
+                path = self.path("aiming")
+                atomic_write_text(path, text)
+        return load_rig_spec(path)
 
 
 def _detector(folder: Path, det: str) -> str:

@@ -79,7 +79,7 @@ def rotation_spread(T_flange: list[np.ndarray]) -> tuple[float, np.ndarray, np.n
 def _capture(setup: Setup, camera: CameraModel) -> tuple[list, list, list, list, str, float]:
     with board_session(setup) as s:
         rig = s.rig
-        model, T_wb = rig.model, rig.world.T_world_base  # type: ignore[attr-defined]
+        model, T_wb = rig.model, s.T_world_base
         parent = model.mount_parent("camera")
         qs = plan_views(
             s.predict, s.q_center, model.lower, model.upper, camera,

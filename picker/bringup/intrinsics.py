@@ -69,7 +69,7 @@ def _good(r: IntrinsicsResult) -> bool:
 def _capture(setup: Setup) -> tuple[IntrinsicsResult | None, ViewSelector, float]:
     with board_session(setup) as s:
         rig = s.rig
-        model, T_wb = rig.model, rig.world.T_world_base  # type: ignore[attr-defined]
+        model, T_wb = rig.model, s.T_world_base
         qs = plan_views(
             s.predict, s.q_center, model.lower, model.upper, rig.camera_model,
             spread=np.resize(np.asarray(SPREAD), model.nq), n_candidates=40 * MAX_VIEWS,

@@ -24,6 +24,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     log = (lambda line: None) if args.quiet else (lambda line: print(line, flush=True))
     state = open_state(folder, args.resume, args.redo, args.start)
     backend = "hil" if args.hil else "real" if args.port else "sim"
+    ask = log if args.yes else None  # --yes: instructions printed, not waited on
     if state is None:
         if args.port and not args.camera:
             raise PickerError("--port needs --camera (the wrist camera's device)")
@@ -43,6 +44,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
             drawing=data_path("hardware", f"{arm}.toml"), detector=detector,
             port=args.port, camera=args.camera, log=log,
         )  # fmt: skip
+        setup.ask = ask
         state, ok = bring_up(setup, pick=not args.no_pick, log=log)
     else:
         was = state.setup.get("backend")
@@ -52,7 +54,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
             )
         state, ok = bring_up(
             folder, resume=args.resume, redo=args.redo, start=args.start,
-            pick=not args.no_pick, log=log,
+            pick=not args.no_pick, log=log, ask=ask,
         )  # fmt: skip
     rows = [(s, state.steps[s]) for s in STEPS if s in state.steps]
     if args.json:
@@ -95,8 +97,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "picker run --rig rigs/NAME/rig.toml. On --sim/--hil the simulated hardware is "
             "built to --truth (copied to truth.toml), which the controller never reads. "
             "Exit code 0: every step passed; 1: one failed (its advice printed); 2: bad "
-            "input. The real arm (--port, --camera) runs port-and-bus and joints; its "
-            "camera steps are not wired yet (use picker calibrate camera/hand-eye --live)."
+            "input. On the real arm (--port P or --port find, --camera C) you move each joint "
+            "to its marks when asked, and lay the 9x6 chessboard of 18 mm squares face up "
+            "with its middle 200 mm straight in front of the waist axis, long side "
+            "left-right, when asked (once a run); until the lens is calibrated the camera "
+            "is aimed with the drawn lens (rig_aiming.toml)."
         ),
     )
     src = p.add_mutually_exclusive_group()
@@ -127,7 +132,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     again.add_argument("--redo", metavar="STEP", help=f"run one step again ({STEP_HELP})")
     again.add_argument("--from", dest="start", metavar="STEP", help="run STEP and every later one")
     p.add_argument("--no-pick", action="store_true", help="verify without the first pick")
-    p.add_argument("--yes", action="store_true", help="do not ask before the real arm moves")
+    p.add_argument(
+        "--yes",
+        action="store_true",
+        help="real arm: do not wait for Enter before it moves or for the board to be laid "
+        "(lay it first; the instructions are still printed)",
+    )
     p.add_argument("--json", action="store_true", help="the summary as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines (bringup.log has them)")
     p.set_defaults(func=cmd_bringup)

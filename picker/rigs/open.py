@@ -9,15 +9,22 @@ the builders themselves.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from picker.errors import PickerError
-from picker.interfaces import Rig
+from picker.interfaces import Camera, Rig
 from picker.rigs.checks import CheckedRig, check_rig
 from picker.rigs.spec import RigSpec
 
 __all__ = ["open_rig"]
 
 
-def open_rig(rig: RigSpec | CheckedRig, seed: int = 0) -> Rig:
+def open_rig(
+    rig: RigSpec | CheckedRig,
+    seed: int = 0,
+    *,
+    open_camera: Callable[[str], Camera] | None = None,
+) -> Rig:
     """Build and open the rig ``rig`` describes: the simulated arm, the HIL rig (its
     emulated bus started) or the real arm (its camera opened, then the driver's safe
     start: every servo pinged and its model checked before torque comes on).
@@ -29,6 +36,8 @@ def open_rig(rig: RigSpec | CheckedRig, seed: int = 0) -> Rig:
         rig: a spec (checked here first) or what :func:`check_rig` returned for it.
         seed: the simulated world's seed (and a ``random`` truth's); ignored for a
             :class:`CheckedRig`, which has its own.
+        open_camera: the real arm: opens the camera from its ``camera.device`` (default
+            :class:`~picker.hardware.opencv_camera.OpenCVCamera`; tests: a mock USB camera).
 
     Raises:
         ConfigError: a file is missing, malformed, mismatched or stale (nothing opened).
@@ -38,7 +47,7 @@ def open_rig(rig: RigSpec | CheckedRig, seed: int = 0) -> Rig:
     checked = rig if isinstance(rig, CheckedRig) else check_rig(rig, seed)
     spec = checked.spec
     if spec.backend == "real":
-        return _open_real(checked)
+        return _open_real(checked, open_camera)
     if spec.backend == "hil":
         from picker.rigs.hil import make_hil_rig
 
@@ -54,7 +63,7 @@ def open_rig(rig: RigSpec | CheckedRig, seed: int = 0) -> Rig:
     )  # fmt: skip
 
 
-def _open_real(checked: CheckedRig) -> Rig:
+def _open_real(checked: CheckedRig, open_camera: Callable[[str], Camera] | None) -> Rig:
     from picker.hardware.errors import ServoSetupError
     from picker.hardware.opencv_camera import OpenCVCamera
     from picker.rigs.real import make_real_rig
@@ -62,7 +71,11 @@ def _open_real(checked: CheckedRig) -> Rig:
     spec, sm = checked.spec, checked.servo_map
     assert spec.intrinsics is not None and checked.camera_model is not None  # check_backend
     device = spec.camera if spec.camera is not None else "0"
-    camera = OpenCVCamera(int(device) if device.isdigit() else device)
+    camera: Camera = (
+        open_camera(device)
+        if open_camera is not None
+        else OpenCVCamera(int(device) if device.isdigit() else device)
+    )
     models = (sm, checked.model, checked.camera_model)
     try:
         return make_real_rig(

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from picker.calibration.mount import calibrated_model
 from picker.camera import CameraModel, load_camera
 from picker.clock import WallClock
@@ -21,12 +23,18 @@ from picker.hardware.arm import DynamixelArm
 from picker.interfaces import Camera, JointVector
 from picker.kinematics import ArmModel
 from picker.paths import resolve
-from picker.poses import survey_configuration
+from picker.poses import SURVEY_EYE, camera_down, reach_camera_pose
 
 
 @dataclass
 class RealRig:
-    """A :class:`picker.interfaces.Rig` on hardware: the arm on a serial port, a camera."""
+    """A :class:`picker.interfaces.Rig` on hardware: the arm on a serial port, a camera.
+
+    Attributes:
+        T_world_base: the arm's base in the world frame: the identity (the world is the
+            base frame: origin on the table top under the waist axis, x forward, y left,
+            z up), as the simulated world's table.
+    """
 
     arm: DynamixelArm
     camera: Camera
@@ -36,6 +44,7 @@ class RealRig:
     servo_map: ServoMap
     q_home: JointVector
     files: dict[str, str] = field(default_factory=dict)
+    T_world_base: np.ndarray = field(default_factory=lambda: np.eye(4))
 
     def close(self) -> None:
         try:
@@ -112,6 +121,7 @@ def make_real_rig(
         arm.detach()
         raise
     files = {"servo_map": str(sm.path), "intrinsics": str(intrinsics), "mount": str(mount)}
-    return RealRig(
-        arm, camera, WallClock(), model, cam_model, sm, survey_configuration(model), files
-    )
+    # best effort: a calibrated mount a few degrees off the drawn one cannot look exactly
+    # straight down from the survey point (exactly: an IK error, and no rig at all)
+    q_home = reach_camera_pose(model, camera_down(*SURVEY_EYE), best_effort=True)
+    return RealRig(arm, camera, WallClock(), model, cam_model, sm, q_home, files)
