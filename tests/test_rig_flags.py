@@ -69,3 +69,38 @@ def test_teach_uses_the_rig_files_arm(tmp_path, capsys) -> None:
     out = tmp_path / "s.json"
     assert main(["servo", "teach", "--rig", str(rig), "--out", str(out)]) == 0, capsys.readouterr()
     assert json.loads(out.read_text())["arm"] == "arm5"
+
+
+#: Modules outside picker/rigs/ that still call a rig builder themselves, and why (a rig
+#: spec cannot say it): each is a known exception, not a pattern to copy.
+BUILDERS_ALLOWED = {
+    "picker/bench/pick.py": "beliefs perturbed by the benchmark",
+    "picker/bench/track_block.py": "beliefs perturbed by the benchmark",
+    "picker/bench/trials.py": "beliefs perturbed, a truth drawn per trial",
+    "picker/bench/soak.py": "a drawn scene (a Scene, not a file)",
+    "picker/bench/render.py": "not yet moved to open_rig",
+    "picker/bench/fiducials.py": "not yet moved to open_rig",
+    "picker/bringup/joints.py": "the limp arm's travel opened to the encoder's turn",
+}
+
+
+def test_nothing_new_builds_rigs_but_open_rig() -> None:
+    """Outside picker/rigs/ rigs are built by ``open_rig`` (``open_sim_rig``) from a rig
+    spec; a direct call of ``make_rig``, ``make_hil_rig`` or ``make_real_rig`` in any other
+    module fails here (docstring examples aside)."""
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    call = re.compile(r"\bmake_(rig|hil_rig|real_rig)\(")
+    assert call.search("rig = make_hil_rig(scene, seed)") and not call.search("remake_rig(")
+    found: dict[str, list[int]] = {}
+    for path in sorted((root / "picker").rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith("picker/rigs/"):
+            continue
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            text = line.strip()
+            if call.search(text) and not text.startswith((">>>", "...", "def ")):
+                found.setdefault(rel, []).append(n)
+    assert set(found) <= set(BUILDERS_ALLOWED), {k: v for k, v in found.items()
+                                                 if k not in BUILDERS_ALLOWED}  # fmt: skip

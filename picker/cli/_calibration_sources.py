@@ -60,11 +60,14 @@ def sim_capture(
     ``save_to``: each kept frame is written there as it is kept (:func:`frame_saver`).
     """
     from picker.geometry import inv_T
+    from picker.paths import data_path
     from picker.poses import camera_down, reach_camera_pose
-    from picker.rigs.sim import make_rig
+    from picker.rigs.open import open_sim_rig
+    from picker.rigs.spec import RigSpec
     from picker.sim.boards import place_board
 
-    rig = make_rig(None, seed, arm=arm)
+    sm = data_path("hardware", f"{arm}.toml") if arm else None  # None: the scene's arm
+    rig = open_sim_rig(RigSpec(path=None, servo_map=sm), seed)
     prop = place_board(rig.world, board, (0.20, 0.0))
     model = rig.model
     T_wb = rig.world.T_world_base

@@ -201,7 +201,9 @@ def cmd_align(args: argparse.Namespace) -> int:
         if rec is not None:
             log_sim_frame(rec, frame, rig)
 
-    sim_rig = _open_sim_rig(spec, args.seed) if args.rig else None
+    from picker.rigs.open import open_sim_rig
+
+    sim_rig = open_sim_rig(spec, args.seed) if args.rig else None
     scene = sim_rig.scene if sim_rig is not None else args.scene
     tr = run_trial(
         args.seed,
@@ -244,23 +246,14 @@ def cmd_align(args: argparse.Namespace) -> int:
     return 0 if r.converged else 1
 
 
-def _open_sim_rig(spec: RigSpec, seed: int):
-    """The simulated rig ``spec`` describes, opened through :func:`open_rig`."""
-    from picker.rigs.open import open_rig
-    from picker.rigs.sim import SimRig
-
-    rig = open_rig(spec, seed)
-    assert isinstance(rig, SimRig)  # _sim_spec: backend sim
-    return rig
-
-
 def cmd_teach(args: argparse.Namespace) -> int:
     spec = _sim_spec(args, "picker servo teach")
     from picker.bench.trials import scene_square_side
+    from picker.rigs.open import open_sim_rig
     from picker.visual_servo.teach import save_taught, teach_at_planned_pose
 
     check_destination(args.out, (".json",), what="--out")
-    with _open_sim_rig(spec, args.seed) as rig:
+    with open_sim_rig(spec, args.seed) as rig:
         pixels, q = teach_at_planned_pose(rig, scene_square_side(rig.scene))
     save_taught(args.out, pixels, arm=rig.servo_map.name, seed=args.seed, q=q.round(6).tolist())
     print(f"taught s* {np.round(pixels, 2).tolist()} -> {args.out}", file=sys.stdout)

@@ -14,9 +14,10 @@ from collections.abc import Callable
 from picker.errors import PickerError
 from picker.interfaces import Camera, Rig
 from picker.rigs.checks import CheckedRig, check_rig
-from picker.rigs.spec import RigSpec
+from picker.rigs.sim import SimRig
+from picker.rigs.spec import RigSpec, entry_error
 
-__all__ = ["open_rig"]
+__all__ = ["open_rig", "open_sim_rig"]
 
 
 def open_rig(
@@ -61,6 +62,20 @@ def open_rig(
         checked.scene, checked.seed, arm=checked.servo_map, belief_model=checked.model,
         belief_camera=checked.camera_model, truth=checked.truth,
     )  # fmt: skip
+
+
+def open_sim_rig(spec: RigSpec, seed: int = 0) -> SimRig:
+    """:func:`open_rig` for a tool that runs on the simulator only (it needs the world and
+    the renderer's truth): ``spec`` must be a sim rig.
+
+    Raises:
+        ConfigError: as :func:`open_rig`; or the spec is not a sim rig (naming it).
+    """
+    if spec.backend != "sim":
+        raise entry_error(spec, "backend", f"{spec.backend}: this runs on the simulator only")
+    rig = open_rig(spec, seed)
+    assert isinstance(rig, SimRig)
+    return rig
 
 
 def _open_real(checked: CheckedRig, open_camera: Callable[[str], Camera] | None) -> Rig:
