@@ -78,8 +78,6 @@ BUILDERS_ALLOWED = {
     "picker/bench/track_block.py": "beliefs perturbed by the benchmark",
     "picker/bench/trials.py": "beliefs perturbed, a truth drawn per trial",
     "picker/bench/soak.py": "a drawn scene (a Scene, not a file)",
-    "picker/bench/render.py": "not yet moved to open_rig",
-    "picker/bench/fiducials.py": "not yet moved to open_rig",
     "picker/bringup/joints.py": "the limp arm's travel opened to the encoder's turn",
 }
 

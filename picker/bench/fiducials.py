@@ -24,7 +24,9 @@ from picker.bench.baseline import hsv_components
 from picker.camera import CameraModel
 from picker.fiducials import Blob, FiducialConfig, extract_blobs, load_config
 from picker.poses import camera_down
-from picker.rigs.sim import SimRig, make_rig
+from picker.rigs.open import open_sim_rig
+from picker.rigs.sim import SimRig
+from picker.rigs.spec import RigSpec
 from picker.sim.render import FrameTruth, Lighting
 from picker.sim.world import World
 
@@ -43,7 +45,7 @@ def sample_views(
         (image BGR uint8 H x W x 3, ground truth) per frame.
 
     Example:
-        >>> rig = make_rig(None, 0)
+        >>> rig = open_sim_rig(RigSpec(path=None), 0)
         >>> image, truth = next(sample_views(rig, 1, np.random.default_rng(0)))
         >>> image.shape
         (480, 640, 3)
@@ -99,7 +101,7 @@ def match_errors(blobs: Sequence[Blob], truth_px: np.ndarray) -> np.ndarray:
     centres that have a blob within :data:`MATCH_RADIUS_PX`.
 
     Example:
-        >>> rig = make_rig(None, 0)
+        >>> rig = open_sim_rig(RigSpec(path=None), 0)
         >>> image, truth = next(sample_views(rig, 1, np.random.default_rng(0)))
         >>> true_px = eligible_fiducials(truth, rig.world, rig.camera.model)  # N x 2
         >>> blobs = extract_blobs(image, load_config(), camera=rig.camera.model)
@@ -190,7 +192,7 @@ def bench_fiducials(
         (True, True)
     """
     cfg = cfg or load_config()
-    rig = make_rig(scene, seed)
+    rig = open_sim_rig(RigSpec(path=None, scene=None if scene is None else Path(scene)), seed)
     rng = np.random.default_rng(seed)
     camera = rig.camera.model
     views = list(sample_views(rig, frames, rng))

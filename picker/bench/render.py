@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
 from picker.bench.baseline import remap_ms
-from picker.rigs.sim import make_rig
+from picker.rigs.open import open_sim_rig
+from picker.rigs.spec import RigSpec
 from picker.sim.render import Lighting
 
 
@@ -20,7 +22,7 @@ def bench_render(
     lighting (noise, blur, gradient) is drawn per frame as in normal use. The baseline:
     one ``cv2.remap`` of a rendered frame through float maps (``render_ratio``).
     """
-    rig = make_rig(scene, seed)
+    rig = open_sim_rig(RigSpec(path=None, scene=None if scene is None else Path(scene)), seed)
     rng = np.random.default_rng(seed)
     renderer = rig.camera.renderer
     q0 = rig.q_home
