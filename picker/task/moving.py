@@ -70,12 +70,24 @@ def move_time(servo_map: ServoMap, q0: np.ndarray, q1: np.ndarray) -> float:
 
 def tracking_config(align: AlignConfig, cfg: TaskConfig) -> AlignConfig:
     """The task's alignment settings on a moving table: the tracking law, no fine phase
-    (it stands still and averages frames, which only a still scene allows), and aligned
+    (it stands still and averages frames, which only a still scene allows), aligned
     at 3 px (1 mm at 0.24 m: the interception looks again from close up, and the
-    fingers take 8 mm)."""
+    fingers take 8 mm), and the fine phase's damping in the servo law's pseudo-inverse.
+
+    Why the damping: the law now servos all the way in, where the fine phase would have
+    stopped the arm. Its joint Jacobian ``L_hat J(q)`` has a nearly blind direction (a
+    4-joint arm: shoulder, elbow and wrist pitch together shift the camera along the table
+    and tilt it back, so the image hardly moves; smallest singular value about 0.002 of
+    3.5), which damped least squares amplifies by ``s / (s^2 + mu^2)``: 400 at the
+    servo's mu = 0.001, 19 at the fine phase's 0.01, the other directions (s >= 0.1) as
+    they were. At 400, 0.3 px of noise saturated the joints along it every cycle and the
+    model's errors turned that motion into tens of pixels (arm4, sim/turntable.toml seed
+    1, fish-2: 2 to 50 px for 10 s, the alignment timed out); at 19 it aligned in 0.7 s.
+    """
     return replace(
-        align, law=cfg.moving_law or cfg.align_law, fine_enter_px=-1.0, tol_px=3.0, hold_frames=3
-    )
+        align, law=cfg.moving_law or cfg.align_law, fine_enter_px=-1.0, tol_px=3.0,
+        hold_frames=3, damping=max(align.damping, align.fine_damping),
+    )  # fmt: skip
 
 
 def tracking_law(aligner: Aligner) -> ServoLaw:
