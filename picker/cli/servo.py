@@ -80,12 +80,18 @@ def _register_bench_track(bench: argparse._SubParsersAction) -> None:
         metavar="PX",
         help="pixel noise sigma the laws see (default: %(default)s)",
     )
+    from picker.cli.bench_track import add_block_options
+
+    add_block_options(b)  # --target block: the arm on a moving table
     b.set_defaults(func=cmd_bench_track)
 
 
 def cmd_bench_track(args: argparse.Namespace) -> int:
     from picker.bench.track import bench_track
+    from picker.cli.bench_track import block_target, cmd_bench_track_block
 
+    if block_target(args):
+        return cmd_bench_track_block(args)
     scenario = resolve(args.scenario, "sim") if args.scenario else None
     result = bench_track(
         args.law, speed=args.speed, ki=args.ki, trials=args.trials, seed=args.seed,
