@@ -141,7 +141,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--json", action="store_true", help="the summary as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines (bringup.log has them)")
     p.set_defaults(func=cmd_bringup)
+    _register_bench(bench)
 
+
+def _register_bench(bench: argparse._SubParsersAction) -> None:
     b = bench.add_parser(
         "bringup",
         help="bring-up on random truths (JSON: recovered-vs-true errors, blocks placed)",
