@@ -45,3 +45,23 @@ def test_the_tracking_law_does_not_drive_noise_along_the_arms_blind_direction() 
         q_dot = law.command(PointFeatures(xy, np.full(4, Z)), q, np.zeros(4), q_cmd=q)
         peak = np.maximum(peak, np.abs(q_dot))
     assert np.all(peak < 0.25 * aligner.qdot_max), (peak, aligner.qdot_max)
+
+
+def test_the_tracking_kalman_law_feeds_a_turning_velocity_forward_whole() -> None:
+    """A block on a turntable: its image velocity turns, so one coordinate is slow while
+    the others are fast. The tracking law feeds all of it forward (the registry's law
+    withheld every coordinate under 4 sigma: a lag of (1/lambda) of it); an estimate no
+    bigger than its own noise is not fed."""
+    law = tracking_law(_tracking_aligner())
+    law.reset(PointFeatures(np.zeros((4, 2)), np.full(4, 0.2)))
+    q = Q_FISH2.copy()
+    for _ in range(2):  # the filter starts on the second frame
+        law.command(PointFeatures(np.zeros((4, 2)), np.full(4, 0.2)), q, np.zeros(4), q_cmd=q)
+    f = law.filter
+    assert f is not None
+    sigma = f.velocity_sigma
+    turning = np.tile([10.0 * sigma, 0.5 * sigma], 4)  # x fast, y under the 2-sigma gate
+    f.x[:, 1] = turning
+    assert np.allclose(law.feedforward, turning)
+    f.x[:, 1] = np.tile([0.7 * sigma, -0.7 * sigma], 4)  # |w| about sigma sqrt(2N): noise
+    assert np.allclose(law.feedforward, 0.0)

@@ -26,6 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from picker.arrays import F64
 from picker.dynamixel.servo_map import ServoMap
 from picker.sim.table_motion import TableMotion
 from picker.task.config import TaskConfig
@@ -33,6 +34,7 @@ from picker.task.locate import Sighting, wrap_quarter
 from picker.task.motion import Mover, tool_down
 from picker.task.report import BlockReport
 from picker.visual_servo.align import AlignConfig, Aligner
+from picker.visual_servo.law_kalman import KalmanLaw
 from picker.visual_servo.law_registry import make_law
 from picker.visual_servo.servo_law import JointActuation, LawSettings, ServoLaw
 
@@ -90,17 +92,43 @@ def tracking_config(align: AlignConfig, cfg: TaskConfig) -> AlignConfig:
     )  # fmt: skip
 
 
+class TableKalmanLaw(KalmanLaw):
+    """The Kalman law with its estimate judged significant as a whole: the feature velocity
+    ``w`` (2N,) is fed forward by ``clip(z - 2, 0, 2) / 2``, ``z = ||w|| / (sigma sqrt(2N))``
+    (on a still block ``||w||`` is about ``sigma sqrt(2N)``: z near 1, nothing fed).
+
+    The registry's law weighs each coordinate on its own (none under 2 sigma, all over 4),
+    which withholds the feed-forward of any coordinate moving at under 4 sigma (13 px/s at
+    :data:`TABLE_KALMAN_ACCEL`): on a turntable the block's image velocity turns, each
+    coordinate passes through those speeds, and its unfed part lags by ``(1/lambda)`` of it
+    (arm4, 1 cm/s: a 1.3 px median lag where the proportional law's was 8.1 px, so 0.16 of
+    it). A 1 cm/s block's whole velocity (about 60 px/s against ``sigma sqrt(8)``, 9 px/s)
+    stands out at every angle.
+    """
+
+    @property
+    def feedforward(self) -> F64 | None:
+        f = self.filter
+        if f is None:
+            return None
+        w = f.velocity
+        z = float(np.linalg.norm(w)) / (f.velocity_sigma * math.sqrt(w.size))
+        return w * (min(max(z - 2.0, 0.0), 2.0) / 2.0)
+
+
 def tracking_law(aligner: Aligner) -> ServoLaw:
     """The aligner's law (``aligner.cfg.law``) built for a table's steady motion
-    (:data:`TABLE_KALMAN_ACCEL`), on the same joints, limits and gain as its own."""
+    (:data:`TABLE_KALMAN_ACCEL`; the Kalman law as :class:`TableKalmanLaw`), on the same
+    joints, limits and gain as its own."""
     c = aligner.cfg
     settings = LawSettings(
         gain=c.gain, interaction=c.interaction, square_side=aligner.side,
         kalman_accel=TABLE_KALMAN_ACCEL,
     )  # fmt: skip
-    return make_law(
-        c.law, settings, JointActuation(aligner.model, aligner.qdot_max, c.dt, c.damping)
-    )
+    actuation = JointActuation(aligner.model, aligner.qdot_max, c.dt, c.damping)
+    if c.law == KalmanLaw.name:
+        return TableKalmanLaw(settings, actuation)
+    return make_law(c.law, settings, actuation)
 
 
 def derotated(px: np.ndarray, ref_px: np.ndarray) -> np.ndarray:
