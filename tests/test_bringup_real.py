@@ -126,7 +126,9 @@ def real(tmp_path_factory):
             setup.ask, setup.open_camera = prompts.append, open_camera
             person = {"joints": lambda s: StepResult("pass", "by hand (not tested here)")}
             state, ok = bring_up(setup, pick=False, log=lambda line: None, steps=person)
-            lens_guess = (setup.folder / "rig_aiming.toml").read_text()
+            aiming = setup.folder / "rig_aiming.toml"
+            # a bring-up stopped before the camera steps writes none: the step tests say why
+            lens_guess = aiming.read_text() if aiming.is_file() else ""
         yield setup, state, ok, truth, drawing, devices, prompts, lens_guess
     finally:
         hil.camera.close()
