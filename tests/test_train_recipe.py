@@ -93,6 +93,9 @@ def test_resume_across_a_stage_boundary_matches_a_straight_run(
     _same(straight, out)
     card = json.loads((out / "model.json").read_text())
     assert len(card["history"]) == 2 and card["history"][1].endswith("--resume")
+    # a stage resumed counts both runs' seconds (the remake's card counted the last only)
+    det = card["recipe"]["stages"]["detector"]
+    assert det["seconds"] == pytest.approx(card["training"]["seconds"], abs=0.1)
 
 
 def test_bad_stages_and_resume_without_a_recipe_are_one_line_errors(

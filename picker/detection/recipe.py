@@ -144,7 +144,12 @@ def _detector(data_paths, out: Path, opts: RecipeOptions, resume: bool, command:
     resume = resume and (out / CHECKPOINT).is_file()
     card = train(data_paths, out, dopts, resume=resume, command=command)
     tr = card["training"]
-    return {"steps": tr["steps"], "stopped": tr["steps"] < tr["total_steps"]}
+    # the training's own seconds count every run of a resumed stage, not just the last
+    return {
+        "steps": tr["steps"],
+        "stopped": tr["steps"] < tr["total_steps"],
+        "seconds": tr["seconds"],
+    }
 
 
 def _classifier(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: str) -> dict:
