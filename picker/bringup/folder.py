@@ -88,16 +88,17 @@ class Setup:
     def confirm(self, text: str) -> None:
         """Ask the person to do ``text`` and wait for Enter (``ask``); logged to
         ``bringup.log`` (the prompt itself is shown even with ``--quiet``)."""
-        with open(self.path("log"), "a", encoding="utf-8") as f:
-            f.write(text + "\n")
+        self._append_log(text)
         (self.ask or input)(f"{text}; then press Enter ")
 
     def say(self, line: str) -> None:
         """One progress line: to ``log`` and appended to ``bringup.log``."""
         self.log(line)
+        self._append_log(line)
+
+    def _append_log(self, line: str) -> None:
         with open(self.path("log"), "a", encoding="utf-8") as f:
             f.write(line + "\n")
-
 
     def drawing_map(self) -> ServoMap:
         return load_servo_map(self.drawing)

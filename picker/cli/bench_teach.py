@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from picker.cli.detector_teach import add_teach_options, teach_options
+from picker.cli.detector_teach import add_teach_options, add_teach_source, teach_options
 from picker.task.interrupts import sigterm_raises
 
 
@@ -23,8 +23,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "teach_s <= 1200 on 2 CPU cores. The folder is removed unless --keep."
         ),
     )
-    b.add_argument("--scene", required=True, help="scene file whose blocks to learn")
-    b.add_argument("--from", dest="source", default="models/blocks", help="(%(default)s)")
+    add_teach_source(b)
     add_teach_options(b)
     b.set_defaults(threads=2)  # the bench's machine: 2 cores
     b.add_argument("--root", default="out/bench_teach", help="work folder (%(default)s)")

@@ -28,8 +28,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
             "stopped. Then: picker run --scene SCENE --detector OUT."
         ),
     )
-    p.add_argument("--scene", required=True, help="scene file whose blocks to learn")
-    p.add_argument("--from", dest="source", default="models/blocks", help="(%(default)s)")
+    add_teach_source(p)
     p.add_argument("--out", required=True, help="model folder to write, e.g. models/NAME")
     p.add_argument("--collected", nargs="+", default=[], metavar="DIR", help="collected sets")
     p.add_argument("--work", default=None, help="renders go here (default: out/teach/NAME)")
@@ -38,6 +37,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     p.add_argument("--resume", action="store_true", help="continue the teach in --out")
     p.add_argument("--overwrite", action="store_true", help="replace the model in --out")
     p.set_defaults(func=cmd_teach)
+
+
+def add_teach_source(p: argparse.ArgumentParser) -> None:
+    """What the teach learns and starts from: ``--scene`` and ``--from``."""
+    p.add_argument("--scene", required=True, help="scene file whose blocks to learn")
+    p.add_argument("--from", dest="source", default="models/blocks", help="(%(default)s)")
 
 
 def add_teach_options(p: argparse.ArgumentParser) -> None:
