@@ -5,14 +5,13 @@ the command), which the model card copies. Images are rendered in worker process
 result is the same for any number of workers (image i depends on (seed, i) only).
 
 Stopped early (Ctrl-C, SIGTERM, an error), the render ends at once: the workers, which
-never see Ctrl-C themselves (it is blocked while they start), are terminated, images
+never see Ctrl-C themselves (it is blocked while they start), are killed, images
 without a label are removed, and ``annotations.json`` lists the images done so far with
 ``info.interrupted`` set: a readable partial set.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import platform
 import re
 import shlex
@@ -27,6 +26,7 @@ from picker.detection.config import Randomisation, load_randomisation
 from picker.detection.data import Annotation, ImageRecord, LabelledSet
 from picker.detection.progress import Progress
 from picker.detection.synth import SynthRenderer
+from picker.detection.workers import Workers
 from picker.errors import OutputError
 from picker.fileio import atomic_write_bytes, check_folder
 from picker.sim.scene import load_scene
@@ -62,17 +62,6 @@ def _render_one(job: tuple[int, int]) -> tuple[int, list[tuple]]:
 
 def _image_name(index: int) -> str:
     return f"images/{index:06d}.jpg"
-
-
-def _start_pool(workers: int, scene_path: Path, rand: Randomisation, out: Path) -> Any:
-    """A spawn pool whose workers start with SIGINT blocked (the mask is inherited), so a
-    Ctrl-C while they import is the parent's alone; one during the start is delivered to
-    the parent once it is unblocked."""
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        return mp.get_context("spawn").Pool(workers, _init, (str(scene_path), rand, str(out)))
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
 def _remove_unlabelled(out: Path, n: int, done: set[int]) -> None:
@@ -155,7 +144,7 @@ def render_dataset(
     jobs = [(seed, i) for i in range(n)]
     results: dict[int, list[tuple]] = {}
     bar = Progress(n, "render", unit="img") if progress else None
-    pool = None
+    workers_ = None
     info = {
         "description": "picker synthetic block images",
         "scene": str(scene_path),
@@ -173,26 +162,24 @@ def render_dataset(
             _init(str(scene_path), rand, str(out), worker=False)
             it = map(_render_one, jobs)
         else:
-            pool = _start_pool(workers, scene_path, rand, out)
-            # one image per task, as it finishes: a stop keeps every image rendered by then
-            it = pool.imap_unordered(_render_one, jobs)
+            init_args = (str(scene_path), rand, str(out))
+            workers_ = Workers(workers, _init, init_args, _render_one, jobs)
+            it = workers_.results()  # each image as it finishes: a stop keeps all done
         for index, anns in it:
             results[index] = anns
             if bar:
                 bar.update(1)
     except BaseException:
-        if pool is not None:
-            pool.terminate()  # SIGTERM to each worker: no traceback, no more writes
-            pool.join()
+        if workers_ is not None:
+            workers_.stop()  # killed at once: no traceback, no more writes
         _remove_unlabelled(out, n, set(results))
         partial = _labelled_set(sc.classes, out, rand.image_size, results)
         _write(out, partial, info | {"interrupted": True, "rendered": len(results)})
         where = out / "annotations.json"
         print(f"\nrender stopped: {len(results)} of {n} images kept in {where}", file=sys.stderr)
         raise
-    if pool is not None:
-        pool.close()
-        pool.join()
+    if workers_ is not None:
+        workers_.join()
     if bar:
         bar.close()
     data = _labelled_set(sc.classes, out, rand.image_size, results)
