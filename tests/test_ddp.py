@@ -34,7 +34,7 @@ def test_two_gloo_ranks_end_with_the_same_weights_and_one_writer(tmp_path: Path)
     args = ["detector", "train", "--data", str(data), "--out", str(out), "--seed", "3"]
     args += ["--pretrain-steps", "2", "--pretrain-batch", "8", "--epochs", "1"]
     args += ["--batch-size", "1", "--val-fraction", "0", "--input-size", "160x120"]
-    args += ["--classifier-steps", "2", "--classifier-batch", "8"]
+    args += ["--refine-steps", "2", "--classifier-steps", "2", "--classifier-batch", "8"]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
     env = dict(os.environ, OMP_NUM_THREADS="1", CUDA_VISIBLE_DEVICES="")
     p = subprocess.run(
@@ -59,7 +59,9 @@ def test_two_gloo_ranks_end_with_the_same_weights_and_one_writer(tmp_path: Path)
     assert written[1] == []  # rank 1 wrote nothing
     names = {Path(w).name for w in written[0]}
     assert {"checkpoint.pt", "checkpoint_classifier.pt", "model.pt", "model.json"} <= names
-    assert sum(Path(w).name == "checkpoint.pt" for w in written[0]) == 1  # one evaluation
+    # one evaluation in each of the detector and refine stages
+    assert sum(Path(w) == out / "checkpoint.pt" for w in written[0]) == 1
+    assert sum(Path(w) == out / "refine" / "checkpoint.pt" for w in written[0]) == 1
 
 
 def test_one_process_without_torchrun(monkeypatch: pytest.MonkeyPatch) -> None:

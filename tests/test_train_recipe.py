@@ -1,8 +1,8 @@
 """``picker detector train`` as one recipe (issue 17, item 1): every stage the card needs
-(backbone pre-training, detector, class stage) from random init in one command; one seed
-gives the same weights on the CPU, and a run stopped inside a stage and resumed (the
-finished stage skipped, the stopped one continued from its checkpoint) ends with the same
-weights as a straight run. A tiny config: a few steps per stage at 160x120."""
+(backbone pre-training, detector, its refinement, class stage) from random init in one
+command; one seed gives the same weights on the CPU, and a run stopped inside a stage and
+resumed (the finished stage skipped, the stopped one continued from its checkpoint) ends
+with the same weights as a straight run. A tiny config: a few steps per stage at 160x120."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from picker.cli import main
 from picker.detection.make_dataset import render_dataset
 from picker.paths import data_path
 
-WEIGHTS = ("model.pt", "classifier.pt", "checkpoint_pretrain.pt")
+WEIGHTS = ("model.pt", "classifier.pt", "checkpoint_pretrain.pt", "refine/model.pt")
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def _train(data: Path, out: Path, *extra: str) -> int:
     args = ["detector", "train", "--data", str(data), "--out", str(out), "--seed", "3"]
     args += ["--pretrain-steps", "2", "--pretrain-batch", "8", "--epochs", "2"]
     args += ["--batch-size", "2", "--val-fraction", "0", "--input-size", "160x120"]
-    args += ["--classifier-steps", "2", "--classifier-batch", "8"]
+    args += ["--refine-steps", "2", "--classifier-steps", "2", "--classifier-batch", "8"]
     return main([*args, *extra])
 
 
@@ -55,16 +55,25 @@ def _same(a: Path, b: Path) -> None:
 def test_one_command_runs_every_stage(straight: Path) -> None:
     card = json.loads((straight / "model.json").read_text())
     stages = card["recipe"]["stages"]
-    assert list(stages) == ["pretrain", "detector", "classifier"]
+    assert list(stages) == ["pretrain", "detector", "refine", "classifier"]
     assert stages["pretrain"]["steps"] == 2 and stages["detector"]["steps"] == 4
-    assert stages["classifier"]["steps"] == 2
-    assert card["training"]["init"] == [str(straight / "checkpoint_pretrain.pt")]
-    assert card["training"]["init_pretrain"]["steps"] == 2  # the backbone came from stage 1
+    assert stages["refine"]["steps"] == 2 and stages["classifier"]["steps"] == 2
+    # the shipped weights are the refine stage's, from the detector stage's last checkpoint
+    assert card["training"]["init"] == str(straight / "checkpoint.pt")
+    assert card["training"]["lr"] == 3e-4 and card["training"]["head_lr_scale"] == 1.0
+    det = card["training"]["detector_stage"]
+    assert det["init"] == [str(straight / "checkpoint_pretrain.pt")]
+    assert det["init_pretrain"]["steps"] == 2  # the backbone came from stage 1
+    a = torch.load(straight / "model.pt", weights_only=True)["state_dict"]
+    b = torch.load(straight / "checkpoint.pt", weights_only=True)["model"]
+    assert not all(torch.equal(a[k], b[k]) for k in b)  # refined: not stage 2's weights
     assert card["input_size"] == [160, 120] and card["classifier"]["steps"] == 2
     assert card["command"].startswith("picker detector train --data")
     readme = (straight / "README.md").read_text()
     assert f"Made by one command: `{card['command']}`" in readme
-    assert "(stages: pretrain 2 steps, detector 4 steps, classifier 2 steps;" in readme
+    assert (
+        "(stages: pretrain 2 steps, detector 4 steps, refine 2 steps, classifier 2 steps;" in readme
+    )
     assert "The class stage, not the box head, names the blocks" in readme
 
 
@@ -95,7 +104,7 @@ def test_resume_across_a_stage_boundary_matches_a_straight_run(
     assert len(card["history"]) == 2 and card["history"][1].endswith("--resume")
     # a stage resumed counts both runs' seconds (the remake's card counted the last only)
     det = card["recipe"]["stages"]["detector"]
-    assert det["seconds"] == pytest.approx(card["training"]["seconds"], abs=0.1)
+    assert det["seconds"] == pytest.approx(card["training"]["detector_stage"]["seconds"], abs=0.1)
 
 
 def test_bad_stages_and_resume_without_a_recipe_are_one_line_errors(
@@ -104,7 +113,9 @@ def test_bad_stages_and_resume_without_a_recipe_are_one_line_errors(
     with pytest.raises(SystemExit) as e:
         main(["detector", "train", "--data", str(tiny), "--out", "o", "--stages", "detector,x"])
     assert e.value.code == 2
-    assert "expected a comma list of pretrain, detector, classifier" in capsys.readouterr().err
+    assert (
+        "expected a comma list of pretrain, detector, refine, classifier" in capsys.readouterr().err
+    )
     (tmp_path / "m").mkdir()
     rc = main(["detector", "train", "--data", str(tiny), "--out", str(tmp_path / "m"), "--resume"])
     err = capsys.readouterr().err.strip().splitlines()

@@ -8,19 +8,26 @@ Stages, on the same ``--data``:
    block a uniform class score for ~1400 steps. Output ``OUT/checkpoint_pretrain.pt``.
 2. ``detector``: the Faster R-CNN from that backbone (:mod:`picker.detection.train`):
    it finds the blocks.
-3. ``classifier``: the class stage names each box from a crop of the frame
+3. ``refine``: the detector again from stage 2's last checkpoint, at a third of the rate
+   with the box head at the full rate (stage 2 holds it at a tenth, see
+   :func:`picker.detection.train._optimizer`), on a new epoch order (seed + 1). Its boxes
+   fit tighter: measured on the held-out seed 9001, 712 refine steps took a detector from
+   mAP@0.5 0.982 (13 blocks missed) to 0.995 (5 missed), class stage unchanged. It trains
+   in ``OUT/refine/`` and its weights and card then replace stage 2's in ``OUT``.
+4. ``classifier``: the class stage names each box from a crop of the frame
    (:mod:`picker.detection.classifier`): the box head's 7x7 RoI features at stride 16-32
    are too coarse for the silhouettes (88 % named right, class-agnostic AP 0.998), so the
    class stage is kept rather than the box head naming the blocks.
 
 Each stage seeds itself and starts from files on disk, so the same seed gives the same
-weights on the CPU, stopped and resumed or not. The defaults are the recipe; the 60-minute
-remake of ``models/blocks`` with them has not been measured (see the issue's notes).
+weights on the CPU, stopped and resumed or not. The defaults are the recipe that remade
+``models/blocks`` (its card gives the command and each stage's time).
 """
 
 from __future__ import annotations
 
 import functools
+import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -28,7 +35,7 @@ from typing import Any
 
 import torch
 
-from picker.detection.card import read_card, write_card
+from picker.detection.card import WEIGHTS, read_card, write_card
 from picker.detection.distributed import Dist, barrier, device_for, from_env
 from picker.detection.errors import ModelCardError
 from picker.detection.pretrain import PretrainOptions, pretrain
@@ -39,9 +46,15 @@ from picker.detection.train_classifier import CHECKPOINT as CLS_CHECKPOINT
 from picker.detection.train_classifier import ClassifierOptions, train_classifier
 from picker.fileio import atomic_write_text
 
-STAGES = ("pretrain", "detector", "classifier")
+STAGES = ("pretrain", "detector", "refine", "classifier")
 PRETRAINED = "checkpoint_pretrain.pt"  # the pre-trained backbone (not shipped)
 PRETRAIN_RUN = "checkpoint_pretrain_run.pt"  # pre-training's state, for resuming
+REFINE_DIR = "refine"  # the refine stage's own run (checkpoint, card); not shipped
+
+
+def refine_defaults() -> TrainOptions:
+    """The refine stage's options: 712 steps at lr 3e-4, the box head at the full rate."""
+    return TrainOptions(lr=3e-4, head_lr_scale=1.0, steps=712, seed=1)
 
 
 @dataclass
@@ -51,6 +64,7 @@ class RecipeOptions:
     stages: tuple[str, ...] = STAGES
     pretrain: PretrainOptions = field(default_factory=PretrainOptions)
     detector: TrainOptions = field(default_factory=TrainOptions)
+    refine: TrainOptions = field(default_factory=refine_defaults)
     classifier: ClassifierOptions = field(default_factory=ClassifierOptions)
 
 
@@ -152,6 +166,33 @@ def _detector(data_paths, out: Path, opts: RecipeOptions, resume: bool, command:
     }
 
 
+def _refine(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: str) -> dict:
+    """Stage 3: the detector refined from stage 2's checkpoint in ``OUT/refine``; its
+    weights and card (stage 2's training kept in it as ``training.detector_stage``) then
+    replace stage 2's in ``OUT``."""
+    work = out / REFINE_DIR
+    ropts = replace(opts.refine, init=str(out / CHECKPOINT))
+    resume = resume and (work / CHECKPOINT).is_file()
+    before = read_card(out).get("training", {}) if (out / "model.json").is_file() else {}
+    card = train(data_paths, work, ropts, resume=resume, command=command)
+    d = from_env()  # the group of the stages before (joined once)
+    if d.main:
+        tmp = out / f".{WEIGHTS}.refine.tmp"
+        shutil.copyfile(work / WEIGHTS, tmp)
+        tmp.replace(out / WEIGHTS)  # atomic: OUT never holds half a file
+        shipped = read_card(work)
+        if "detector_stage" not in shipped.get("training", {}):
+            shipped["training"]["detector_stage"] = before.get("detector_stage", before)
+        write_card(out, shipped)
+    barrier(d)  # every rank reads OUT's new card in the class stage
+    tr = card["training"]
+    return {
+        "steps": tr["steps"],
+        "stopped": tr["steps"] < tr["total_steps"],
+        "seconds": tr["seconds"],
+    }
+
+
 def _classifier(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: str) -> dict:
     """Stage 3: the class stage, into ``OUT/classifier.pt``."""
     resume = resume and (out / CLS_CHECKPOINT).is_file()
@@ -166,4 +207,9 @@ def _run_stage(
     return _STAGE_FUNCS[name](data_paths, out, opts, resume, command)
 
 
-_STAGE_FUNCS = {"pretrain": _pretrain, "detector": _detector, "classifier": _classifier}
+_STAGE_FUNCS = {
+    "pretrain": _pretrain,
+    "detector": _detector,
+    "refine": _refine,
+    "classifier": _classifier,
+}
