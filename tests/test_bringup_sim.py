@@ -46,6 +46,11 @@ def test_the_truth_is_recovered_within_the_targets(worn) -> None:
     assert d["hand-eye"]["mount_error_mm"] < 1.0  # nominal mount: 5.4 mm off
     assert d["hand-eye"]["mount_error_deg"] < 0.3  # nominal: 2.7 deg off
     assert d["hand-eye"]["spread_deg"] >= 30
+    # the lens and mount refined together through the arm's poses (worn arm: the lens step
+    # left focal 0.10 % off; refined 0.007 %, the mount 0.04 mm 0.004 deg off)
+    assert d["hand-eye"]["focal_error_percent"] < 0.05
+    assert d["hand-eye"]["mount_error_mm"] < 0.3 and d["hand-eye"]["mount_error_deg"] < 0.05
+    assert d["hand-eye"]["refine_rms_px"] < d["hand-eye"]["refine_rms_px_start"]
     assert max(d["verify"]["reprojection_px"]) < 1.5
     assert sum(r.rig_s for r in state.steps.values()) < 600
 
@@ -76,7 +81,7 @@ def test_hand_eye_refuses_poses_about_one_axis(worn, tmp_path, monkeypatch) -> N
     board = make_T(np.eye(3), [0.2, 0.0, 0.0])
     T_board = [np.linalg.inv(Tf @ X) @ board for Tf in T_flange]
     names = [f"pose{i:02d}" for i in range(len(T_flange))]
-    fake = (names, T_flange, T_board, [[0.0] * 4] * len(names), "wrist", 0.0)
+    fake = (names, T_flange, T_board, [None] * len(names), [[0.0] * 4] * len(names), "wrist", 0.0)
     monkeypatch.setattr(he, "_capture", lambda s, c: fake)
     r = he.step_hand_eye(setup)
     assert r.status == "fail" and "turn the wrist about its" in r.advice

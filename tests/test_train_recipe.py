@@ -75,6 +75,8 @@ def test_one_command_runs_every_stage(straight: Path) -> None:
         "(stages: pretrain 2 steps, detector 4 steps, refine 2 steps, classifier 2 steps;" in readme
     )
     assert "The class stage, not the box head, names the blocks" in readme
+    assert readme.startswith(f"# {straight.name}: ")  # the folder's name, not refine's
+    assert "- refined from the detector stage: 4 steps, 2.0 epochs, 8 images" in readme
 
 
 def test_one_seed_gives_the_same_weights(tiny: Path, straight: Path, tmp_path: Path) -> None:

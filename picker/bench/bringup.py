@@ -65,7 +65,10 @@ def bringup_trial(seed: int, root: Path, hil: bool = False, table: bool = True) 
         "seed": seed, "ok": ok,
         "failed_step": next((k for k, r in state.steps.items() if not r.passed), None),
         "joint_offset_ticks_max": d.get("joints", {}).get("error_ticks_max"),
-        "focal_error_percent": d.get("intrinsics", {}).get("focal_error_percent"),
+        # the rig's lens: as the hand-eye step refined it, else as the lens step left it
+        "focal_error_percent": d.get("hand-eye", {}).get(
+            "focal_error_percent", d.get("intrinsics", {}).get("focal_error_percent")
+        ),
         "mount_error_mm": d.get("hand-eye", {}).get("mount_error_mm"),
         "mount_error_deg": d.get("hand-eye", {}).get("mount_error_deg"),
         "bringup_s": sum(r.rig_s for r in state.steps.values()),

@@ -5,9 +5,13 @@ calibrated) are checked for limits and table clearance before any is moved to, t
 for rotation variety (farthest-point in flange orientation). The chosen set must turn the
 flange by at least :data:`MIN_SPREAD_DEG` and about two axes; :data:`HOLDOUT` of them are
 kept out of the solution for the verify step. :func:`picker.calibration.hand_eye.
-calibrate_hand_eye` solves; a mean pair residual beyond :data:`MAX_MEAN_DEG` /
-:data:`MAX_MEAN_MM` is refused, naming the axis the poses turn least about (add poses that
-turn about it). On sim/HIL the mount is compared with the truth's.
+calibrate_hand_eye` solves; then :func:`picker.calibration.hand_eye_refine.
+refine_mount_and_lens` refines the mount and the lens's pinhole together through the arm's
+poses (the lens calibration's focal error moved the mount with it), and the refined lens is
+written over ``camera.yaml`` (the step's file kept as ``.bak``). A mean pair residual beyond
+:data:`MAX_MEAN_DEG` / :data:`MAX_MEAN_MM` is refused, naming the axis the poses turn least
+about (add poses that turn about it). On sim/HIL the mount and the lens are compared with
+the truth's.
 """
 
 from __future__ import annotations
@@ -16,15 +20,18 @@ import numpy as np
 
 from picker.bringup.board import BOARD, board_session, move, pose_problem
 from picker.bringup.folder import Setup
+from picker.bringup.intrinsics import MAX_FOCAL_ERROR_PERCENT, focal_error_percent
 from picker.bringup.state import StepResult
 from picker.calibration.boards import detect
 from picker.calibration.capture import plan_views
 from picker.calibration.hand_eye import HandEyeError, board_pose, calibrate_hand_eye, compare_poses
+from picker.calibration.hand_eye_refine import RefinedMount, refine_mount_and_lens
 from picker.calibration.mount import CameraMount, save_mount
-from picker.camera import CameraModel, load_camera
+from picker.camera import CameraModel, load_camera, save_opencv_yaml
 from picker.geometry import inv_T
 from picker.kinematics import ArmModel
-from picker.sim.truth import true_arm_model
+from picker.paths import sim_camera_path
+from picker.sim.truth import true_arm_model, true_camera
 
 __all__ = ["HOLDOUT", "MIN_SPREAD_DEG", "step_hand_eye"]
 
@@ -76,7 +83,7 @@ def rotation_spread(T_flange: list[np.ndarray]) -> tuple[float, np.ndarray, np.n
     return float(spread), s, Vt[-1]
 
 
-def _capture(setup: Setup, camera: CameraModel) -> tuple[list, list, list, list, str, float]:
+def _capture(setup: Setup, camera: CameraModel) -> tuple[list, list, list, list, list, str, float]:
     with board_session(setup) as s:
         rig = s.rig
         model, T_wb = rig.model, s.T_world_base
@@ -87,7 +94,7 @@ def _capture(setup: Setup, camera: CameraModel) -> tuple[list, list, list, list,
             n_views=CANDIDATES // 3, margin_px=MARGIN_PX, seed=setup.seed + 1,
         )  # fmt: skip
         poses = choose_poses(model, parent, qs, T_wb, VIEWS + HOLDOUT)
-        names, T_flange, T_board, q_used = [], [], [], []
+        names, T_flange, T_board, dets, q_used = [], [], [], [], []
         t0 = rig.clock.now()
         for i, q in enumerate(poses):
             q_read = move(rig, q)
@@ -99,15 +106,16 @@ def _capture(setup: Setup, camera: CameraModel) -> tuple[list, list, list, list,
             names.append(f"pose{i:02d}")
             T_flange.append(model.fk(q_read, parent))
             T_board.append(T)
+            dets.append(det)
             q_used.append([float(v) for v in q_read])
             setup.say(f"    pose {i:2d}: board at {1000 * T[2, 3]:.0f} mm, PnP RMS {rms:.2f} px")
-        return names, T_flange, T_board, q_used, parent, rig.clock.now() - t0
+        return names, T_flange, T_board, dets, q_used, parent, rig.clock.now() - t0
 
 
 def step_hand_eye(setup: Setup) -> StepResult:
     """Solve the mount and write ``camera_mount.yaml`` into the folder."""
     camera = load_camera(setup.path("intrinsics"))
-    names, T_flange, T_board, q_used, parent, rig_s = _capture(setup, camera)
+    names, T_flange, T_board, dets, q_used, parent, rig_s = _capture(setup, camera)
     n = len(names) - HOLDOUT
     if n < 3:
         return StepResult(
@@ -123,37 +131,61 @@ def step_hand_eye(setup: Setup) -> StepResult:
         )
         return StepResult("fail", figure, add, data, rig_s)
     try:
+        fit = _refined(T_flange[:n], T_board[:n], dets[:n], camera)
+        T_board = [board_pose(d, fit.camera)[0] for d in dets]  # through the refined lens
         r = calibrate_hand_eye(T_flange[:n], T_board[:n], "park", names[:n])
     except HandEyeError as e:
         return StepResult("fail", "refused", f"{e}; {add}", data, rig_s)
+    r.T_flange_camera = fit.T_flange_camera
+    data.update(
+        lens_fx=fit.camera.fx, lens_fy=fit.camera.fy, lens_cx=fit.camera.cx,
+        lens_cy=fit.camera.cy, refine_rms_px=fit.rms_px, refine_rms_px_start=fit.rms_px_start,
+    )  # fmt: skip
     mean_deg, mean_mm = float(r.pair_rot_deg.mean()), float(r.pair_trans_mm.mean())
     figure = (
         f"{n} poses over {spread:.0f} deg; mean pair residual {mean_deg:.3f} deg {mean_mm:.2f} mm "
         f"(limits {MAX_MEAN_DEG}, {MAX_MEAN_MM})"
     )
-    boards = [Tf @ r.T_flange_camera @ Tc for Tf, Tc in zip(T_flange[:n], T_board[:n], strict=True)]
     data.update(
         residual_deg=mean_deg, residual_mm=mean_mm,
-        T_base_board=_mean_pose(boards).tolist(), T_flange_camera=r.T_flange_camera.tolist(),
+        T_base_board=fit.T_base_board.tolist(), T_flange_camera=r.T_flange_camera.tolist(),
     )  # fmt: skip
     ok, advice = True, ""
     if mean_deg > MAX_MEAN_DEG or mean_mm > MAX_MEAN_MM:
         worst = names[int(np.argmax(r.board_trans_mm))]
         ok, advice = False, f"the poses explain the mount poorly (worst {worst}): {add}"
+    figure += f"; lens and mount refined: corners RMS {fit.rms_px_start:.3f} -> {fit.rms_px:.3f} px"
     truth = setup.truth()
     if truth is not None:
         mm, deg = _against_truth(setup, truth, parent, r.T_flange_camera)
-        data.update(mount_error_mm=mm, mount_error_deg=deg)
+        focal = focal_error_percent(fit.camera, true_camera(truth, load_camera(sim_camera_path())))
+        data.update(mount_error_mm=mm, mount_error_deg=deg, focal_error_percent=focal)
         figure += (
-            f"; {mm:.2f} mm {deg:.3f} deg off the truth (limits {MAX_MOUNT_MM}, {MAX_MOUNT_DEG})"
+            f"; {mm:.2f} mm {deg:.3f} deg off the truth (limits {MAX_MOUNT_MM}, {MAX_MOUNT_DEG}),"
+            f" focal length {focal:.3f} % (limit {MAX_FOCAL_ERROR_PERCENT})"
         )
         if ok and (mm > MAX_MOUNT_MM or deg > MAX_MOUNT_DEG):
             ok, advice = False, f"the mount was not recovered: {add}"
     if ok:
+        comment = (
+            f"picker bringup hand-eye: fx, fy, cx, cy refined with the camera mount through "
+            f"{n} arm poses (corners RMS {fit.rms_px:.3f} px); the lens step's file is the .bak"
+        )
+        save_opencv_yaml(fit.camera, setup.path("intrinsics"), comment, backup=True)
         info = {"method": r.method, "residual_deg": mean_deg, "residual_mm": mean_mm, "views": n}
         mount = CameraMount(parent, r.T_flange_camera, "camera", info)
         save_mount(mount, setup.path("mount"), comment="picker bringup: camera mount (hand-eye)")
     return StepResult("pass" if ok else "fail", figure, advice, data, rig_s)
+
+
+def _refined(T_flange: list, T_board: list, dets: list, camera: CameraModel) -> RefinedMount:
+    """The closed-form mount (no residual limit: the lens may still be off), then mount,
+    board and pinhole refined together through the arm's poses."""
+    X0 = calibrate_hand_eye(
+        T_flange, T_board, "park", max_pair_deg=np.inf, max_pair_mm=np.inf
+    ).T_flange_camera
+    B0 = _mean_pose([Tf @ X0 @ Tc for Tf, Tc in zip(T_flange, T_board, strict=True)])
+    return refine_mount_and_lens(T_flange, dets, camera, X0, B0)
 
 
 def _mean_pose(Ts: list[np.ndarray]) -> np.ndarray:

@@ -29,7 +29,7 @@ from picker.errors import PickerError
 from picker.paths import sim_camera_path
 from picker.sim.truth import true_camera
 
-__all__ = ["MAX_FOCAL_ERROR_PERCENT", "MAX_RMS_PX", "step_intrinsics"]
+__all__ = ["MAX_FOCAL_ERROR_PERCENT", "MAX_RMS_PX", "focal_error_percent", "step_intrinsics"]
 
 #: Stop when the RMS reprojection error [px] and each focal length's standard deviation
 #: [% of it] are below these, with every coverage bar at least MIN_COVERAGE.
@@ -130,7 +130,7 @@ def step_intrinsics(setup: Setup) -> StepResult:
     )
     truth = setup.truth()
     if truth is not None:
-        err = _focal_error(c, true_camera(truth, load_camera(sim_camera_path())))
+        err = focal_error_percent(c, true_camera(truth, load_camera(sim_camera_path())))
         data["focal_error_percent"] = err
         figure += f"; focal length {err:.3f} % off the truth (limit {MAX_FOCAL_ERROR_PERCENT})"
         if err > MAX_FOCAL_ERROR_PERCENT:
@@ -138,5 +138,6 @@ def step_intrinsics(setup: Setup) -> StepResult:
     return StepResult("pass" if ok else "fail", figure, advice, data, rig_s)
 
 
-def _focal_error(c: CameraModel, t: CameraModel) -> float:
+def focal_error_percent(c: CameraModel, t: CameraModel) -> float:
+    """The worse of the two focal lengths' errors against the truth ``t`` [%]."""
     return 100 * max(abs(c.fx - t.fx) / t.fx, abs(c.fy - t.fy) / t.fy)

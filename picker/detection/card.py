@@ -248,6 +248,18 @@ def _one_command(card: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _detector_stage(tr: dict[str, Any]) -> list[str]:
+    """The recipe's weights are the refine stage's: the detector stage they came from."""
+    det = tr.get("detector_stage")
+    if not det:
+        return []
+    return [
+        f"- refined from the detector stage: {det.get('steps')} steps, "
+        f"{det.get('epochs_done')} epochs, {det.get('images_seen')} images, "
+        f"{det.get('seconds', 0) / 60:.1f} min"
+    ]
+
+
 def render_readme(card: dict[str, Any]) -> str:
     """The human-readable card."""
     ev = card.get("evaluation") or {}
@@ -280,6 +292,7 @@ def render_readme(card: dict[str, Any]) -> str:
             f"{tr.get('images_seen')} images, {tr.get('seconds', 0) / 60:.1f} min on "
             f"{tr.get('hardware')}",
         ]
+        lines += _detector_stage(tr)
     cls = card.get("classifier")
     if cls:
         c = cls.get("config", {})

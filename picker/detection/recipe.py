@@ -173,14 +173,15 @@ def _refine(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: s
     work = out / REFINE_DIR
     ropts = replace(opts.refine, init=str(out / CHECKPOINT))
     resume = resume and (work / CHECKPOINT).is_file()
-    before = read_card(out).get("training", {}) if (out / "model.json").is_file() else {}
+    first = read_card(out) if (out / "model.json").is_file() else {}
+    before = first.get("training", {})
     card = train(data_paths, work, ropts, resume=resume, command=command)
     d = from_env()  # the group of the stages before (joined once)
     if d.main:
         tmp = out / f".{WEIGHTS}.refine.tmp"
         shutil.copyfile(work / WEIGHTS, tmp)
         tmp.replace(out / WEIGHTS)  # atomic: OUT never holds half a file
-        shipped = read_card(work)
+        shipped = read_card(work) | {"name": first.get("name", out.name)}
         if "detector_stage" not in shipped.get("training", {}):
             shipped["training"]["detector_stage"] = before.get("detector_stage", before)
         write_card(out, shipped)

@@ -211,7 +211,8 @@ def _loop(run: _Run, train_set: LabelledSet, val_set: LabelledSet, card: dict) -
         run.seconds = seconds_at_start + time.perf_counter() - t_run
         if bar:
             ips = bar.rate * opts.batch_size * d.world
-            bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{opts.epochs}")
+            epochs = math.ceil(run.total / run.per_epoch)  # --steps may set the length
+            bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{epochs}")
         due_eval = run.step % opts.eval_every == 0 or run.step == stop
         if due_eval:
             ev = _validate(run.model, train_set, val_set, run.cfg, opts, run.device, d.main)
