@@ -42,7 +42,8 @@ MAX_MEAN_DEG, MAX_MEAN_MM = 0.3, 1.5
 MAX_MOUNT_MM, MAX_MOUNT_DEG = 1.0, 0.3
 #: Joint perturbations around the view above the board [rad], configurations drawn, and
 #: how far inside the image the board must be predicted [px] (the mount is not known yet).
-SPREAD = (0.7, 0.45, 0.45, 0.8)
+#: At (0.7, 0.45, 0.45, 0.8) random truth seed 11's poses turned only 29.8 deg.
+SPREAD = (0.8, 0.5, 0.5, 1.0)
 CANDIDATES = 1000
 MARGIN_PX = 30.0
 

@@ -45,10 +45,8 @@ class Workers:
     mask is inherited), so it is the parent's alone. Use as a context manager: leaving it
     by an exception kills the workers at once; leaving it normally waits for them.
 
-    Example:
-        >>> with Workers(2, _init, (scene, rand, out), _render_one, jobs) as w:  # doctest: +SKIP
-        ...     for index, anns in w.results():
-        ...         ...
+    Used as ``with Workers(2, init, init_args, render_one, jobs) as w: for r in
+    w.results(): ...`` (see :func:`picker.detection.make_dataset.render_dataset`).
     """
 
     def __init__(
