@@ -162,11 +162,33 @@ def run_trial(
         ValueError: ``config.square_side`` is not the scene's fiducial square.
     """
     rng = np.random.default_rng(seed + 1_000_003)
+    built = rig is None
     if rig is None and truth is not None:
         scene, servo_map, _, camera = load_rig_parts(scene, arm, None)
         rig = make_rig(scene, seed, arm=servo_map, truth=truth(servo_map, camera))
     elif rig is None:
         rig = make_rig(scene, seed, arm=arm)
+    try:
+        return _align_on(
+            rig, rng, config, noise_px, perturbation, start_jitter, on_frame, desired_px
+        )
+    except BaseException:
+        if built:  # returned open on success (the caller closes it); closed here on failure
+            rig.close()
+        raise
+
+
+def _align_on(
+    rig: SimRig,
+    rng: np.random.Generator,
+    config: AlignConfig | None,
+    noise_px: float,
+    perturbation: Perturbation,
+    start_jitter: float,
+    on_frame: Callable[[Frame, SimRig], None] | None,
+    desired_px: np.ndarray | None,
+) -> Trial:
+    """:func:`run_trial` on its rig: perturb the controller, jitter the start, align."""
     if start_jitter > 0:
         q0 = rig.model.clamp(
             rig.q_home + rng.uniform(-start_jitter, start_jitter, rig.q_home.shape)

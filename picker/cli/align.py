@@ -205,19 +205,24 @@ def cmd_align(args: argparse.Namespace) -> int:
 
     sim_rig = open_sim_rig(spec, args.seed) if args.rig else None
     scene = sim_rig.scene if sim_rig is not None else args.scene
-    tr = run_trial(
-        args.seed,
-        arm=args.arm,
-        scene=scene,
-        config=align_config(scene, law=args.law),
-        noise_px=args.noise,
-        perturbation=BENCH_PERTURBATION if args.perturb else Perturbation(),
-        on_frame=log,
-        desired_px=desired,
-        start_jitter=args.start_jitter,
-        truth=truth,
-        rig=sim_rig,
-    )
+    try:
+        tr = run_trial(
+            args.seed,
+            arm=args.arm,
+            scene=scene,
+            config=align_config(scene, law=args.law),
+            noise_px=args.noise,
+            perturbation=BENCH_PERTURBATION if args.perturb else Perturbation(),
+            on_frame=log,
+            desired_px=desired,
+            start_jitter=args.start_jitter,
+            truth=truth,
+            rig=sim_rig,
+        )
+    except BaseException:
+        if sim_rig is not None:  # run_trial closes only the rigs it built
+            sim_rig.close()
+        raise
     tr.rig.close()
     r = tr.result
     if rec is not None:
