@@ -24,7 +24,13 @@ from picker.bringup.intrinsics import MAX_FOCAL_ERROR_PERCENT, focal_error_perce
 from picker.bringup.state import StepResult
 from picker.calibration.boards import detect
 from picker.calibration.capture import plan_views
-from picker.calibration.hand_eye import HandEyeError, board_pose, calibrate_hand_eye, compare_poses
+from picker.calibration.hand_eye import (
+    HandEyeError,
+    board_pose,
+    calibrate_hand_eye,
+    compare_poses,
+    mean_pose,
+)
 from picker.calibration.hand_eye_refine import RefinedMount, refine_mount_and_lens
 from picker.calibration.mount import CameraMount, save_mount
 from picker.camera import CameraModel, load_camera, save_opencv_yaml
@@ -185,14 +191,8 @@ def _refined(T_flange: list, T_board: list, dets: list, camera: CameraModel) -> 
     X0 = calibrate_hand_eye(
         T_flange, T_board, "park", max_pair_deg=np.inf, max_pair_mm=np.inf
     ).T_flange_camera
-    B0 = _mean_pose([Tf @ X0 @ Tc for Tf, Tc in zip(T_flange, T_board, strict=True)])
+    B0 = mean_pose([Tf @ X0 @ Tc for Tf, Tc in zip(T_flange, T_board, strict=True)])
     return refine_mount_and_lens(T_flange, dets, camera, X0, B0)
-
-
-def _mean_pose(Ts: list[np.ndarray]) -> np.ndarray:
-    from picker.calibration.hand_eye import _mean_pose as mean  # the solver's own board mean
-
-    return mean(Ts)
 
 
 def _against_truth(setup: Setup, truth, parent: str, X: np.ndarray) -> tuple[float, float]:

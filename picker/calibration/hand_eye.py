@@ -40,6 +40,7 @@ __all__ = [
     "HandEyeResult",
     "board_pose",
     "calibrate_hand_eye",
+    "mean_pose",
     "load_pose_file",
     "pair_by_number",
     "pose_from_vector",
@@ -270,7 +271,7 @@ def _angle_deg(R: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(c, -1.0, 1.0))))
 
 
-def _mean_pose(Ts: Sequence[np.ndarray]) -> np.ndarray:
+def mean_pose(Ts: Sequence[np.ndarray]) -> np.ndarray:
     """Chordal mean rotation (SVD projection of the summed matrices), mean translation."""
     U, _, Vt = np.linalg.svd(sum(T[:3, :3] for T in Ts))
     R = U @ Vt
@@ -327,7 +328,7 @@ def calibrate_hand_eye(
     X = make_T(R, t.ravel())
     rot, trans = _pair_residuals(T_base_flange, T_camera_board, X)
     boards = [Tf @ X @ Tc for Tf, Tc in zip(T_base_flange, T_camera_board, strict=True)]
-    M = _mean_pose(boards)
+    M = mean_pose(boards)
     b_rot = [_angle_deg((inv_T(M) @ B)[:3, :3]) for B in boards]
     b_trans = [1e3 * float(np.linalg.norm(B[:3, 3] - M[:3, 3])) for B in boards]
     result = HandEyeResult(

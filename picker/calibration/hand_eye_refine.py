@@ -30,8 +30,8 @@ from picker.geometry import inv_T, make_T
 
 __all__ = ["RefinedMount", "project_board", "refine_mount_and_lens"]
 
-# parameter steps of the numerical Jacobian: rad, m, px
-_EPS = np.array([1e-6] * 3 + [1e-6] * 3 + [1e-6] * 3 + [1e-6] * 3 + [1e-3] * 4)
+# parameter steps of the numerical Jacobian: rad and m (mount, board), px (pinhole)
+_EPS = np.r_[np.full(12, 1e-6), np.full(4, 1e-3)]
 
 
 @dataclass

@@ -27,7 +27,6 @@ weights on the CPU, stopped and resumed or not. The defaults are the recipe that
 from __future__ import annotations
 
 import functools
-import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -44,7 +43,7 @@ from picker.detection.train import CHECKPOINT, TrainOptions, _training_data, tra
 from picker.detection.train_card import hardware_name
 from picker.detection.train_classifier import CHECKPOINT as CLS_CHECKPOINT
 from picker.detection.train_classifier import ClassifierOptions, train_classifier
-from picker.fileio import atomic_write_text
+from picker.fileio import atomic_write_bytes, atomic_write_text
 
 STAGES = ("pretrain", "detector", "refine", "classifier")
 PRETRAINED = "checkpoint_pretrain.pt"  # the pre-trained backbone (not shipped)
@@ -178,9 +177,7 @@ def _refine(data_paths, out: Path, opts: RecipeOptions, resume: bool, command: s
     card = train(data_paths, work, ropts, resume=resume, command=command)
     d = from_env()  # the group of the stages before (joined once)
     if d.main:
-        tmp = out / f".{WEIGHTS}.refine.tmp"
-        shutil.copyfile(work / WEIGHTS, tmp)
-        tmp.replace(out / WEIGHTS)  # atomic: OUT never holds half a file
+        atomic_write_bytes(out / WEIGHTS, (work / WEIGHTS).read_bytes())
         shipped = read_card(work) | {"name": first.get("name", out.name)}
         if "detector_stage" not in shipped.get("training", {}):
             shipped["training"]["detector_stage"] = before.get("detector_stage", before)

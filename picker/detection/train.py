@@ -199,6 +199,7 @@ def _loop(run: _Run, train_set: LabelledSet, val_set: LabelledSet, card: dict) -
     stop = run.total if opts.max_steps is None else min(run.total, opts.max_steps)
     bar = Progress(stop, "train", unit="step", start=run.step) if opts.progress and d.main else None
     ema, losses = None, []
+    epochs = math.ceil(run.total / run.per_epoch)  # for the bar: --steps may set the length
     t_last_ckpt = t_run = time.perf_counter()
     seconds_at_start = run.seconds
     run.model.train()
@@ -211,7 +212,6 @@ def _loop(run: _Run, train_set: LabelledSet, val_set: LabelledSet, card: dict) -
         run.seconds = seconds_at_start + time.perf_counter() - t_run
         if bar:
             ips = bar.rate * opts.batch_size * d.world
-            epochs = math.ceil(run.total / run.per_epoch)  # --steps may set the length
             bar.update(1, f"loss {ema:.3f} {ips:.1f} img/s epoch {epoch + 1}/{epochs}")
         due_eval = run.step % opts.eval_every == 0 or run.step == stop
         if due_eval:
