@@ -306,6 +306,11 @@ def test_eval_record_keeps_the_previous_card(
     assert f"previous one kept as {folder / 'model.json.bak'}" in out
     card = json.loads((folder / "model.json").read_text())
     assert card["evaluation"]["images"] == 1 and card["evaluation"]["data"] == str(d)
+    # the card says how to remake the figure it now shows
+    readme = (folder / "README.md").read_text()
+    assert (
+        f"- evaluated by: `picker detector eval --weights {folder} --data {d} --record`" in readme
+    )
 
 
 def _render(out: Path, n: int, *extra: str) -> int:

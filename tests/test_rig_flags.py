@@ -71,21 +71,11 @@ def test_teach_uses_the_rig_files_arm(tmp_path, capsys) -> None:
     assert json.loads(out.read_text())["arm"] == "arm5"
 
 
-#: Modules outside picker/rigs/ that still call a rig builder themselves, and why (a rig
-#: spec cannot say it): each is a known exception, not a pattern to copy.
-BUILDERS_ALLOWED = {
-    "picker/bench/pick.py": "beliefs perturbed by the benchmark",
-    "picker/bench/track_block.py": "beliefs perturbed by the benchmark",
-    "picker/bench/trials.py": "beliefs perturbed, a truth drawn per trial",
-    "picker/bench/soak.py": "a drawn scene (a Scene, not a file)",
-    "picker/bringup/joints.py": "the limp arm's travel opened to the encoder's turn",
-}
-
-
-def test_nothing_new_builds_rigs_but_open_rig() -> None:
-    """Outside picker/rigs/ rigs are built by ``open_rig`` (``open_sim_rig``) from a rig
-    spec; a direct call of ``make_rig``, ``make_hil_rig`` or ``make_real_rig`` in any other
-    module fails here (docstring examples aside)."""
+def test_nothing_builds_rigs_but_open_rig() -> None:
+    """Outside picker/rigs/ rigs are built by ``open_rig`` (``open_sim_rig``), from a rig
+    spec or from ``rig_parts`` changed by the caller; a direct call of ``make_rig``,
+    ``make_hil_rig`` or ``make_real_rig`` in any other module fails here (docstring
+    examples aside)."""
     import re
 
     root = Path(__file__).resolve().parents[1]
@@ -100,5 +90,4 @@ def test_nothing_new_builds_rigs_but_open_rig() -> None:
             text = line.strip()
             if call.search(text) and not text.startswith((">>>", "...", "def ")):
                 found.setdefault(rel, []).append(n)
-    assert set(found) <= set(BUILDERS_ALLOWED), {k: v for k, v in found.items()
-                                                 if k not in BUILDERS_ALLOWED}  # fmt: skip
+    assert not found, found

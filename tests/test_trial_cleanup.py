@@ -11,7 +11,7 @@ from picker.bench.trials import run_trial
 
 def test_a_failed_trial_closes_the_rig_it_built(monkeypatch: pytest.MonkeyPatch) -> None:
     closed: list[bool] = []
-    real = trials.make_rig
+    real = trials.open_sim_rig
 
     def spy(*args, **kwargs):
         rig = real(*args, **kwargs)
@@ -19,7 +19,7 @@ def test_a_failed_trial_closes_the_rig_it_built(monkeypatch: pytest.MonkeyPatch)
         rig.close = lambda: (closed.append(True), close())[1]
         return rig
 
-    monkeypatch.setattr(trials, "make_rig", spy)
+    monkeypatch.setattr(trials, "open_sim_rig", spy)
     with pytest.raises(ValueError, match="is not the scene's fiducial square"):
         run_trial(0, config=trials.AlignConfig(square_side=0.5))
     assert closed == [True]

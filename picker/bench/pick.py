@@ -32,7 +32,7 @@ import traceback
 from collections import Counter
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 
@@ -59,17 +59,13 @@ class TruthRig(Rig, WorldSource, Protocol):
 
 def _rig(scene: Scene, seed: int, arm: str | None, hil: bool, rng: np.random.Generator) -> TruthRig:
     """The rig, its controller believing the perturbed arm and camera models."""
-    from picker.rigs.sim import load_rig_parts
+    from picker.rigs.checks import rig_parts
+    from picker.rigs.open import open_rig
 
-    _, _, true_model, true_camera = load_rig_parts(scene, arm, None)
-    model, camera = perturbed_models(true_model, true_camera, BENCH_PERTURBATION, rng)
-    if hil:
-        from picker.rigs.hil import make_hil_rig
-
-        return make_hil_rig(scene, seed, arm=arm, belief_model=model, belief_camera=camera)
-    from picker.rigs.sim import make_rig
-
-    return make_rig(scene, seed, arm=arm, belief_model=model, belief_camera=camera)
+    parts = rig_parts("hil" if hil else "sim", scene, seed, arm=arm)
+    assert parts.camera_model is not None  # rig_parts fills in the simulated camera's
+    model, camera = perturbed_models(parts.model, parts.camera_model, BENCH_PERTURBATION, rng)
+    return cast(TruthRig, open_rig(replace(parts, model=model, camera_model=camera)))
 
 
 def stacked_blocks(world: World) -> set[int]:

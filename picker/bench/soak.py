@@ -28,7 +28,7 @@ import time
 import traceback
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -75,13 +75,12 @@ class LimitAudit:
 
 
 def _open_rig(scene: Scene, seed: int, arm: str | None, hil: bool) -> SimRig | HilRig:
-    if hil:
-        from picker.rigs.hil import make_hil_rig
+    from picker.rigs.checks import rig_parts
+    from picker.rigs.open import open_rig
 
-        return make_hil_rig(scene, seed, arm=arm)
-    from picker.rigs.sim import make_rig
-
-    return make_rig(scene, seed, arm=arm)
+    return cast(
+        "SimRig | HilRig", open_rig(rig_parts("hil" if hil else "sim", scene, seed, arm=arm))
+    )
 
 
 def _report_lost(path: Path) -> bool:

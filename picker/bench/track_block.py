@@ -94,13 +94,15 @@ def block_track_run(
     """One block tracked for ``duration`` [s] by ``law`` (module docstring), drawn from
     ``seed`` (the start, the controller's model errors, the pixel noise of sigma
     ``noise_px``)."""
-    from picker.rigs.sim import load_rig_parts, make_rig
+    from picker.rigs.checks import rig_parts
+    from picker.rigs.open import open_sim_rig
 
     rng = np.random.default_rng(seed + 9_000_001)
     scene, xy = _start(scene, speed, duration, rng)
-    _, _, true_model, true_camera = load_rig_parts(scene, arm, None)
-    model, camera = perturbed_models(true_model, true_camera, BENCH_PERTURBATION, rng)
-    rig = make_rig(scene, seed, arm=arm, belief_model=model, belief_camera=camera)
+    parts = rig_parts("sim", scene, seed, arm=arm)
+    assert parts.camera_model is not None  # rig_parts fills in the simulated camera's
+    model, camera = perturbed_models(parts.model, parts.camera_model, BENCH_PERTURBATION, rng)
+    rig = open_sim_rig(replace(parts, model=model, camera_model=camera))
     with rig:
         b = rig.world.blocks[0]
         b.T_world_block = block_pose(float(xy[0]), float(xy[1]), 0.0, b.side)

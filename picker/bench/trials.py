@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,9 @@ from picker.geometry import exp_twist
 from picker.interfaces import Frame
 from picker.kinematics import ArmModel
 from picker.paths import default_scene_path
-from picker.rigs.sim import SimRig, load_rig_parts, make_rig
+from picker.rigs.checks import rig_parts
+from picker.rigs.open import open_sim_rig
+from picker.rigs.sim import SimRig
 from picker.sim.render import FrameTruth
 from picker.sim.scene import Scene, load_scene
 from picker.sim.truth import Truth
@@ -163,11 +165,12 @@ def run_trial(
     """
     rng = np.random.default_rng(seed + 1_000_003)
     built = rig is None
-    if rig is None and truth is not None:
-        scene, servo_map, _, camera = load_rig_parts(scene, arm, None)
-        rig = make_rig(scene, seed, arm=servo_map, truth=truth(servo_map, camera))
-    elif rig is None:
-        rig = make_rig(scene, seed, arm=arm)
+    if rig is None:
+        parts = rig_parts("sim", scene, seed, arm=arm)
+        if truth is not None:
+            assert parts.camera_model is not None  # rig_parts fills in the simulated camera's
+            parts = replace(parts, truth=truth(parts.servo_map, parts.camera_model))
+        rig = open_sim_rig(parts)
     try:
         return _align_on(
             rig, rng, config, noise_px, perturbation, start_jitter, on_frame, desired_px

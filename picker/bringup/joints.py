@@ -121,19 +121,21 @@ class _SimHandArm:
 @contextmanager
 def _guided_arm(setup: Setup, drawing: ServoMap, truth: Truth | None) -> Iterator[tuple]:
     """``(arm, place, clock)`` for hand-guiding on the setup's backend, closed after."""
-    if setup.backend == "sim":
-        from picker.rigs.sim import make_rig
+    from picker.rigs.checks import rig_parts
+    from picker.rigs.open import open_rig, open_sim_rig
 
+    if setup.backend == "sim":
         limp = tuple(replace(j, limits_rad=(-2 * math.pi, 2 * math.pi)) for j in drawing.joints)
-        with make_rig(
-            setup.scene, setup.seed, arm=replace(drawing, joints=limp), truth=truth
-        ) as sim:
+        parts = rig_parts("sim", setup.scene, setup.seed, arm=replace(drawing, joints=limp))
+        with open_sim_rig(replace(parts, truth=truth)) as sim:
             hand_arm = _SimHandArm(sim, drawing, truth)
             yield hand_arm, hand_arm.place, sim.clock
     elif setup.backend == "hil":
-        from picker.rigs.hil import make_hil_rig
+        from picker.rigs.hil import HilRig
 
-        with make_hil_rig(setup.scene, setup.seed, arm=drawing, truth=truth) as hil:
+        parts = rig_parts("hil", setup.scene, setup.seed, arm=drawing)
+        with open_rig(replace(parts, truth=truth)) as hil:
+            assert isinstance(hil, HilRig)
             servos = hil.emulator.servos
 
             def place(servo_id: int, ticks: int) -> None:

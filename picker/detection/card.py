@@ -322,6 +322,15 @@ def render_readme(card: dict[str, Any]) -> str:
     if ev:
         lines.append(f"On `{ev.get('data')}` ({ev.get('images')} images, {ev.get('boxes')} boxes):")
         lines.append("")
+        # how to remake the figures: the held-out render, then the evaluation itself
+        lines += [
+            f"- data: `{d['command']}`" for d in ev.get("data_info") or [] if d.get("command")
+        ]
+        if ev.get("data") and ev.get("weights"):
+            lines.append(
+                f"- evaluated by: `picker detector eval --weights {ev['weights']} "
+                f"--data {ev['data']} --record`"
+            )
         lines.append(f"- mAP@0.5: {ev.get('map50')}")
         lines.append(f"- mAP@[.5:.95]: {ev.get('map50_95')}")
         lines.append(f"- class accuracy of matched boxes: {ev.get('class_accuracy')}")

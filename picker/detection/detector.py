@@ -192,7 +192,8 @@ def evaluate_weights(
         )
     preds = [det.hypotheses(read_record(rec)) for rec in data.images]
     res = evaluate(data, preds, det.classes)
-    res["data"] = ", ".join(str(p) for p in data_paths)
+    res["data"] = " ".join(str(p) for p in data_paths)  # as --data takes them
+    res["weights"] = str(weights)
     res["class_views"] = class_views if det.classifier is not None else None
     res["data_info"] = [
         {k: s.get(k) for k in ("command", "seed", "n") if k in s} for s in data.sources

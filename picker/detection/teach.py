@@ -307,6 +307,7 @@ def _finish(
     """Evaluate on the held-out render (and collected frames), and write the card."""
     ev = evaluate_weights(out, [paths["val"]], class_views=opts.class_views)
     ev["data"] = f"held-out render ({paths['val']}, seed {_hseed(opts)})"
+    ev.pop("weights", None)  # teach rendered and evaluated it: no eval command remakes it
     extra = []
     if paths["cval"].is_file():
         cv = evaluate_weights(out, [paths["cval"]], class_views=opts.class_views)

@@ -30,12 +30,14 @@ from picker.dynamixel.servo_map import ServoMap, load_servo_map
 from picker.errors import ConfigError
 from picker.kinematics import ArmModel
 from picker.paths import data_path, default_scene_path, resolve, sim_camera_path
-from picker.rigs.sim import rebase_truth, rig_truth
+from picker.rigs.sim import load_rig_parts, rebase_truth, rig_truth
 from picker.rigs.spec import RigSpec, entry_error
 from picker.sim.scene import Scene, load_scene
 from picker.sim.truth import Truth
 
-__all__ = ["STALE_SLACK_S", "CheckedRig", "check_rig", "rig_servo_map", "stale_mount"]
+__all__ = [
+    "STALE_SLACK_S", "CheckedRig", "check_rig", "rig_parts", "rig_servo_map", "stale_mount",
+]  # fmt: skip
 
 #: How much older [s] a mount may be than a file it was computed from before it is stale
 #: (FAT and some network filesystems keep modification times to 2 s).
@@ -107,6 +109,37 @@ def check_rig(spec: RigSpec, seed: int = 0) -> CheckedRig:
         if drawing is not sm:
             truth = rebase_truth(truth, drawing, sm)
     return CheckedRig(spec, seed, scene, sm, model, camera, truth)
+
+
+def rig_parts(
+    backend: str = "sim",
+    scene: str | Path | Scene | None = None,
+    seed: int = 0,
+    *,
+    arm: str | ServoMap | None = None,
+) -> CheckedRig:
+    """A simulated rig's parts from memory, not from a rig file: the nominal ones, as
+    :func:`check_rig` reads them for a spec without files, for a tool to change before
+    :func:`~picker.rigs.open.open_rig` builds the rig (a benchmark's perturbed beliefs or
+    drawn truth, a drawn scene, the limp arm's open travel).
+
+    Args:
+        backend: ``sim`` or ``hil``.
+        scene: a scene file or Scene (default ``sim/default.toml``).
+        arm: an arm description's name in ``hardware/`` (default: the scene's) or a servo map.
+
+    Example:
+        >>> from dataclasses import replace
+        >>> parts = rig_parts("sim", seed=3)
+        >>> parts.servo_map.path.name, parts.truth is None
+        ('arm4.toml', True)
+        >>> replace(parts, model=parts.model).seed   # then open_rig(...) builds it
+        3
+    """
+    if backend not in ("sim", "hil"):
+        raise ValueError(f"rig_parts: backend {backend!r}: sim or hil")
+    scene, sm, model, camera = load_rig_parts(scene, arm, None)
+    return CheckedRig(RigSpec(None, backend), seed, scene, sm, model, camera, None)
 
 
 def rig_servo_map(spec: RigSpec, arm: str) -> ServoMap:

@@ -3,8 +3,9 @@
 The backends' own builders (:func:`picker.rigs.sim.make_rig`,
 :func:`picker.rigs.hil.make_hil_rig`, :func:`picker.rigs.real.make_real_rig`) stay: this
 calls them with what :func:`picker.rigs.checks.check_rig` read, so every file is checked
-before a port or camera opens. Benchmarks that give the controller perturbed beliefs call
-the builders themselves.
+before a port or camera opens. A tool that needs a rig no file describes (a benchmark's
+perturbed beliefs or drawn scene, bring-up's limp arm) changes the parts
+:func:`picker.rigs.checks.rig_parts` gives and opens those: nothing else calls a builder.
 """
 
 from __future__ import annotations
@@ -64,16 +65,17 @@ def open_rig(
     )  # fmt: skip
 
 
-def open_sim_rig(spec: RigSpec, seed: int = 0) -> SimRig:
+def open_sim_rig(rig: RigSpec | CheckedRig, seed: int = 0) -> SimRig:
     """:func:`open_rig` for a tool that runs on the simulator only (it needs the world and
-    the renderer's truth): ``spec`` must be a sim rig.
+    the renderer's truth): ``rig`` must be a sim rig.
 
     Raises:
         ConfigError: as :func:`open_rig`; or the spec is not a sim rig (naming it).
     """
+    spec = rig.spec if isinstance(rig, CheckedRig) else rig
     if spec.backend != "sim":
         raise entry_error(spec, "backend", f"{spec.backend}: this runs on the simulator only")
-    rig = open_rig(spec, seed)
+    rig = open_rig(rig, seed)
     assert isinstance(rig, SimRig)
     return rig
 
