@@ -91,6 +91,48 @@ def test_slow_bench_trials_now_align_within_two_seconds(arm: str, seed: int) -> 
     assert sum(phase_durations(r).values()) == pytest.approx(r.duration_s)
 
 
+def test_a_tick_goal_at_a_limit_between_ticks_is_the_tick_inside_it() -> None:
+    """arm4's wrist_pitch ends at 2.0 rad, 1303.9 ticks: a goal clipped to 2.0 is no tick
+    the servo can hold, so it stops a tick short and the fine phase, waiting for it to
+    arrive, never averaged a frame (bench align arm4 seed 164: 10 s at 3.2 px)."""
+    from picker.visual_servo.ticks import best_tick_goal, same_ticks
+
+    tick = np.full(2, 2 * np.pi / 4096)
+    q = np.array([0.0, round(1.99 / tick[1]) * tick[1]])
+    e = np.array([0.0, -1.0])  # asks joint 1 for +1 rad: far past its limit
+    g = best_tick_goal(np.eye(2), e, q, tick, np.array([-1.0, -2.0]), np.array([1.0, 2.0]), 1e-6)
+    assert g[1] <= 2.0 and 2.0 - g[1] < tick[1]  # the last tick inside the limit
+    assert same_ticks(g, np.round(g / tick) * tick, tick)  # on the grid
+    lo = best_tick_goal(np.eye(2), -e, -q, tick, np.array([-1.0, -2.0]), np.array([1.0, 2.0]), 1e-6)
+    np.testing.assert_allclose(lo, -g)  # the lower limit alike
+
+
+@pytest.mark.parametrize(
+    ("seed", "floor"),
+    [(164, False), (54, True)],
+)
+def test_arm4_bench_trials_that_timed_out_now_align(seed: int, floor: bool) -> None:
+    """The 4 timeouts of bench align's 200 arm4 trials: seed 164 waited on a goal past the
+    wrist's limit (the grid fix above); seed 54 held at its tick floor (no tick step worth
+    taking) over tol_px and now ends there, within floor_tol_px, the figure saying so."""
+    from picker.visual_servo.align_result import FLOOR_REASON
+
+    cfg = align_config()
+    tr = run_trial(
+        seed, arm="arm4", config=cfg, noise_px=BENCH_NOISE_PX,
+        perturbation=BENCH_PERTURBATION, start_jitter=BENCH_START_JITTER,
+    )  # fmt: skip
+    r = tr.result
+    assert r.converged, r.reason
+    assert r.reason.startswith(FLOOR_REASON) is floor, r.reason
+    assert r.duration_s <= 3.0
+    assert tr.true_final_rms_px < (cfg.floor_tol_px if floor else cfg.tol_px)
+    if floor:  # over the floor_frames frames at rest: the arm did not move
+        rest = r.steps[-cfg.floor_frames :]
+        assert all(np.array_equal(s.q, rest[0].q) for s in rest)
+        assert r.final_error_px > cfg.tol_px
+
+
 def test_figure_marks_where_each_phase_begins() -> None:
     from picker.viz.align_plot import error_image
 

@@ -260,9 +260,41 @@ def _detector_stage(tr: dict[str, Any]) -> list[str]:
     ]
 
 
+def _evaluation(card: dict[str, Any]) -> list[str]:
+    """The card's evaluation section: the figures, and the commands that remake them."""
+    ev = card.get("evaluation") or {}
+    lines = ["", "## Evaluation", ""]
+    if ev:
+        lines.append(f"On `{ev.get('data')}` ({ev.get('images')} images, {ev.get('boxes')} boxes):")
+        lines.append("")
+        # how to remake the figures: the held-out render, then the evaluation itself
+        lines += [
+            f"- data: `{d['command']}`" for d in ev.get("data_info") or [] if d.get("command")
+        ]
+        if ev.get("data") and ev.get("weights"):
+            lines.append(
+                f"- evaluated by: `picker detector eval --weights {ev['weights']} "
+                f"--data {ev['data']} --record`"
+            )
+        lines.append(f"- mAP@0.5: {ev.get('map50')}")
+        lines.append(f"- mAP@[.5:.95]: {ev.get('map50_95')}")
+        lines.append(f"- class accuracy of matched boxes: {ev.get('class_accuracy')}")
+        for c, ap in (ev.get("per_class_ap") or {}).items():
+            lines.append(f"- AP@0.5 {c}: {ap}")
+    else:
+        lines.append("(not evaluated yet)")
+    for extra in card.get("evaluations", []):
+        lines.append("")
+        lines.append(
+            f"Also on `{extra.get('data')}`{extra.get('note', '')}: mAP@0.5 "
+            f"{extra.get('map50')}, mAP@[.5:.95] {extra.get('map50_95')}, class accuracy "
+            f"{extra.get('class_accuracy')}"
+        )
+    return lines
+
+
 def render_readme(card: dict[str, Any]) -> str:
     """The human-readable card."""
-    ev = card.get("evaluation") or {}
     tr = card.get("training", {})
     lines = [
         f"# {card.get('name', 'detector')}: picker block detector",
@@ -318,31 +350,5 @@ def render_readme(card: dict[str, Any]) -> str:
         lines += [f"{i + 1}. `{c}`" for i, c in enumerate(history)]
     if card.get("training_note"):
         lines += ["", str(card["training_note"])]
-    lines += ["", "## Evaluation", ""]
-    if ev:
-        lines.append(f"On `{ev.get('data')}` ({ev.get('images')} images, {ev.get('boxes')} boxes):")
-        lines.append("")
-        # how to remake the figures: the held-out render, then the evaluation itself
-        lines += [
-            f"- data: `{d['command']}`" for d in ev.get("data_info") or [] if d.get("command")
-        ]
-        if ev.get("data") and ev.get("weights"):
-            lines.append(
-                f"- evaluated by: `picker detector eval --weights {ev['weights']} "
-                f"--data {ev['data']} --record`"
-            )
-        lines.append(f"- mAP@0.5: {ev.get('map50')}")
-        lines.append(f"- mAP@[.5:.95]: {ev.get('map50_95')}")
-        lines.append(f"- class accuracy of matched boxes: {ev.get('class_accuracy')}")
-        for c, ap in (ev.get("per_class_ap") or {}).items():
-            lines.append(f"- AP@0.5 {c}: {ap}")
-    else:
-        lines.append("(not evaluated yet)")
-    for extra in card.get("evaluations", []):
-        lines.append("")
-        lines.append(
-            f"Also on `{extra.get('data')}`{extra.get('note', '')}: mAP@0.5 "
-            f"{extra.get('map50')}, mAP@[.5:.95] {extra.get('map50_95')}, class accuracy "
-            f"{extra.get('class_accuracy')}"
-        )
+    lines += _evaluation(card)
     return "\n".join(lines) + "\n"

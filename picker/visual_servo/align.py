@@ -23,7 +23,9 @@ the grid points within a tick of the least-squares step) is sent if the step is 
 ``fine_z`` standard errors); repeat. While the arm stands still the feature estimate is the
 running mean of the frames since it stopped (repeated measurements of a static scene),
 which is also what the stopping rule reads. An error over ``fine_exit_px`` returns to
-servoing. Alignment ends when ``hold_frames`` consecutive frames are within ``tol_px``.
+servoing. Alignment ends when ``hold_frames`` consecutive frames are within ``tol_px``, or
+at the tick floor: ``floor_frames`` frames at rest with no tick step worth taking and the
+averaged error within ``floor_tol_px`` (the best pose the arm can take is there).
 
 s* is planned from the square's estimated pose when the block is acquired, and planned
 once more when the error first falls under ``replan_px``: the estimate from close up and
@@ -72,7 +74,7 @@ from picker.visual_servo.align_result import (
 from picker.visual_servo.depth import square_depths, square_pose
 from picker.visual_servo.desired import DesiredFeatures, desired_features, with_rotation_of
 from picker.visual_servo.features import PointFeatures, normalized_from_pixels
-from picker.visual_servo.fine_phase import fine_goal
+from picker.visual_servo.fine_phase import at_tick_floor, fine_goal
 from picker.visual_servo.law_registry import make_law
 from picker.visual_servo.servo_law import JointActuation, LawSettings, ServoLaw
 from picker.visual_servo.ticks import same_ticks
@@ -319,6 +321,7 @@ class Aligner:
         # measurements of the same features: their running mean is the estimate.
         still = same_ticks(q_meas, lp.q_prev, self.tick) and same_ticks(q_meas, lp.q_cmd, self.tick)
         lp.rest = lp.rest + [meas] if (lp.fine and still) else [meas]
+        lp.floor = lp.floor and len(lp.rest) > 1
         meas = np.mean(lp.rest, axis=0)
         try:
             xy = normalized_from_pixels(self.camera_model, meas)
@@ -333,11 +336,11 @@ class Aligner:
             lp.replanned = True
             err_px = _rms(meas, lp.desired.pixels_px)
         lp.held = lp.held + 1 if (lp.replanned and err_px <= cfg.tol_px) else 0
-        if lp.held >= cfg.hold_frames:
+        floor = at_tick_floor(lp, cfg, err_px)
+        if lp.held >= cfg.hold_frames or floor:
             self._record(lp, meas, err_px, q_meas)
-            return self._result(
-                AlignOutcome.ALIGNED, f"RMS error <= {cfg.tol_px} px for {lp.held} frames"
-            )
+            held = f"RMS error <= {cfg.tol_px} px for {lp.held} frames"
+            return self._result(AlignOutcome.ALIGNED, held if lp.held >= cfg.hold_frames else floor)
         q_dot = self._command(lp, xy, meas, err_px, q_meas, still)
         lp.q_prev = q_meas
         self._record(lp, meas, err_px, q_meas, q_dot)
@@ -381,6 +384,7 @@ class Aligner:
                 if q_next is not None:
                     lp.q_cmd = q_next
                     self.arm.command_positions(lp.q_cmd)
+                lp.floor = q_next is None and len(lp.rest) >= cfg.floor_frames
             return q_dot
         if lp.desired is not self._law_goal:  # planned, replanned, turned or knocked off
             self.law.reset(PointFeatures(lp.desired.xy, lp.desired.Z))

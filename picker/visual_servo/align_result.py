@@ -76,6 +76,15 @@ class AlignConfig:
     # z 0.5 against 1: same medians of time, arm5's final error 0.224 px against 0.25
     fine_goal_px: float = 0.25
     fine_z: float = 0.5
+    # The tick floor: once floor_frames frames at rest have passed with no tick step worth
+    # taking (fine_phase.fine_tick_step held), an averaged error within floor_tol_px is as
+    # aligned as the arm can be. A 4-joint arm moves the image sideways with the waist
+    # alone, 0.75-1.3 px a tick at 0.24 m, so half a tick plus the error across it can
+    # stay over tol_px at the best pose it can take (bench align on arm4: 4 trials of 200
+    # held there at 0.54-0.6 px until the 10 s timeout); 0.8 px is half arm4's largest
+    # tick step plus the across error's 95th percentile.
+    floor_frames: int = 16
+    floor_tol_px: float = 0.8
     # Centroids corrected for the lens's distortion bias (picker.fiducials) in the loop's
     # tracking: off. (Acquisition always corrects: picker.fiducials.find_squares.)
     # Near the image centre, where s* lies, the bias is under 0.05 px; with it on, bench
@@ -88,6 +97,10 @@ class AlignConfig:
         check_law_name(self.law, "AlignConfig.law")
 
 
+#: The reason an alignment ended at the tick floor starts so (bench align counts them).
+FLOOR_REASON = "at the tick floor"
+
+
 class AlignError(PickerError):
     """Alignment could not start: no complete fiducial square in view."""
 
@@ -95,7 +108,7 @@ class AlignError(PickerError):
 class AlignOutcome(Enum):
     """How an alignment ended."""
 
-    ALIGNED = "aligned"  #: RMS error within tol_px for hold_frames frames
+    ALIGNED = "aligned"  #: RMS error within tol_px for hold_frames frames, or at the tick floor
     LOST = "lost"  #: a corner stayed missing for more than lost_frames_max frames
     TIMEOUT = "timeout"  #: not aligned within timeout_s
     UNREACHABLE = "unreachable"  #: no reachable camera pose shows the block as s* needs
@@ -162,6 +175,7 @@ class LoopState:
     fine: bool = False  # fine phase: the arm holds still, errors are averaged, tick steps
     rotation_matched: bool = False
     rest: list[np.ndarray] = field(default_factory=list)  # measurements since it stood still
+    floor: bool = False  # at rest floor_frames frames, and the fine phase took no tick step
 
     @property
     def phase(self) -> str:

@@ -22,13 +22,15 @@ import numpy as np
 
 from picker.camera import CameraModel
 from picker.kinematics import ArmModel
-from picker.visual_servo.align_result import AlignConfig, AlignResult, LoopState
+from picker.visual_servo.align_result import FLOOR_REASON, AlignConfig, AlignResult, LoopState
 from picker.visual_servo.desired import with_rotation_of
 from picker.visual_servo.features import stack
 from picker.visual_servo.interaction import estimate_interaction
 from picker.visual_servo.ticks import best_tick_goal, same_ticks
 
-__all__ = ["PHASES", "fine_goal", "fine_tick_step", "phase_durations", "rest_noise_px"]
+__all__ = [
+    "PHASES", "at_tick_floor", "fine_goal", "fine_tick_step", "phase_durations", "rest_noise_px",
+]  # fmt: skip
 
 #: The alignment's phases, in the order they come: servoing on the first plan of s*
 #: (``coarse``), servoing on the replanned s* (``servo``), tick steps at rest (``fine``).
@@ -118,6 +120,20 @@ def fine_goal(
         J, e, err_px, q, tick, (model.lower, model.upper), cfg.fine_damping, lp.rest,
         cfg.fine_goal_px, cfg.fine_z,
     )  # fmt: skip
+
+
+def at_tick_floor(lp: LoopState, cfg: AlignConfig, err_px: float) -> str:
+    """Why the alignment ends at the tick floor, or "" while it does not: the arm has
+    stood still ``cfg.floor_frames`` frames, the last decision held (no tick step worth
+    taking: :func:`fine_tick_step`) and the averaged error ``err_px`` is within
+    ``cfg.floor_tol_px``. The arm is then where the grid lets it be; waiting longer only
+    refines the estimate of an error it cannot reduce."""
+    if not (lp.floor and err_px <= cfg.floor_tol_px):
+        return ""
+    return (
+        f"{FLOOR_REASON}: RMS error {err_px:.3f} px over {len(lp.rest)} frames at rest, "
+        "no tick step predicted to reduce it"
+    )
 
 
 def phase_durations(result: AlignResult) -> dict[str, float]:

@@ -37,7 +37,8 @@ def best_tick_goal(
         damping: DLS damping of the least-squares step.
 
     Returns:
-        (n,) joint goal [rad], within the limits.
+        (n,) joint goal [rad] on the grid, within the limits (a limit between two ticks:
+        the tick inside it).
 
     Example:
         >>> tick = np.full(2, 0.01)
@@ -51,6 +52,9 @@ def best_tick_goal(
     centre = np.round(target / tick) * tick
     n = len(q)
     offsets = np.array(np.meshgrid(*[(-1, 0, 1)] * n, indexing="ij")).reshape(n, -1).T
-    corners = np.clip(centre + offsets * tick, lower, upper)
+    # a limit between two ticks: its inner tick (a goal past it the servo never reaches,
+    # and the fine phase would wait for it to arrive)
+    lo, hi = np.ceil(lower / tick - 1e-9) * tick, np.floor(upper / tick + 1e-9) * tick
+    corners = np.clip(centre + offsets * tick, lo, hi)
     pred = e[None, :] + (corners - q) @ J.T
     return corners[int(np.argmin(np.sum(pred**2, axis=1)))]
