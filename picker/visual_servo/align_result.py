@@ -80,7 +80,7 @@ class AlignConfig:
     # taking (fine_phase.fine_tick_step held), an averaged error within floor_tol_px is as
     # aligned as the arm can be. A 4-joint arm moves the image sideways with the waist
     # alone, 0.75-1.3 px a tick at 0.24 m, so half a tick plus the error across it can
-    # stay over tol_px at the best pose it can take (bench align on arm4: 4 trials of 200
+    # stay over tol_px at the best pose it can take (bench align on arm4: 3 trials of 200
     # held there at 0.52-0.6 px until the 10 s timeout); 0.8 px is about half arm4's largest
     # tick step (0.65 px) plus the median error across it (0.18 px on seeds 0-19).
     floor_frames: int = 16
