@@ -38,7 +38,7 @@ import numpy as np
 
 from picker.bench.align import BENCH_NOISE_PX
 from picker.bench.cycle import cycle_bounds, record_moves
-from picker.bench.trials import BENCH_PERTURBATION, perturbed_models, pixel_noise
+from picker.bench.trials import BENCH_PERTURBATION, pixel_noise, with_perturbed_beliefs
 from picker.interfaces import Rig, WorldSource
 from picker.paths import data_path, default_scene_path
 from picker.sim.scene import Scene, at_speed, load_scene
@@ -63,9 +63,7 @@ def _rig(scene: Scene, seed: int, arm: str | None, hil: bool, rng: np.random.Gen
     from picker.rigs.open import open_rig
 
     parts = rig_parts("hil" if hil else "sim", scene, seed, arm=arm)
-    assert parts.camera_model is not None  # rig_parts fills in the simulated camera's
-    model, camera = perturbed_models(parts.model, parts.camera_model, BENCH_PERTURBATION, rng)
-    return cast(TruthRig, open_rig(replace(parts, model=model, camera_model=camera)))
+    return cast(TruthRig, open_rig(with_perturbed_beliefs(parts, BENCH_PERTURBATION, rng)))
 
 
 def stacked_blocks(world: World) -> set[int]:

@@ -30,7 +30,7 @@ import numpy as np
 
 from picker.bench.align import BENCH_NOISE_PX
 from picker.bench.track import BASELINE_LAW, TrackRun
-from picker.bench.trials import BENCH_PERTURBATION, perturbed_models, pixel_noise
+from picker.bench.trials import BENCH_PERTURBATION, pixel_noise, with_perturbed_beliefs
 from picker.errors import PickerError
 from picker.paths import data_path
 from picker.sim.scene import Scene, at_speed, load_scene
@@ -100,9 +100,7 @@ def block_track_run(
     rng = np.random.default_rng(seed + 9_000_001)
     scene, xy = _start(scene, speed, duration, rng)
     parts = rig_parts("sim", scene, seed, arm=arm)
-    assert parts.camera_model is not None  # rig_parts fills in the simulated camera's
-    model, camera = perturbed_models(parts.model, parts.camera_model, BENCH_PERTURBATION, rng)
-    rig = open_sim_rig(replace(parts, model=model, camera_model=camera))
+    rig = open_sim_rig(with_perturbed_beliefs(parts, BENCH_PERTURBATION, rng))
     with rig:
         b = rig.world.blocks[0]
         b.T_world_block = block_pose(float(xy[0]), float(xy[1]), 0.0, b.side)

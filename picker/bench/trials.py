@@ -24,7 +24,7 @@ from picker.geometry import exp_twist
 from picker.interfaces import Frame
 from picker.kinematics import ArmModel
 from picker.paths import default_scene_path
-from picker.rigs.checks import rig_parts
+from picker.rigs.checks import CheckedRig, rig_parts
 from picker.rigs.open import open_sim_rig
 from picker.rigs.sim import SimRig
 from picker.sim.render import FrameTruth
@@ -71,6 +71,16 @@ def perturbed_models(
         [direction() * rng.uniform(0, p.mount_m), direction() * rng.uniform(0, p.mount_rad)]
     )
     return model.with_frame_offset("camera", exp_twist(xi)), cam
+
+
+def with_perturbed_beliefs(
+    parts: CheckedRig, p: Perturbation, rng: np.random.Generator
+) -> CheckedRig:
+    """``parts`` (:func:`~picker.rigs.checks.rig_parts`) with the controller believing
+    the arm and camera models :func:`perturbed_models` draws; the hardware unchanged."""
+    assert parts.camera_model is not None  # rig_parts fills in the simulated camera's
+    model, camera = perturbed_models(parts.model, parts.camera_model, p, rng)
+    return replace(parts, model=model, camera_model=camera)
 
 
 def scene_square_side(scene: Scene) -> float:

@@ -336,11 +336,13 @@ class Aligner:
             lp.replanned = True
             err_px = _rms(meas, lp.desired.pixels_px)
         lp.held = lp.held + 1 if (lp.replanned and err_px <= cfg.tol_px) else 0
-        floor = at_tick_floor(lp, cfg, err_px)
-        if lp.held >= cfg.hold_frames or floor:
+        if lp.held >= cfg.hold_frames:
+            done = f"RMS error <= {cfg.tol_px} px for {lp.held} frames"
+        else:
+            done = at_tick_floor(lp, cfg, err_px)
+        if done:
             self._record(lp, meas, err_px, q_meas)
-            held = f"RMS error <= {cfg.tol_px} px for {lp.held} frames"
-            return self._result(AlignOutcome.ALIGNED, held if lp.held >= cfg.hold_frames else floor)
+            return self._result(AlignOutcome.ALIGNED, done)
         q_dot = self._command(lp, xy, meas, err_px, q_meas, still)
         lp.q_prev = q_meas
         self._record(lp, meas, err_px, q_meas, q_dot)
