@@ -54,13 +54,17 @@ def bench_align(
     F, the hardware built off the controller's nominal calibration by F (module
     docstring). Success: the loop declares convergence within 10 sim seconds without
     losing the block. The final RMS error is measured on the renderer's true fiducial
-    centres against s*.
+    centres against s*: the final one (``final_rms_px_*``), whose shape the fine phase took
+    from the image where no joint motion can change it, and the one the models drew
+    (``final_rms_px_modelled_*``: the same, less that step; see
+    :func:`~picker.visual_servo.desired.with_shape_the_arm_can_show`).
     """
     cfg = align_config(law=law)  # the default scene's blocks
     mis = Miscalibration(miscalibrate) if miscalibrate is not None else None
     perturbation = BENCH_PERTURBATION if mis is None else Perturbation()
     ok: list[bool] = []
     rms, conv = [], []  # final true RMS [px] of every trial; time to aligned [s]
+    rms_modelled = []  # ... against s* as the models drew it
     phases: list[dict[str, float]] = []
     failed: list[int] = []
     reasons: Counter[str] = Counter()
@@ -83,6 +87,7 @@ def bench_align(
             continue
         ok.append(tr.result.converged)
         rms.append(tr.true_final_rms_px)
+        rms_modelled.append(tr.true_final_rms_modelled_px)
         if tr.result.converged:
             conv.append(tr.result.duration_s)
             phases.append(phase_durations(tr.result))
@@ -98,6 +103,7 @@ def bench_align(
     if progress:
         print(file=sys.stderr)
     finite = np.array([r for r in rms if math.isfinite(r)])
+    finite_modelled = np.array([r for r in rms_modelled if math.isfinite(r)])
     return {
         "arm": arm or "arm4",
         "law": law,
@@ -105,6 +111,8 @@ def bench_align(
         "success_rate": round(float(np.mean(ok)), 4),
         "final_rms_px_median": round(float(np.median(finite)), 4),
         "final_rms_px_p95": round(float(np.percentile(finite, 95)), 4),
+        "final_rms_px_modelled_median": round(float(np.median(finite_modelled)), 4),
+        "final_rms_px_modelled_p95": round(float(np.percentile(finite_modelled, 95)), 4),
         "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
         "phase_s_median": phase_medians(phases),
         "failures": dict(reasons),

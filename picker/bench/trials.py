@@ -98,11 +98,20 @@ def align_config(scene: str | Path | Scene | None = None, **options: Any) -> Ali
 
 @dataclass
 class Trial:
+    """One alignment trial and its score on the truth.
+
+    Attributes:
+        true_final_rms_px: the true fiducial centres at the end against the final s*.
+        true_final_rms_modelled_px: ... against s* before the fine phase took the shape the
+            arm can show from the image (``AlignResult.s_star_modelled_px``).
+    """
+
     result: AlignResult
     true_final_rms_px: float
     block_label: str
     rig: SimRig
     cycle_s: list[float]
+    true_final_rms_modelled_px: float = math.nan
 
 
 def _gt_mapping(truth: FrameTruth, corners_px: np.ndarray) -> tuple[int, np.ndarray]:
@@ -229,9 +238,14 @@ def _align_on(
     assert result.corner_identity is not None
     bi, mapping = _gt_mapping(truths[0], result.corner_identity)
     final_truth = truths[-1].blocks[bi]
-    true_rms = float(
-        np.sqrt(
-            np.mean(np.sum((final_truth.fiducials_px[mapping] - result.s_star_px) ** 2, axis=1))
-        )
-    )
-    return Trial(result, true_rms, final_truth.label, rig, aligner.cycle_s)
+    seen = final_truth.fiducials_px[mapping]
+    modelled = result.s_star_px if result.s_star_modelled_px is None else result.s_star_modelled_px
+    return Trial(
+        result, _rms_px(seen, result.s_star_px), final_truth.label, rig, aligner.cycle_s,
+        _rms_px(seen, modelled),
+    )  # fmt: skip
+
+
+def _rms_px(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS distance [px] between corresponding rows of two N x 2 point sets."""
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))

@@ -321,6 +321,8 @@ class Aligner:
         # measurements of the same features: their running mean is the estimate.
         still = same_ticks(q_meas, lp.q_prev, self.tick) and same_ticks(q_meas, lp.q_cmd, self.tick)
         lp.rest = lp.rest + [meas] if (lp.fine and still) else [meas]
+        if lp.fine and still:
+            lp.fine_rest.append(meas)
         lp.floor = lp.floor and len(lp.rest) > 1
         meas = np.mean(lp.rest, axis=0)
         try:
@@ -372,6 +374,7 @@ class Aligner:
         q_dot = np.zeros(len(q_meas))
         if lp.fine and err_px > cfg.fine_exit_px:
             lp.fine = False  # knocked off: servo again from where the arm is
+            lp.fine_rest = []
             lp.q_cmd = q_meas.copy()
             self._law_goal = None  # with the law reset: its state predates the fine phase
         elif not lp.fine and lp.replanned and err_px <= cfg.fine_enter_px:

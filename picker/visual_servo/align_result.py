@@ -85,6 +85,14 @@ class AlignConfig:
     # tick step (0.65 px) plus the median error across it (0.18 px on seeds 0-19).
     floor_frames: int = 16
     floor_tol_px: float = 0.8
+    # For an arm without wrist roll (a yaw-free s*), the fine phase takes from the image the
+    # part of s* that no joint motion can change (desired.with_shape_the_arm_can_show): s*
+    # is drawn through the controller's models from the pose its IK found with the rotation
+    # left free, and where the models are off no pose of 4 joints shows that shape (bench
+    # align on arm4, seeds 0-44: a median 0.115 px of the final error was of that part).
+    # Not for a full s* (arm5): there the step measured worse, 0.247 px median against
+    # 0.235 on seeds 0-19, its shape being within the image's noise of one the arm shows.
+    shape_from_image: bool = True
     # Centroids corrected for the lens's distortion bias (picker.fiducials) in the loop's
     # tracking: off. (Acquisition always corrects: picker.fiducials.find_squares.)
     # Near the image centre, where s* lies, the bias is under 0.05 px; with it on, bench
@@ -133,6 +141,9 @@ class AlignResult:
         outcome: how it ended.
         reason: the details, for people (``"corners [2] missing for 6 frames"``).
         s_star_px: 4 x 2 desired pixels at the end (nan when nothing was planned).
+        s_star_modelled_px: 4 x 2 s* before the fine phase took the shape the arm can show
+            from the image (:func:`~picker.visual_servo.desired.with_shape_the_arm_can_show`);
+            ``s_star_px`` when it never did.
         steps: one per control cycle.
         corner_identity: the acquisition corners (4 x 2), for bookkeeping.
     """
@@ -144,6 +155,7 @@ class AlignResult:
     t_start: float
     t_end: float
     corner_identity: np.ndarray | None = None
+    s_star_modelled_px: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -175,6 +187,12 @@ class LoopState:
     fine: bool = False  # fine phase: the arm holds still, errors are averaged, tick steps
     rotation_matched: bool = False
     rest: list[np.ndarray] = field(default_factory=list)  # measurements since it stood still
+    # every measurement at rest since the fine phase began, over all its stops: the estimate
+    # of the part of the error no joint motion changes (desired.with_shape_the_arm_can_show)
+    fine_rest: list[np.ndarray] = field(default_factory=list)
+    # s* before the fine phase took its shape from the image (its rotation taken, for an arm
+    # without wrist roll): what the models alone say the aligned square looks like
+    modelled: DesiredFeatures | None = None
     floor: bool = False  # at rest floor_frames frames, and the fine phase took no tick step
 
     @property
@@ -184,7 +202,8 @@ class LoopState:
 
     def result(self, outcome: AlignOutcome, reason: str, t_end: float) -> AlignResult:
         """The alignment's result, ended at ``t_end`` [s]."""
+        modelled = self.desired if self.modelled is None else self.modelled
         return AlignResult(
             outcome, reason, self.desired.pixels_px, self.steps, self.t0, t_end,
-            self.square.corners_px,
+            self.square.corners_px, modelled.pixels_px,
         )  # fmt: skip

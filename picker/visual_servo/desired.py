@@ -186,3 +186,59 @@ def with_rotation_of(
     px = c_s + a @ np.array([[c, s], [-s, c]])
     xy = camera.normalize(px)
     return DesiredFeatures(px, xy, desired.Z, desired.q, desired.T_base_camera, desired.yaw_free)
+
+
+def with_shape_the_arm_can_show(
+    desired: DesiredFeatures, camera: CameraModel, J: np.ndarray, frames_px: np.ndarray
+) -> DesiredFeatures:
+    """s* plus the part of the error ``s - s*`` that no joint motion can change.
+
+    s* is drawn through the controller's models. Where they are off (a focal length 3 %
+    out, a camera mount turned 2 deg), s* is a shape that no camera pose shows, and the
+    error keeps a residual whatever the arm does. Near s* the image moves by ``J dq`` for a
+    joint step ``dq``, so the error splits into ``P e``, in the range of the feature
+    Jacobian ``J`` (what the arm can cancel), and ``u = (I - P) e`` (what it cannot), with
+    ``P = U U^T`` from the thin SVD ``J = U S V^T``. Over ``n`` frames ``u`` is the mean
+    ``u_bar`` of each frame's ``(I - P) e_k`` (the arm's steps between them lie in the range
+    of ``J`` and drop out), and the image's noise is in it, ``tr(var u_k) / n`` of its
+    squared norm. So ``u_bar`` is shrunk by the fraction of it that is not noise::
+
+        s*' = s* + w u_bar,   w = max(0, 1 - tr(var u_k) / (n ||u_bar||^2))
+
+    ``s - s*'`` is then all reachable where the models are off (w near 1), and ``s*'`` is
+    ``s*`` where they are not (w near 0: noise alone is not taken as a shape). Its centre,
+    depth and (with a wrist roll) rotation stay the models'. Fewer than 2 frames: ``s*``.
+
+    Args:
+        J: m x n feature Jacobian (``L eJe``) at the arm's pose, normalized units per rad,
+            rows in :func:`~picker.visual_servo.features.stack` order.
+        frames_px: k x 4 x 2 features seen (distorted pixels), corresponding to
+            ``desired.pixels_px``: every frame at rest since the fine phase began.
+
+    Example:
+        >>> cam = CameraModel(np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]),
+        ...                   np.zeros(5), 640, 480)
+        >>> d = DesiredFeatures(cam.project(np.c_[np.full((4, 2), 0.0), np.ones(4)]),
+        ...                     np.zeros((4, 2)), np.ones(4), np.zeros(1), np.eye(4))
+        >>> J = np.tile([1.0, 0.0], 4)[:, None]  # one joint: all points move along x
+        >>> seen = cam.project(np.c_[[[0.01, 0.0], [0.0, 0.002], [0, 0], [0, 0]], np.ones(4)])
+        >>> np.round(with_shape_the_arm_can_show(d, cam, J, [seen, seen]).pixels_px - 320,
+        ...          2)[:, 0]  # noiseless: the x shape and point 1's y, not the mean x
+        array([ 3.75, -1.25, -1.25, -1.25])
+    """
+    frames = np.asarray(frames_px, float).reshape(-1, 4, 2)
+    n = len(frames)
+    if n < 2:
+        return desired
+    U, sv, _ = np.linalg.svd(np.asarray(J, float), full_matrices=False)
+    rank = int(np.sum(sv > 1e-12 * sv.max())) if sv.size else 0
+    U = U[:, :rank]
+    e = (camera.normalize(frames.reshape(-1, 2)).reshape(n, 4, 2) - desired.xy).reshape(n, -1)
+    u = e - (e @ U) @ U.T
+    u_bar = u.mean(axis=0)
+    energy = float(u_bar @ u_bar)
+    noise = float(np.sum(np.var(u, axis=0, ddof=1))) / n
+    w = max(0.0, 1.0 - noise / energy) if energy > 0 else 0.0
+    xy = desired.xy + w * u_bar.reshape(-1, 2)
+    px = camera.project(np.c_[xy, np.ones(len(xy))])
+    return DesiredFeatures(px, xy, desired.Z, desired.q, desired.T_base_camera, desired.yaw_free)

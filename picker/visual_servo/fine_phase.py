@@ -23,7 +23,7 @@ import numpy as np
 from picker.camera import CameraModel
 from picker.kinematics import ArmModel
 from picker.visual_servo.align_result import FLOOR_REASON, AlignConfig, AlignResult, LoopState
-from picker.visual_servo.desired import with_rotation_of
+from picker.visual_servo.desired import with_rotation_of, with_shape_the_arm_can_show
 from picker.visual_servo.features import stack
 from picker.visual_servo.interaction import estimate_interaction
 from picker.visual_servo.ticks import best_tick_goal, same_ticks
@@ -106,16 +106,23 @@ def fine_goal(
 
     ``xy``, ``Z`` and ``meas`` (px) are the averaged features, ``q`` the joint readings,
     ``model`` and ``camera`` the controller's models. A yaw-free s* first takes the
-    rotation the averaged image shows (at rest next to s*, it shows the final one best).
+    rotation the averaged image shows (at rest next to s*, it shows the final one best),
+    and (``cfg.shape_from_image``) the shape the arm can show, from every frame at rest
+    since the fine phase began
+    (:func:`~picker.visual_servo.desired.with_shape_the_arm_can_show`).
     """
     if lp.desired.yaw_free and not lp.rotation_matched:
         lp.desired = with_rotation_of(lp.desired, camera, meas)
         lp.rotation_matched = True
     d = lp.desired
     L = estimate_interaction(cfg.interaction, xy, Z, d.xy, d.Z)
+    J = L @ model.jacobian(q, "camera", "local")
+    if cfg.shape_from_image and d.yaw_free:
+        if lp.modelled is None:
+            lp.modelled = d
+        d = lp.desired = with_shape_the_arm_can_show(lp.modelled, camera, J, lp.fine_rest)
     e = stack(xy) - stack(d.xy)
     err_px = float(np.sqrt(np.mean(np.sum((meas - d.pixels_px) ** 2, axis=1))))
-    J = L @ model.jacobian(q, "camera", "local")
     return fine_tick_step(
         J, e, err_px, q, tick, (model.lower, model.upper), cfg.fine_damping, lp.rest,
         cfg.fine_goal_px, cfg.fine_z,
