@@ -85,13 +85,13 @@ class AlignConfig:
     # tick step (0.65 px) plus the median error across it (0.18 px on seeds 0-19).
     floor_frames: int = 16
     floor_tol_px: float = 0.8
-    # For an arm without wrist roll (a yaw-free s*), the fine phase takes from the image the
-    # part of s* that no joint motion can change (desired.with_shape_the_arm_can_show): s*
-    # is drawn through the controller's models from the pose its IK found with the rotation
-    # left free, and where the models are off no pose of 4 joints shows that shape (bench
-    # align on arm4, seeds 0-44: a median 0.115 px of the final error was of that part).
-    # Not for a full s* (arm5): there the step measured worse, 0.247 px median against
-    # 0.235 on seeds 0-19, its shape being within the image's noise of one the arm shows.
+    # For an arm without wrist roll, the fine phase takes from the image the part of s*
+    # that no joint motion can change (desired.with_shape_the_arm_can_show): s* is drawn
+    # through the controller's models from the pose its IK found with the rotation left
+    # free, and where the models are off no pose of 4 joints shows that shape (bench align
+    # on arm4, seeds 0-44: a median 0.115 px of the final error was of that part). Not for
+    # arm5, even on its yaw-free plans (a block near the base): there the step measured
+    # worse, 0.247 px median against 0.235 on seeds 0-19.
     shape_from_image: bool = True
     # Centroids corrected for the lens's distortion bias (picker.fiducials) in the loop's
     # tracking: off. (Acquisition always corrects: picker.fiducials.find_squares.)

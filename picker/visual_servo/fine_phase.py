@@ -117,7 +117,7 @@ def fine_goal(
     d = lp.desired
     L = estimate_interaction(cfg.interaction, xy, Z, d.xy, d.Z)
     J = L @ model.jacobian(q, "camera", "local")
-    if cfg.shape_from_image and d.yaw_free:
+    if cfg.shape_from_image and d.yaw_free and not model.has_wrist_roll:
         if lp.modelled is None:
             lp.modelled = d
         d = lp.desired = with_shape_the_arm_can_show(lp.modelled, camera, J, lp.fine_rest)
