@@ -108,16 +108,19 @@ def test_a_tick_goal_at_a_limit_between_ticks_is_the_tick_inside_it() -> None:
 
 
 @pytest.mark.parametrize(
-    ("seed", "floor"),
-    [(164, False), (54, True)],
+    ("seed", "floor", "shape"),
+    [(164, False, True), (54, True, False), (54, False, True)],
 )
-def test_arm4_bench_trials_that_timed_out_now_align(seed: int, floor: bool) -> None:
+def test_arm4_bench_trials_that_timed_out_now_align(seed: int, floor: bool, shape: bool) -> None:
     """The 4 timeouts of bench align's 200 arm4 trials: seed 164 waited on a goal past the
     wrist's limit (the grid fix above); seed 54 held at its tick floor (no tick step worth
-    taking) over tol_px and now ends there, within floor_tol_px, the figure saying so."""
+    taking) over tol_px and, with s* as the models drew it (``shape_from_image`` off), ends
+    there, within floor_tol_px, the figure saying so. With s* in the shape the arm can
+    show (the default) it aligns within tol_px: 0.49 px true against that s*, 0.60 px
+    against the models'."""
     from picker.visual_servo.align_result import FLOOR_REASON
 
-    cfg = align_config()
+    cfg = align_config(shape_from_image=shape)
     tr = run_trial(
         seed, arm="arm4", config=cfg, noise_px=BENCH_NOISE_PX,
         perturbation=BENCH_PERTURBATION, start_jitter=BENCH_START_JITTER,
