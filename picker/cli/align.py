@@ -238,6 +238,7 @@ def cmd_align(args: argparse.Namespace) -> int:
         "duration_s": round(r.duration_s, 3),
         "final_error_px": round(r.final_error_px, 4),
         "true_final_rms_px": round(tr.true_final_rms_px, 4),
+        "true_final_rms_modelled_px": round(tr.true_final_rms_modelled_px, 4),
         "figure": str(out),
     }
     if args.json:
@@ -247,6 +248,8 @@ def cmd_align(args: argparse.Namespace) -> int:
         when = f"after {r.duration_s:.2f} s ({len(r.steps)} frames)"
         print(f"{state} on the {tr.block_label} block {when}: {r.reason}")
         err = f"{r.final_error_px:.3f} px measured, {tr.true_final_rms_px:.3f} px true"
+        if tr.true_final_rms_modelled_px != tr.true_final_rms_px:
+            err += f" ({tr.true_final_rms_modelled_px:.3f} px against the models' s*)"
         print(f"final RMS error {err}; figure {out}")
     return 0 if r.converged else 1
 

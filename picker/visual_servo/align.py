@@ -29,7 +29,10 @@ averaged error within ``floor_tol_px`` (the best pose the arm can take is there)
 
 s* is planned from the square's estimated pose when the block is acquired, and planned
 once more when the error first falls under ``replan_px``: the estimate from close up and
-nearly overhead is better than from the survey pose.
+nearly overhead is better than from the survey pose. On an arm without wrist roll the fine
+phase then takes from the image what of s* the arm cannot show: the rotation, and the part
+of the shape no joint motion changes (``shape_from_image``; the result keeps the models'
+s* too, ``AlignResult.s_star_modelled_px``).
 
 The servo phase runs any :class:`~picker.visual_servo.servo_law.ServoLaw` on the joints
 (``AlignConfig.law`` names one in the registry, IBVS by default, or the caller passes one),
