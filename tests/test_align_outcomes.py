@@ -77,6 +77,25 @@ def test_pbvs_converges(arm: str) -> None:
     assert tr.true_final_rms_px <= 0.5
 
 
+def test_pbvs_on_four_joints_puts_position_first() -> None:
+    """bench align --law pbvs, arm4 seed 0 (0.3 px noise, perturbed models): with metres
+    and radians weighed one for one the 4 joints stalled 9.6 px off the block until the
+    10 s timeout; with the rotation rows at PBVS_ROTATION_WEIGHT_M it aligns."""
+    from picker.bench.align import BENCH_NOISE_PX, BENCH_START_JITTER
+    from picker.bench.trials import BENCH_PERTURBATION
+
+    tr = run_trial(
+        0, arm="arm4", config=align_config(law="pbvs"), noise_px=BENCH_NOISE_PX,
+        perturbation=BENCH_PERTURBATION, start_jitter=BENCH_START_JITTER,
+    )  # fmt: skip
+    try:
+        assert tr.result.outcome is AlignOutcome.ALIGNED, tr.result.reason
+        assert tr.result.duration_s < 3.0
+        assert tr.true_final_rms_px < 0.5
+    finally:
+        tr.rig.close()
+
+
 def test_law_is_validated() -> None:
     with pytest.raises(ValueError, match="unknown alignment law 'vbs'"):
         align_config(law="vbs")

@@ -6,7 +6,11 @@ IBVS (seed 004, "basic kinematics controller")::
 
 PBVS on ``s = (c*t_c, theta u)``, ``s* = 0``, both poses from the square's corners (IPPE)::
 
-    v = -lambda (L J(q))^+ (c*t_c, theta u)    L = [[c*R_c, 0], [0, I]]
+    v = -lambda (W L J(q))^+ W (c*t_c, theta u)    L = [[c*R_c, 0], [0, I]]
+    W = diag(1, 1, 1, w, w, w)                     w = PBVS_ROTATION_WEIGHT_M [m/rad]
+
+(``W`` changes nothing where the 6 rows can all be met, the free camera; see
+:data:`PBVS_ROTATION_WEIGHT_M` for an arm with fewer joints.)
 
 ``J(q)`` is the actuation's camera Jacobian (the identity for the free camera). Both have one
 fixed point, ``s = s*`` (zero command), and make ``e`` decrease as ``exp(-lambda t)`` while
@@ -28,13 +32,24 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import numpy as np
+
 from picker.arrays import F64
 from picker.visual_servo.features import PointFeatures
 from picker.visual_servo.interaction import estimate_interaction
 from picker.visual_servo.pose_task import pbvs_error
 from picker.visual_servo.servo_law import Actuation, LawSettings
 
-__all__ = ["IbvsLaw", "PbvsLaw", "PointLaw"]
+__all__ = ["PBVS_ROTATION_WEIGHT_M", "IbvsLaw", "PbvsLaw", "PointLaw"]
+
+#: PBVS's ``theta u`` rows weigh this much [m/rad] against its ``c*t_c`` rows. With fewer
+#: than 6 joints (arm4: 4, arm5: 5) the 6 rows cannot all be met, and an unweighted least-
+#: squares step trades metres against radians one for one: the 1-2 deg that a mount error
+#: or the square's estimated tilt leaves in ``theta u`` outweighs millimetres of position,
+#: and the camera stalls off the block (bench align --law pbvs on arm4, 20 trials: 8
+#: timeouts, 9.6 px off on seed 0). At 0.05 the position comes first and the rotation takes
+#: what the joints have left: 20/20 (module docstring's ``W``).
+PBVS_ROTATION_WEIGHT_M = 0.05
 
 
 class PointLaw:
@@ -101,6 +116,7 @@ class PbvsLaw(PointLaw):
             raise RuntimeError("pbvs law: command() before reset(s_star)")
         assert self.settings.square_side is not None
         e, L = pbvs_error(features.xy, self.s_star.xy, self.settings.square_side)
+        w = np.r_[np.ones(3), np.full(3, PBVS_ROTATION_WEIGHT_M)]
         return self.actuation.proportional(
-            L, e, self.settings.gain, q, q if q_cmd is None else q_cmd
+            w[:, None] * L, w * e, self.settings.gain, q, q if q_cmd is None else q_cmd
         )
