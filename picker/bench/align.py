@@ -20,8 +20,14 @@ import numpy as np
 
 from picker.bench.baseline import hsv_components_ms
 from picker.bench.miscalibration import Miscalibration, miscalibration_rng
-from picker.bench.trials import BENCH_PERTURBATION, Perturbation, align_config, run_trial
-from picker.visual_servo.align import AlignError
+from picker.bench.trials import (
+    BENCH_PERTURBATION,
+    Perturbation,
+    Trial,
+    align_config,
+    run_trial,
+)
+from picker.visual_servo.align import AlignConfig, AlignError
 from picker.visual_servo.fine_phase import PHASES, phase_durations
 from picker.visual_servo.law_registry import LAW_NAMES
 
@@ -69,17 +75,8 @@ def bench_align(
     failed: list[int] = []
     reasons: Counter[str] = Counter()
     for i in range(trials):
-        truth = None if mis is None else partial(mis.truth, rng=miscalibration_rng(seed + i))
         try:
-            tr = run_trial(
-                seed + i,
-                arm=arm,
-                config=cfg,
-                noise_px=BENCH_NOISE_PX,
-                perturbation=perturbation,
-                start_jitter=BENCH_START_JITTER,
-                truth=truth,
-            )
+            tr = _trial(seed + i, arm, cfg, perturbation, mis)
         except AlignError as e:  # no block in view, or none the arm can align on
             ok.append(False)
             reasons[str(e).split(":")[0]] += 1
@@ -102,17 +99,13 @@ def bench_align(
             )
     if progress:
         print(file=sys.stderr)
-    finite = np.array([r for r in rms if math.isfinite(r)])
-    finite_modelled = np.array([r for r in rms_modelled if math.isfinite(r)])
     return {
         "arm": arm or "arm4",
         "law": law,
         "trials": trials,
         "success_rate": round(float(np.mean(ok)), 4),
-        "final_rms_px_median": round(float(np.median(finite)), 4),
-        "final_rms_px_p95": round(float(np.percentile(finite, 95)), 4),
-        "final_rms_px_modelled_median": round(float(np.median(finite_modelled)), 4),
-        "final_rms_px_modelled_p95": round(float(np.percentile(finite_modelled, 95)), 4),
+        **_error_stats("final_rms_px", rms),
+        **_error_stats("final_rms_px_modelled", rms_modelled),
         "converge_s_median": round(float(np.median(conv)), 3) if conv else None,
         "phase_s_median": phase_medians(phases),
         "failures": dict(reasons),
@@ -124,6 +117,27 @@ def bench_align(
         "miscalibration": None if mis is None else mis.as_dict(),
         "desired_height_m": cfg.height,
         "desired_height_no_roll_m": cfg.yaw_free_height,
+    }
+
+
+def _trial(
+    seed: int, arm: str | None, cfg: AlignConfig, p: Perturbation, mis: Miscalibration | None
+) -> Trial:
+    """One of bench align's trials: the controller's models perturbed by ``p``, or the
+    hardware built off them by ``mis``."""
+    truth = None if mis is None else partial(mis.truth, rng=miscalibration_rng(seed))
+    return run_trial(
+        seed, arm=arm, config=cfg, noise_px=BENCH_NOISE_PX, perturbation=p,
+        start_jitter=BENCH_START_JITTER, truth=truth,
+    )  # fmt: skip
+
+
+def _error_stats(name: str, errors: list[float]) -> dict[str, float]:
+    """``{name}_median`` and ``{name}_p95`` of the finite ``errors`` [px], 4 decimals."""
+    finite = np.array([r for r in errors if math.isfinite(r)])
+    return {
+        f"{name}_median": round(float(np.median(finite)), 4),
+        f"{name}_p95": round(float(np.percentile(finite, 95)), 4),
     }
 
 

@@ -29,10 +29,8 @@ averaged error within ``floor_tol_px`` (the best pose the arm can take is there)
 
 s* is planned from the square's estimated pose when the block is acquired, and planned
 once more when the error first falls under ``replan_px``: the estimate from close up and
-nearly overhead is better than from the survey pose. On an arm without wrist roll the fine
-phase then takes from the image what of s* the arm cannot show: the rotation, and the part
-of the shape no joint motion changes (``shape_from_image``; the result keeps the models'
-s* too, ``AlignResult.s_star_modelled_px``).
+nearly overhead is better than from the survey pose (for the fine phase's changes to it,
+:func:`~picker.visual_servo.fine_phase.fine_goal`).
 
 The servo phase runs any :class:`~picker.visual_servo.servo_law.ServoLaw` on the joints
 (``AlignConfig.law`` names one in the registry, IBVS by default, or the caller passes one),
@@ -323,11 +321,7 @@ class Aligner:
         # While the arm stands still the scene is static, so frames are repeated
         # measurements of the same features: their running mean is the estimate.
         still = same_ticks(q_meas, lp.q_prev, self.tick) and same_ticks(q_meas, lp.q_cmd, self.tick)
-        lp.rest = lp.rest + [meas] if (lp.fine and still) else [meas]
-        if lp.fine and still:
-            lp.fine_rest.append(meas)
-        lp.floor = lp.floor and len(lp.rest) > 1
-        meas = np.mean(lp.rest, axis=0)
+        meas = lp.measured(meas, still)
         try:
             xy = normalized_from_pixels(self.camera_model, meas)
         except ValueError:

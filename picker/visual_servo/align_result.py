@@ -200,6 +200,16 @@ class LoopState:
         """The phase now (:data:`picker.visual_servo.fine_phase.PHASES`)."""
         return "fine" if self.fine else ("servo" if self.replanned else "coarse")
 
+    def measured(self, meas: np.ndarray, still: bool) -> np.ndarray:
+        """Take one frame's features (4 x 2 px); returns the estimate: the running mean of
+        the frames at rest while the fine phase holds the arm ``still``, else ``meas``."""
+        at_rest = self.fine and still
+        self.rest = self.rest + [meas] if at_rest else [meas]
+        if at_rest:
+            self.fine_rest.append(meas)
+        self.floor = self.floor and len(self.rest) > 1
+        return np.mean(self.rest, axis=0)
+
     def result(self, outcome: AlignOutcome, reason: str, t_end: float) -> AlignResult:
         """The alignment's result, ended at ``t_end`` [s]."""
         modelled = self.desired if self.modelled is None else self.modelled
