@@ -91,7 +91,7 @@ class AlignConfig:
     # free, and where the models are off no pose of 4 joints shows that shape (bench align
     # on arm4, seeds 0-44: a median 0.115 px of the final error was of that part). Not for
     # arm5, even on its yaw-free plans (a block near the base): there the step measured
-    # worse, 0.247 px median against 0.235 on seeds 0-19.
+    # worse: 0.247 px median on seeds 0-19 against 0.224 without it.
     shape_from_image: bool = True
     # Centroids corrected for the lens's distortion bias (picker.fiducials) in the loop's
     # tracking: off. (Acquisition always corrects: picker.fiducials.find_squares.)
