@@ -130,3 +130,29 @@ def test_the_aligner_changes_only_what_the_arm_cannot(arm: str, seed: int) -> No
         assert tr.true_final_rms_px < 0.35
     finally:
         rig.close()
+
+
+def test_a_knock_off_the_fine_phase_gives_back_the_models_s_star() -> None:
+    """Knocked off (the error over fine_exit_px), the shape taken from that fine phase's
+    frames goes with them: the servo phase and the next fine phase start from the models'
+    s*, so the next shape step is not taken on top of the last."""
+    from dataclasses import replace
+
+    from picker.rigs.checks import rig_parts
+    from picker.rigs.open import open_sim_rig
+    from picker.visual_servo.align import Aligner
+
+    with open_sim_rig(rig_parts("sim", None, 3)) as rig:
+        aligner = Aligner.from_rig(rig, align_config(rig.scene))
+        assert aligner.start(rig.camera.read()) is None
+        lp = aligner._loop
+        assert lp is not None
+        modelled = lp.desired
+        lp.modelled = modelled
+        lp.desired = replace(modelled, pixels_px=modelled.pixels_px + 0.3)  # a shape taken
+        meas = lp.square.corners_px
+        lp.fine, lp.replanned, lp.fine_rest = True, True, [meas] * 6
+        xy = normalized_from_pixels(aligner.camera_model, meas)
+        aligner._command(lp, xy, meas, 30.0, rig.arm.read_positions(), still=False)
+        assert not lp.fine and lp.fine_rest == []
+        assert lp.desired is modelled and lp.modelled is None

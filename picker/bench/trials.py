@@ -36,6 +36,7 @@ from picker.visual_servo.align import (
     AlignResult,
     fiducial_square_side,
 )
+from picker.visual_servo.features import rms_distance
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,7 @@ class Trial:
     block_label: str
     rig: SimRig
     cycle_s: list[float]
-    true_final_rms_modelled_px: float = math.nan
+    true_final_rms_modelled_px: float
 
 
 def _gt_mapping(truth: FrameTruth, corners_px: np.ndarray) -> tuple[int, np.ndarray]:
@@ -241,11 +242,6 @@ def _align_on(
     seen = final_truth.fiducials_px[mapping]
     modelled = result.s_star_px if result.s_star_modelled_px is None else result.s_star_modelled_px
     return Trial(
-        result, _rms_px(seen, result.s_star_px), final_truth.label, rig, aligner.cycle_s,
-        _rms_px(seen, modelled),
+        result, rms_distance(seen, result.s_star_px), final_truth.label, rig, aligner.cycle_s,
+        rms_distance(seen, modelled),
     )  # fmt: skip
-
-
-def _rms_px(a: np.ndarray, b: np.ndarray) -> float:
-    """RMS distance [px] between corresponding rows of two N x 2 point sets."""
-    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))

@@ -74,7 +74,7 @@ from picker.visual_servo.align_result import (
 )
 from picker.visual_servo.depth import square_depths, square_pose
 from picker.visual_servo.desired import DesiredFeatures, desired_features, with_rotation_of
-from picker.visual_servo.features import PointFeatures, normalized_from_pixels
+from picker.visual_servo.features import PointFeatures, normalized_from_pixels, rms_distance
 from picker.visual_servo.fine_phase import at_tick_floor, fine_goal
 from picker.visual_servo.law_registry import make_law
 from picker.visual_servo.servo_law import JointActuation, LawSettings, ServoLaw
@@ -89,10 +89,6 @@ __all__ = [
     "Aligner",
     "fiducial_square_side",
 ]
-
-
-def _rms(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
 
 
 class Aligner:
@@ -326,14 +322,14 @@ class Aligner:
             xy = normalized_from_pixels(self.camera_model, meas)
         except ValueError:
             return self._result(AlignOutcome.LEFT_IMAGE, "a corner left the camera model's domain")
-        err_px = _rms(meas, lp.desired.pixels_px)
+        err_px = rms_distance(meas, lp.desired.pixels_px)
         if not lp.replanned and err_px < cfg.replan_px:
             with contextlib.suppress(UnreachableError):  # else keep the first plan
                 lp.desired = self.plan(xy, q_meas)
             if lp.desired.yaw_free:
                 lp.desired = with_rotation_of(lp.desired, self.camera_model, meas)
             lp.replanned = True
-            err_px = _rms(meas, lp.desired.pixels_px)
+            err_px = rms_distance(meas, lp.desired.pixels_px)
         lp.held = lp.held + 1 if (lp.replanned and err_px <= cfg.tol_px) else 0
         if lp.held >= cfg.hold_frames:
             done = f"RMS error <= {cfg.tol_px} px for {lp.held} frames"
@@ -370,8 +366,7 @@ class Aligner:
         Z = np.full(4, float(np.mean(square_depths(xy, self.side))))
         q_dot = np.zeros(len(q_meas))
         if lp.fine and err_px > cfg.fine_exit_px:
-            lp.fine = False  # knocked off: servo again from where the arm is
-            lp.fine_rest = []
+            lp.leave_fine()  # knocked off: servo again from where the arm is
             lp.q_cmd = q_meas.copy()
             self._law_goal = None  # with the law reset: its state predates the fine phase
         elif not lp.fine and lp.replanned and err_px <= cfg.fine_enter_px:

@@ -210,6 +210,14 @@ class LoopState:
         self.floor = self.floor and len(self.rest) > 1
         return np.mean(self.rest, axis=0)
 
+    def leave_fine(self) -> None:
+        """Knocked off the fine phase: its frames at rest go, and s* is the models' again
+        (the next fine phase takes the rotation and the shape from its own frames)."""
+        self.fine = False
+        self.fine_rest = []
+        if self.modelled is not None:
+            self.desired, self.modelled = self.modelled, None
+
     def result(self, outcome: AlignOutcome, reason: str, t_end: float) -> AlignResult:
         """The alignment's result, ended at ``t_end`` [s]."""
         modelled = self.desired if self.modelled is None else self.modelled

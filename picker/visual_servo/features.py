@@ -23,7 +23,9 @@ from numpy.typing import ArrayLike
 from picker.arrays import F64
 from picker.camera import CameraModel
 
-__all__ = ["PointFeatures", "feature_error", "normalized_from_pixels", "stack", "unstack"]
+__all__ = [
+    "PointFeatures", "feature_error", "normalized_from_pixels", "rms_distance", "stack", "unstack",
+]  # fmt: skip
 
 
 def _points(a: ArrayLike, dim: int, name: str) -> F64:
@@ -58,6 +60,18 @@ def unstack(s: ArrayLike) -> F64:
     if s.size == 0 or s.size % 2:
         raise ValueError(f"a point feature vector has an even, positive length, got {s.size}")
     return s.reshape(-1, 2).copy()
+
+
+def rms_distance(a: ArrayLike, b: ArrayLike) -> float:
+    """RMS distance between corresponding points of two N x 2 sets (the alignment's error
+    in pixels when both are pixels).
+
+    Example:
+        >>> rms_distance([[0.0, 0.0], [3.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]])  # 0 and 5
+        3.5355339059327378
+    """
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
 def feature_error(s: ArrayLike, s_star: ArrayLike) -> F64:

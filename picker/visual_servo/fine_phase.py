@@ -24,7 +24,7 @@ from picker.camera import CameraModel
 from picker.kinematics import ArmModel
 from picker.visual_servo.align_result import FLOOR_REASON, AlignConfig, AlignResult, LoopState
 from picker.visual_servo.desired import with_rotation_of, with_shape_the_arm_can_show
-from picker.visual_servo.features import stack
+from picker.visual_servo.features import rms_distance, stack
 from picker.visual_servo.interaction import estimate_interaction
 from picker.visual_servo.ticks import best_tick_goal, same_ticks
 
@@ -122,7 +122,7 @@ def fine_goal(
             lp.modelled = d
         d = lp.desired = with_shape_the_arm_can_show(lp.modelled, camera, J, lp.fine_rest)
     e = stack(xy) - stack(d.xy)
-    err_px = float(np.sqrt(np.mean(np.sum((meas - d.pixels_px) ** 2, axis=1))))
+    err_px = rms_distance(meas, d.pixels_px)
     return fine_tick_step(
         J, e, err_px, q, tick, (model.lower, model.upper), cfg.fine_damping, lp.rest,
         cfg.fine_goal_px, cfg.fine_z,

@@ -50,6 +50,7 @@ __all__ = ["PBVS_ROTATION_WEIGHT_M", "IbvsLaw", "PbvsLaw", "PointLaw"]
 #: timeouts, 9.6 px off on seed 0). At 0.05 the position comes first and the rotation takes
 #: what the joints have left: 20/20 (module docstring's ``W``).
 PBVS_ROTATION_WEIGHT_M = 0.05
+_PBVS_ROWS = np.r_[np.ones(3), np.full(3, PBVS_ROTATION_WEIGHT_M)]  # W's diagonal
 
 
 class PointLaw:
@@ -116,7 +117,7 @@ class PbvsLaw(PointLaw):
             raise RuntimeError("pbvs law: command() before reset(s_star)")
         assert self.settings.square_side is not None
         e, L = pbvs_error(features.xy, self.s_star.xy, self.settings.square_side)
-        w = np.r_[np.ones(3), np.full(3, PBVS_ROTATION_WEIGHT_M)]
+        q_cmd = q if q_cmd is None else q_cmd
         return self.actuation.proportional(
-            w[:, None] * L, w * e, self.settings.gain, q, q if q_cmd is None else q_cmd
+            _PBVS_ROWS[:, None] * L, _PBVS_ROWS * e, self.settings.gain, q, q_cmd
         )
