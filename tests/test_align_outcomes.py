@@ -81,13 +81,9 @@ def test_pbvs_on_four_joints_puts_position_first() -> None:
     """bench align --law pbvs, arm4 seed 0 (0.3 px noise, perturbed models): with metres
     and radians weighed one for one the 4 joints stalled 9.6 px off the block until the
     10 s timeout; with the rotation rows at PBVS_ROTATION_WEIGHT_M it aligns."""
-    from picker.bench.align import BENCH_NOISE_PX, BENCH_START_JITTER
-    from picker.bench.trials import BENCH_PERTURBATION
+    from picker.bench.align import bench_trial
 
-    tr = run_trial(
-        0, arm="arm4", config=align_config(law="pbvs"), noise_px=BENCH_NOISE_PX,
-        perturbation=BENCH_PERTURBATION, start_jitter=BENCH_START_JITTER,
-    )  # fmt: skip
+    tr = bench_trial(0, "arm4", align_config(law="pbvs"))
     try:
         assert tr.result.outcome is AlignOutcome.ALIGNED, tr.result.reason
         assert tr.result.duration_s < 3.0

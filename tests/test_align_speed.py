@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from picker.bench.align import BENCH_NOISE_PX, BENCH_START_JITTER
-from picker.bench.trials import BENCH_PERTURBATION, align_config, run_trial
+from picker.bench.align import bench_trial
+from picker.bench.trials import align_config
 from picker.visual_servo.align_result import AlignOutcome, AlignResult, AlignStep
 from picker.visual_servo.fine_phase import (
     PHASES,
@@ -76,10 +76,7 @@ def test_slow_bench_trials_now_align_within_two_seconds(arm: str, seed: int) -> 
     took 4.467 s and arm4 seed 1 2.467 s before (the fine phase re-rolled noise-sized
     steps; the servo phase ran at lambda ~1.5-2); now under 2 s, sub-pixel, every phase
     recorded in order."""
-    tr = run_trial(
-        seed, arm=arm, config=align_config(), noise_px=BENCH_NOISE_PX,
-        perturbation=BENCH_PERTURBATION, start_jitter=BENCH_START_JITTER,
-    )  # fmt: skip
+    tr = bench_trial(seed, arm, align_config())
     r = tr.result
     assert r.converged, r.reason
     assert r.duration_s <= 2.0
@@ -121,10 +118,7 @@ def test_arm4_bench_trials_that_timed_out_now_align(seed: int, floor: bool, shap
     from picker.visual_servo.align_result import FLOOR_REASON
 
     cfg = align_config(shape_from_image=shape)
-    tr = run_trial(
-        seed, arm="arm4", config=cfg, noise_px=BENCH_NOISE_PX,
-        perturbation=BENCH_PERTURBATION, start_jitter=BENCH_START_JITTER,
-    )  # fmt: skip
+    tr = bench_trial(seed, "arm4", cfg)
     r = tr.result
     assert r.converged, r.reason
     assert r.reason.startswith(FLOOR_REASON) is floor, r.reason

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from picker.bench.align import BENCH_NOISE_PX, BENCH_START_JITTER
-from picker.bench.trials import BENCH_PERTURBATION, align_config, run_trial
+from picker.bench.align import bench_trial
+from picker.bench.trials import align_config
 from picker.camera import CameraModel
 from picker.visual_servo.depth import square_depths
 from picker.visual_servo.desired import DesiredFeatures, with_shape_the_arm_can_show
@@ -103,10 +103,7 @@ def test_the_aligner_changes_only_what_the_arm_cannot(arm: str, seed: int) -> No
     by a shape no joint motion makes at the arm's final pose (seed 28: 0.46 px of its 0.51
     px final error against the models' s* was of that part); on arm5 s* is the models',
     on a yaw-free plan too (seed 1: a block near the base)."""
-    tr = run_trial(
-        seed, arm=arm, config=align_config(), noise_px=BENCH_NOISE_PX,
-        perturbation=BENCH_PERTURBATION, start_jitter=BENCH_START_JITTER,
-    )  # fmt: skip
+    tr = bench_trial(seed, arm, align_config())
     r, rig = tr.result, tr.rig
     try:
         assert r.converged, r.reason

@@ -76,7 +76,7 @@ def bench_align(
     reasons: Counter[str] = Counter()
     for i in range(trials):
         try:
-            tr = _trial(seed + i, arm, cfg, perturbation, mis)
+            tr = bench_trial(seed + i, arm, cfg, perturbation, mis)
         except AlignError as e:  # no block in view, or none the arm can align on
             ok.append(False)
             reasons[str(e).split(":")[0]] += 1
@@ -120,11 +120,16 @@ def bench_align(
     }
 
 
-def _trial(
-    seed: int, arm: str | None, cfg: AlignConfig, p: Perturbation, mis: Miscalibration | None
+def bench_trial(
+    seed: int,
+    arm: str | None,
+    cfg: AlignConfig,
+    p: Perturbation = BENCH_PERTURBATION,
+    mis: Miscalibration | None = None,
 ) -> Trial:
-    """One of bench align's trials: the controller's models perturbed by ``p``, or the
-    hardware built off them by ``mis``."""
+    """One of bench align's trials (``servo align --sim --perturb --noise 0.3
+    --start-jitter 0.08`` reruns it): the controller's models perturbed by ``p``, or the
+    hardware built off them by ``mis`` (``p`` then none)."""
     truth = None if mis is None else partial(mis.truth, rng=miscalibration_rng(seed))
     return run_trial(
         seed, arm=arm, config=cfg, noise_px=BENCH_NOISE_PX, perturbation=p,
